@@ -1,0 +1,56 @@
+cmake_minimum_required(VERSION 3.18)
+# The version has one source of truth: this line. It reaches C++ through dslo/version.hpp.
+project(dslo VERSION 0.1.0 LANGUAGES CXX)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type (Release unless asked otherwise)" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+# A robot builds the library for the machine it runs on; packagers turn this off.
+option(DSLO_NATIVE "Compile for this machine's CPU (-march=native)" ON)
+option(DSLO_BUILD_TESTS "Build the Catch2 tests" ON)
+option(DSLO_BUILD_TOOLS "Build dslo_run, dslo_bench, dslo_eval" ON)
+option(DSLO_BUILD_BENCH "Build the kernel micro-benchmarks" ON)
+option(DSLO_WITH_PCL "Build the PCL adapter (never needed by the core)" ON)
+option(DSLO_WERROR "Treat warnings on our own targets as errors" OFF)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(flann REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+
+# Strict warnings on our own targets only; third-party headers are included as system headers.
+add_library(dslo_warnings INTERFACE)
+target_compile_options(dslo_warnings INTERFACE
+  -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wcast-align -Wunused -Woverloaded-virtual
+  -Wnull-dereference -Wdouble-promotion -Wformat=2 -Wimplicit-fallthrough
+  $<$<BOOL:${DSLO_WERROR}>:-Werror>)
+
+add_library(dslo_arch INTERFACE)
+if(DSLO_NATIVE)
+  target_compile_options(dslo_arch INTERFACE -march=native)
+endif()
+target_compile_definitions(dslo_arch INTERFACE DSLO_NATIVE_BUILD=$<BOOL:${DSLO_NATIVE}>)
+
+configure_file(include/dslo/version.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/include/dslo/version.hpp @ONLY)
+
+add_subdirectory(kernels)
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/CMakeLists.txt)
+  add_subdirectory(src)
+endif()
+if(DSLO_BUILD_TOOLS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/CMakeLists.txt)
+  add_subdirectory(tools)
+endif()
+if(DSLO_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
+  add_subdirectory(bench)
+endif()
+if(DSLO_BUILD_TESTS)
+  find_package(Catch2 2 REQUIRED)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

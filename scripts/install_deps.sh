@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Installs every system and Python dependency of libdslo. Idempotent: a second run only checks.
+#   System: Debian packages (needs root, or sudo).  Python: a virtual environment in .venv.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+
+apt_packages=(build-essential cmake ninja-build pkg-config libeigen3-dev libflann-dev liblz4-dev
+              libomp-dev nlohmann-json3-dev catch2 libpcl-dev python3-venv)
+missing=()
+for p in "${apt_packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  sudo=""; [[ $(id -u) -eq 0 ]] || sudo="sudo"
+  echo "[deps] installing Debian packages: ${missing[*]}"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+venv="$root/.venv"
+if [[ ! -x "$venv/bin/python" ]]; then
+  echo "[deps] creating the Python virtual environment $venv"
+  python3 -m venv "$venv"
+fi
+stamp="$venv/.dslo-requirements"
+want=$(cat "$root/scripts/requirements.txt" "$root"/tools/python/pyproject.toml 2>/dev/null | sha256sum | cut -d' ' -f1)
+if [[ ! -f "$stamp" || "$(cat "$stamp")" != "$want" ]]; then
+  echo "[deps] installing Python packages into $venv (PyTorch is large: a few minutes)"
+  "$venv/bin/python" -m pip install -q --upgrade pip
+  "$venv/bin/python" -m pip install -q -r "$root/scripts/requirements.txt"
+  if [[ -f "$root/tools/python/pyproject.toml" ]]; then
+    "$venv/bin/python" -m pip install -q --no-deps -e "$root/tools/python"
+  fi
+  echo "$want" > "$stamp"
+fi
+echo "[deps] ok"
