@@ -40,6 +40,10 @@ target_compile_definitions(dslo_arch INTERFACE DSLO_NATIVE_BUILD=$<BOOL:${DSLO_N
 configure_file(include/dslo/version.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/include/dslo/version.hpp @ONLY)
 
 add_subdirectory(kernels)
+# Composite layers (cost volume, set upconv, GRU, LSTM, pose head): arrays and weights in, arrays out.
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/kernels/layers/CMakeLists.txt)
+  add_subdirectory(kernels/layers)
+endif()
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/CMakeLists.txt)
   add_subdirectory(src)
 endif()
