@@ -1,0 +1,40 @@
+#pragma once
+// Quaternion algebra, rigid transforms and pose composition (network.md "Pose head",
+// docs/layer_graph.md "Numeric conventions" for the exact formulas and operation order).
+// Quaternions are (w, x, y, z). Everything is float32, compiled without FMA contraction
+// (warps feed the selecting kernels), serial, allocation-free and thread-safe.
+namespace dslo::kernels {
+
+struct Quaternion {
+  float w = 1.f, x = 0.f, y = 0.f, z = 0.f;
+};
+
+/// A rigid pose: p' = R(q) p + t, t [m].
+struct Pose {
+  Quaternion q{};
+  float t[3] = {0.f, 0.f, 0.f};
+};
+
+/// (w1, v1) * (w2, v2) = (w1 w2 - v1.v2, w1 v2 + w2 v1 + v1 x v2).
+Quaternion quat_multiply(const Quaternion& a, const Quaternion& b);
+Quaternion quat_conjugate(const Quaternion& q);
+/// q / sqrt((w*w + x*x) + (y*y + z*z)); no epsilon (a zero quaternion gives NaN).
+Quaternion quat_normalize(const Quaternion& q);
+/// R (3x3 row-major) of a unit quaternion, the formula of docs/layer_graph.md, 2(a+b) as 2*(a+b).
+void quat_to_rotation(float* R, const Quaternion& q);
+
+/// out (n, 3): y_r = ((M_r0*x + M_r1*y) + M_r2*z) + t_r for each point of in, whose rows are
+/// in_stride floats apart (3 for xyz, 4 for x y z intensity). M (3x3 row-major), t (3).
+/// out may equal in when in_stride == 3.
+void transform_points(float* out, const float* in, int in_stride, int n, const float* M,
+                      const float* t);
+
+/// warp(x; q, t) = R(q) x + t over xyz (n, 3) (network.md "Conventions"), with R from
+/// quat_to_rotation() and the element order of transform_points(). out may equal in.
+void warp_points(float* out, const float* in, int n, const Pose& pose);
+
+/// Composition of a head's residual with the pose that warped the source (network.md "Pose
+/// head"): q = normalize(q_d * q_c), t = R(q_d) t_c + t_d (element order of transform_points()).
+Pose compose_pose(const Pose& residual, const Pose& current);
+
+}  // namespace dslo::kernels
