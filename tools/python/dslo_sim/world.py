@@ -1,0 +1,249 @@
+"""A procedural, seeded urban world laid out along a real trajectory, generated in square tiles.
+
+Everything in a tile is a pure function of (seed, tile index, trajectory): a tile built twice, or
+in another order, is the same, so a sequence can be simulated in pieces (``--frames a:b``) and
+gives the same scans. Memory stays bounded because only the tiles near the sensor are kept.
+
+Layout, by horizontal distance D [m] from the driven trajectory (the road's centre line):
+  D < road_half_width          the road: kept clear
+  road_half_width .. +2.2      parked cars along the kerb
+  up to the block's setback    trees, poles, fences, clutter (the pavement and front yards)
+  setback .. setback + depth   building facades (1 m cells); blocks may be missing: gaps and side
+                               streets between them
+Ground follows the trajectory's height (camera height above the road subtracted).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import geometry
+
+# Material reflectivities (drive the simulated intensity channel).
+MAT_GROUND, MAT_BUILDING, MAT_CAR, MAT_TREE, MAT_POLE, MAT_FENCE, MAT_CLUTTER = range(7)
+REFLECTIVITY = np.array([0.18, 0.45, 0.85, 0.25, 0.6, 0.5, 0.35], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class WorldParams:
+    tile_size: float = 40.0          # [m]
+    camera_height: float = 1.65      # camera 0 above the road [m] (KITTI set-up)
+    road_half_width: float = 4.0     # clear corridor either side of the trajectory [m]
+    block_size: float = 24.0         # building block pitch [m]
+    block_presence: float = 0.72     # probability a block is built (else a gap / side street)
+    setback_range: tuple = (7.0, 13.0)
+    depth_range: tuple = (4.0, 12.0)
+    height_range: tuple = (5.0, 20.0)
+    facade_cell: float = 1.0         # [m]
+    ground_cell: float = 2.0         # [m]
+    objects_per_tile: int = 90       # candidate positions for street furniture a tile
+
+
+def _hash_uniform(seed: int, salt: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Deterministic uniform [0, 1) from integer coordinates (SplitMix64-style mixing)."""
+    with np.errstate(over="ignore"):
+        z = (np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15)
+             + np.uint64(salt) * np.uint64(0xD1B54A32D192ED03)
+             + (np.asarray(a).astype(np.int64).astype(np.uint64) * np.uint64(0xBF58476D1CE4E5B9))
+             + (np.asarray(b).astype(np.int64).astype(np.uint64) * np.uint64(0x94D049BB133111EB)))
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64) / float(1 << 53)
+
+
+class Trajectory:
+    """The driven centre line: horizontal (x, z) resampled every 0.5 m, with road height."""
+
+    def __init__(self, camera_positions_world: np.ndarray, camera_height: float):
+        p = np.asarray(camera_positions_world, np.float64)
+        # Resample by arc length so nearest-sample distance approximates distance to the polyline.
+        seg = np.linalg.norm(np.diff(p[:, [0, 2]], axis=0), axis=1)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        step = 0.5
+        s_new = np.arange(0.0, max(s[-1], step) + 1e-9, step) if s[-1] > 0 else np.zeros(1)
+        xs = np.interp(s_new, s, p[:, 0]) if s[-1] > 0 else p[:1, 0]
+        zs = np.interp(s_new, s, p[:, 2]) if s[-1] > 0 else p[:1, 2]
+        ys = np.interp(s_new, s, p[:, 1]) if s[-1] > 0 else p[:1, 1]
+        self.xz = np.stack([xs, zs], 1)
+        self.road_height = -ys - camera_height   # metres up
+        tangent = np.gradient(self.xz, axis=0) if len(self.xz) > 1 else np.array([[0.0, 1.0]])
+        norm = np.linalg.norm(tangent, axis=1, keepdims=True)
+        self.tangent = np.where(norm > 1e-9, tangent / np.maximum(norm, 1e-9), [[0.0, 1.0]])
+        self.tree = cKDTree(self.xz)
+
+    def query(self, x: np.ndarray, z: np.ndarray):
+        """Distance to the centre line [m], its nearest sample's index, for points (x, z)."""
+        d, i = self.tree.query(np.stack([np.ravel(x), np.ravel(z)], 1), k=1)
+        return d.reshape(np.shape(x)), i.reshape(np.shape(x))
+
+    def ground_height(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Road height under (x, z): inverse-distance mix of the 4 nearest centre-line samples."""
+        k = min(4, len(self.xz))
+        d, i = self.tree.query(np.stack([np.ravel(x), np.ravel(z)], 1), k=k)
+        d, i = d.reshape(-1, k), i.reshape(-1, k)
+        w = 1.0 / (d + 1.0)
+        h = (w * self.road_height[i]).sum(1) / w.sum(1)
+        return h.reshape(np.shape(x))
+
+
+@dataclass
+class TileMesh:
+    vertices: np.ndarray   # (v, 3) float32, world xyz [m]
+    faces: np.ndarray      # (f, 3) int32
+    material: np.ndarray   # (f,) int8, MAT_*
+
+
+class TiledWorld:
+    def __init__(self, camera_positions_world: np.ndarray, seed: int = 0, params: WorldParams = WorldParams()):
+        self.params = params
+        self.seed = int(seed)
+        self.traj = Trajectory(camera_positions_world, params.camera_height)
+        self._cache: dict[tuple[int, int], TileMesh] = {}
+
+    # ---- tile generation -------------------------------------------------------------------
+    def tile(self, ix: int, iz: int) -> TileMesh:
+        key = (ix, iz)
+        if key not in self._cache:
+            self._cache[key] = self._build_tile(ix, iz)
+        return self._cache[key]
+
+    def drop_tiles_except(self, keep: set) -> None:
+        """Bound memory: forget every cached tile not in ``keep``."""
+        for key in list(self._cache):
+            if key not in keep:
+                del self._cache[key]
+
+    def tiles_near(self, x: float, z: float, radius: float) -> list:
+        t = self.params.tile_size
+        lo_x, hi_x = int(np.floor((x - radius) / t)), int(np.floor((x + radius) / t))
+        lo_z, hi_z = int(np.floor((z - radius) / t)), int(np.floor((z + radius) / t))
+        out = []
+        for ix in range(lo_x, hi_x + 1):
+            for iz in range(lo_z, hi_z + 1):
+                # Distance from (x, z) to the tile's square.
+                dx = max(ix * t - x, 0.0, x - (ix + 1) * t)
+                dz = max(iz * t - z, 0.0, z - (iz + 1) * t)
+                if dx * dx + dz * dz <= radius * radius:
+                    out.append((ix, iz))
+        return out
+
+    def _blocks(self, x: np.ndarray, z: np.ndarray):
+        """Per-position building block properties: (present, setback, depth, height)."""
+        p = self.params
+        bx, bz = np.floor(x / p.block_size), np.floor(z / p.block_size)
+        u = lambda salt: _hash_uniform(self.seed, salt, bx, bz)
+        present = u(1) < p.block_presence
+        setback = p.setback_range[0] + u(2) * (p.setback_range[1] - p.setback_range[0])
+        depth = p.depth_range[0] + u(3) * (p.depth_range[1] - p.depth_range[0])
+        height = p.height_range[0] + u(4) * (p.height_range[1] - p.height_range[0])
+        # A lane 2-6 m wide at the block's lower x and lower z edges separates neighbours.
+        gap = 2.0 + 4.0 * u(5)
+        in_lane = ((x - bx * p.block_size) < gap) | ((z - bz * p.block_size) < gap)
+        return present & ~in_lane, setback, depth, height
+
+    def _build_tile(self, ix: int, iz: int) -> TileMesh:
+        p = self.params
+        x0, z0 = ix * p.tile_size, iz * p.tile_size
+        parts = []  # (verts, faces, material)
+
+        # Ground: a height field over the tile, with small bumps off the road.
+        g = np.arange(0.0, p.tile_size + 1e-9, p.ground_cell)
+        gx, gz = np.meshgrid(x0 + g, z0 + g, indexing="ij")
+        gh = self.traj.ground_height(gx, gz)
+        dist, _ = self.traj.query(gx, gz)
+        bump = 0.08 * (_hash_uniform(self.seed, 11, np.round(gx * 10), np.round(gz * 10)) - 0.5)
+        kerb = np.where(dist > p.road_half_width + 1.0, 0.12, 0.0)   # raised pavement
+        verts, faces = geometry.grid_surface(x0 + g, z0 + g, gh + kerb + np.where(dist > p.road_half_width, bump, 0.0))
+        parts.append((verts, faces, MAT_GROUND))
+
+        # Facades: 1 m cells within [setback, setback + depth] of the road, in present blocks.
+        c = np.arange(p.facade_cell / 2, p.tile_size, p.facade_cell)
+        cx, cz = np.meshgrid(x0 + c, z0 + c, indexing="ij")
+        cx, cz = cx.ravel(), cz.ravel()
+        d_cell, _ = self.traj.query(cx, cz)
+        present, setback, depth, height = self._blocks(cx, cz)
+        built = present & (d_cell >= setback) & (d_cell < setback + depth)
+        if built.any():
+            h0 = self.traj.ground_height(cx[built], cz[built])
+            # Facade height varies a little cell to cell (cornices, roofs) around the block's.
+            jitter = 0.6 * _hash_uniform(self.seed, 12, np.round(cx[built] * 4), np.round(cz[built] * 4))
+            verts, faces = geometry.boxes(cx[built], cz[built], h0 - 0.5, np.zeros(built.sum()),
+                                          p.facade_cell, p.facade_cell, height[built] + jitter + 0.5)
+            parts.append((verts, faces, MAT_BUILDING))
+
+        # Street furniture at seeded candidate positions, chosen by their distance to the road.
+        rng = np.random.default_rng([self.seed, 977, ix + (1 << 30), iz + (1 << 30)])
+        n = p.objects_per_tile
+        ox = x0 + rng.uniform(0, p.tile_size, n)
+        oz = z0 + rng.uniform(0, p.tile_size, n)
+        kind_u = rng.uniform(0, 1, n)
+        size_u = rng.uniform(0, 1, (n, 4))
+        d_obj, i_obj = self.traj.query(ox, oz)
+        present_o, setback_o, _, _ = self._blocks(ox, oz)
+        limit = np.where(present_o, setback_o, 30.0)
+        tang = self.traj.tangent[i_obj]
+        road_yaw = np.arctan2(tang[:, 1], tang[:, 0])
+        oh = self.traj.ground_height(ox, oz)
+
+        kerb_zone = (d_obj >= p.road_half_width + 0.9) & (d_obj < p.road_half_width + 2.2)
+        side_zone = (d_obj >= p.road_half_width + 2.2) & (d_obj < limit - 0.5)
+        cars = kerb_zone & (kind_u < 0.7)
+        trees = side_zone & (kind_u < 0.35)
+        poles = side_zone & (kind_u >= 0.35) & (kind_u < 0.55)
+        fences = side_zone & (kind_u >= 0.55) & (kind_u < 0.68)
+        clutter = side_zone & (kind_u >= 0.68) & (kind_u < 0.9)
+        far_trees = (d_obj >= limit + 14.0) & (kind_u < 0.25)   # vegetation behind the blocks
+
+        if cars.any():
+            s = size_u[cars]
+            v, f = geometry.boxes(ox[cars], oz[cars], oh[cars], road_yaw[cars] + 0.1 * (s[:, 3] - 0.5),
+                                  3.8 + 1.0 * s[:, 0], 1.65 + 0.25 * s[:, 1], 1.35 + 0.4 * s[:, 2], base=0.15)
+            parts.append((v, f, MAT_CAR))
+        tree_sel = trees | far_trees
+        if tree_sel.any():
+            s = size_u[tree_sel]
+            trunk_h = 1.8 + 1.5 * s[:, 0]
+            v, f = geometry.boxes(ox[tree_sel], oz[tree_sel], oh[tree_sel], s[:, 3] * np.pi, 0.35, 0.35, trunk_h + 0.5)
+            parts.append((v, f, MAT_TREE))
+            crown = 2.5 + 3.0 * s[:, 1]
+            v, f = geometry.octahedra(ox[tree_sel], oz[tree_sel], oh[tree_sel], s[:, 3] * np.pi,
+                                      crown, crown * (0.8 + 0.4 * s[:, 2]), crown * 1.1, trunk_h - 0.3)
+            parts.append((v, f, MAT_TREE))
+        if poles.any():
+            s = size_u[poles]
+            v, f = geometry.boxes(ox[poles], oz[poles], oh[poles], s[:, 3] * np.pi, 0.2, 0.2, 3.5 + 5.0 * s[:, 0])
+            parts.append((v, f, MAT_POLE))
+        if fences.any():
+            s = size_u[fences]
+            v, f = geometry.boxes(ox[fences], oz[fences], oh[fences], road_yaw[fences], 4.0 + 10.0 * s[:, 0],
+                                  0.08, 0.9 + 0.8 * s[:, 1])
+            parts.append((v, f, MAT_FENCE))
+        if clutter.any():
+            s = size_u[clutter]
+            v, f = geometry.boxes(ox[clutter], oz[clutter], oh[clutter], s[:, 3] * np.pi,
+                                  0.4 + 1.6 * s[:, 0], 0.4 + 1.2 * s[:, 1], 0.5 + 1.5 * s[:, 2])
+            parts.append((v, f, MAT_CLUTTER))
+
+        return _merge(parts)
+
+
+def _merge(parts) -> TileMesh:
+    verts, faces, mats, offset = [], [], [], 0
+    for v, f, m in parts:
+        verts.append(v)
+        faces.append(f + offset)
+        mats.append(np.full(len(f), m, np.int8))
+        offset += len(v)
+    return TileMesh(np.concatenate(verts).astype(np.float32), np.concatenate(faces).astype(np.int32),
+                    np.concatenate(mats))
+
+
+def merge_tiles(tiles: list) -> TileMesh:
+    """One mesh of several tiles (face indices shifted by the vertices before them)."""
+    offsets = np.cumsum([0] + [len(t.vertices) for t in tiles[:-1]])
+    return TileMesh(np.concatenate([t.vertices for t in tiles]),
+                    np.concatenate([t.faces + off for t, off in zip(tiles, offsets)]).astype(np.int32),
+                    np.concatenate([t.material for t in tiles]))
