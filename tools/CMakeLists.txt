@@ -1,0 +1,22 @@
+# The tools people run, and the small libraries they share (kept out of the core library).
+#   dslo_io       KITTI scans/calib/times and KITTI/TUM trajectory files
+#   dslo_metrics  the KITTI devkit metric, ATE, RPE, the SVG trajectory plot
+#   dslo_cli      argument parsing and the exit-code policy (0 ok, 1 runtime, 2 usage)
+#   dslo_synth    the synthetic KITTI-format sequence generator
+# dslo_run, dslo_bench and the PCL adapter need the engine (target dslo) and are skipped
+# until it exists, so the project always configures and builds.
+
+add_library(dslo_io STATIC common/pose_io.cpp common/kitti_io.cpp)
+target_include_directories(dslo_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/../include)
+target_link_libraries(dslo_io PUBLIC Eigen3::Eigen PRIVATE dslo_warnings)
+
+add_library(dslo_metrics STATIC common/metrics.cpp common/svg_plot.cpp)
+target_link_libraries(dslo_metrics PUBLIC dslo_io PRIVATE dslo_warnings)
+
+add_library(dslo_cli STATIC common/cli.cpp)
+target_include_directories(dslo_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(dslo_cli PRIVATE dslo_warnings)
+
+add_executable(dslo_eval eval/dslo_eval.cpp)
+target_link_libraries(dslo_eval PRIVATE dslo_metrics dslo_cli nlohmann_json::nlohmann_json
+                                        dslo_warnings)

@@ -1,0 +1,181 @@
+#include "kitti_io.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <sstream>
+
+#include "dslo/error.hpp"
+
+namespace fs = std::filesystem;
+
+namespace dslo::tools {
+
+namespace {
+using File = std::unique_ptr<std::FILE, int (*)(std::FILE*)>;
+
+File open_file(const std::string& path, const char* mode) {
+  return File(std::fopen(path.c_str(), mode), &std::fclose);
+}
+}  // namespace
+
+void read_velodyne_bin(const std::string& path, std::vector<float>& points) {
+  std::error_code ec;
+  const auto bytes = fs::file_size(path, ec);
+  if (ec) throw Error(path + ": cannot read scan (" + ec.message() + ")");
+  constexpr std::uintmax_t kPointBytes = 4 * sizeof(float);  // x, y, z, intensity
+  if (bytes % kPointBytes != 0) {
+    throw Error(path + ": bad velodyne scan size " + std::to_string(bytes) +
+                " bytes, not a multiple of 16 (4 float32 a point)");
+  }
+  points.resize(static_cast<std::size_t>(bytes / sizeof(float)));
+  File in = open_file(path, "rb");
+  if (!in) throw Error(path + ": cannot open scan");
+  if (bytes > 0 && std::fread(points.data(), 1, static_cast<std::size_t>(bytes), in.get()) != bytes) {
+    throw Error(path + ": short read");
+  }
+}
+
+void write_velodyne_bin(const std::string& path, const std::vector<float>& points) {
+  File out = open_file(path, "wb");
+  if (!out) throw Error(path + ": cannot open for writing");
+  const std::size_t n = points.size();
+  if (n > 0 && std::fwrite(points.data(), sizeof(float), n, out.get()) != n) {
+    throw Error(path + ": write error");
+  }
+}
+
+Eigen::Isometry3d read_calib_tr(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw Error(path + ": cannot open calibration file");
+  std::string line;
+  for (std::size_t line_no = 1; std::getline(in, line); ++line_no) {
+    if (line.rfind("Tr:", 0) != 0) continue;
+    std::istringstream fields(line.substr(3));
+    std::vector<double> v;
+    std::string token;
+    while (fields >> token) {
+      char* end = nullptr;
+      const double x = std::strtod(token.c_str(), &end);
+      if (end == token.c_str() || *end != '\0' || !std::isfinite(x)) {
+        throw Error(path + ":" + std::to_string(line_no) + ": malformed Tr line: '" + token +
+                    "' is not a finite number");
+      }
+      v.push_back(x);
+    }
+    if (v.size() != 12) {
+      throw Error(path + ":" + std::to_string(line_no) + ": malformed Tr line: " +
+                  std::to_string(v.size()) + " numbers, expected 12 (3x4 row-major)");
+    }
+    Eigen::Matrix4d M = Eigen::Matrix4d::Identity();
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c) M(r, c) = v[static_cast<std::size_t>(4 * r + c)];
+    const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+    // KITTI's Tr is orthonormal to ~1e-6; anything far from a rotation is a broken file.
+    if ((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-3) {
+      throw Error(path + ":" + std::to_string(line_no) +
+                  ": malformed Tr line: the 3x3 part is not a rotation");
+    }
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.matrix() = M;
+    return T;
+  }
+  throw Error(path + ": no 'Tr:' line (the Velodyne -> camera-0 calibration)");
+}
+
+void write_calib(const std::string& path, const Eigen::Isometry3d& T) {
+  File out = open_file(path, "w");
+  if (!out) throw Error(path + ": cannot open for writing");
+  // KITTI sequence 00 rectified projection matrices (only Tr matters to libdslo).
+  std::fprintf(out.get(),
+               "P0: 7.188560e+02 0 6.071928e+02 0 0 7.188560e+02 1.852157e+02 0 0 0 1 0\n"
+               "P1: 7.188560e+02 0 6.071928e+02 -3.861448e+02 0 7.188560e+02 1.852157e+02 0 0 0 1 0\n"
+               "P2: 7.188560e+02 0 6.071928e+02 4.538225e+01 0 7.188560e+02 1.852157e+02 "
+               "-1.130887e-01 0 0 1 3.779761e-03\n"
+               "P3: 7.188560e+02 0 6.071928e+02 -3.372877e+02 0 7.188560e+02 1.852157e+02 "
+               "2.369057e+00 0 0 1 4.915215e-03\n");
+  const Eigen::Matrix4d& M = T.matrix();
+  std::fprintf(out.get(), "Tr:");
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) std::fprintf(out.get(), " %.12e", M(r, c));
+  std::fprintf(out.get(), "\n");
+  if (std::fflush(out.get()) != 0) throw Error(path + ": write error");
+}
+
+std::vector<double> read_times(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw Error(path + ": cannot open times file");
+  std::vector<double> times;
+  std::string line;
+  for (std::size_t line_no = 1; std::getline(in, line); ++line_no) {
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    std::istringstream fields(line);
+    std::string token, extra;
+    fields >> token;
+    char* end = nullptr;
+    const double t = std::strtod(token.c_str(), &end);
+    if (end == token.c_str() || *end != '\0' || !std::isfinite(t) || (fields >> extra)) {
+      throw Error(path + ":" + std::to_string(line_no) +
+                  ": malformed times line (expected one number): '" + line + "'");
+    }
+    times.push_back(t);
+  }
+  return times;
+}
+
+void write_times(const std::string& path, const std::vector<double>& timestamps) {
+  File out = open_file(path, "w");
+  if (!out) throw Error(path + ": cannot open for writing");
+  for (double t : timestamps) std::fprintf(out.get(), "%.6e\n", t);
+  if (std::fflush(out.get()) != 0) throw Error(path + ": write error");
+}
+
+KittiSequence open_kitti_sequence(const std::string& dir) {
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) throw Error(dir + ": no such sequence folder");
+  const fs::path velodyne = fs::path(dir) / "velodyne";
+  if (!fs::is_directory(velodyne, ec)) {
+    throw Error(velodyne.string() + ": missing velodyne/ folder (expected velodyne/NNNNNN.bin)");
+  }
+  KittiSequence seq;
+  seq.dir = dir;
+  for (const auto& entry : fs::directory_iterator(velodyne, ec)) {
+    if (entry.is_regular_file() && entry.path().extension() == ".bin") {
+      seq.scan_paths.push_back(entry.path().string());
+    }
+  }
+  if (ec) throw Error(velodyne.string() + ": cannot list (" + ec.message() + ")");
+  if (seq.scan_paths.empty()) throw Error(velodyne.string() + ": no scans (*.bin) found");
+  std::sort(seq.scan_paths.begin(), seq.scan_paths.end());
+  seq.T_cam_lidar = read_calib_tr((fs::path(dir) / "calib.txt").string());
+  const fs::path times = fs::path(dir) / "times.txt";
+  if (fs::exists(times, ec)) {
+    seq.timestamps = read_times(times.string());
+    if (seq.timestamps.size() < seq.scan_paths.size()) {
+      throw Error(times.string() + ": " + std::to_string(seq.timestamps.size()) +
+                  " timestamps for " + std::to_string(seq.scan_paths.size()) + " scans");
+    }
+  }
+  return seq;
+}
+
+std::string find_ground_truth(const std::string& sequence_dir) {
+  fs::path dir = fs::absolute(fs::path(sequence_dir)).lexically_normal();
+  if (dir.filename().empty()) dir = dir.parent_path();  // "SEQ/" -> "SEQ"
+  const std::string name = dir.filename().string();
+  const std::vector<fs::path> candidates = {
+      dir / "poses.txt",
+      dir.parent_path() / "poses" / (name + ".txt"),
+      dir.parent_path().parent_path() / "poses" / (name + ".txt"),
+  };
+  std::error_code ec;
+  for (const auto& c : candidates) {
+    if (fs::is_regular_file(c, ec)) return c.string();
+  }
+  return "";
+}
+
+}  // namespace dslo::tools

@@ -1,0 +1,51 @@
+#pragma once
+// Readers for the KITTI odometry layout:
+//   SEQ/velodyne/NNNNNN.bin  float32 x, y, z, intensity per point, little-endian, no header
+//   SEQ/calib.txt            `Tr:` 3x4 row-major, Velodyne -> camera 0
+//   SEQ/times.txt            one timestamp [s] a line
+// Every error is a dslo::Error whose message names the file (and line) and the problem.
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+namespace dslo::tools {
+
+/// A KITTI sequence folder after the checks that need no scan to be read.
+struct KittiSequence {
+  std::string dir;
+  std::vector<std::string> scan_paths;  ///< velodyne/*.bin, sorted by file name
+  Eigen::Isometry3d T_cam_lidar = Eigen::Isometry3d::Identity();  ///< calib.txt `Tr` [m]
+  std::vector<double> timestamps;       ///< times.txt [s]; empty when the file is absent
+};
+
+/// Opens a sequence: the folder must exist, hold velodyne/ with at least one .bin, and a
+/// calib.txt with a valid `Tr:` line. times.txt is optional, but when present it must have
+/// at least one line per scan.
+KittiSequence open_kitti_sequence(const std::string& dir);
+
+/// Reads one velodyne scan into `points` (4 floats a point; resized, capacity reused).
+/// Throws when the file cannot be read or its size is not a multiple of 16 bytes.
+void read_velodyne_bin(const std::string& path, std::vector<float>& points);
+
+/// Writes `points` (4 floats a point) as a velodyne .bin.
+void write_velodyne_bin(const std::string& path, const std::vector<float>& points);
+
+/// The `Tr:` line of a KITTI calib.txt (Velodyne -> camera 0), as a rigid transform.
+/// Throws when the file is missing, has no `Tr:` line, or the line does not hold 12 numbers.
+Eigen::Isometry3d read_calib_tr(const std::string& path);
+
+/// Writes a calib.txt with P0..P3 (KITTI's sequence-00 intrinsics, for tools that expect them)
+/// and the given `Tr`.
+void write_calib(const std::string& path, const Eigen::Isometry3d& T_cam_lidar);
+
+/// times.txt: one finite number a line (blank lines skipped). Throws naming the line.
+std::vector<double> read_times(const std::string& path);
+void write_times(const std::string& path, const std::vector<double>& timestamps);
+
+/// Looks for ground truth of a sequence folder: SEQ/poses.txt, then the KITTI layout
+/// SEQ/../poses/NAME.txt and SEQ/../../poses/NAME.txt (NAME = the folder's name).
+/// Returns "" when none exists.
+std::string find_ground_truth(const std::string& sequence_dir);
+
+}  // namespace dslo::tools

@@ -1,0 +1,40 @@
+#pragma once
+// Trajectory files: KITTI (one 3x4 row-major matrix a line) and TUM
+// (`timestamp tx ty tz qx qy qz qw`). Poses are 4x4 homogeneous matrices kept exactly as read:
+// KITTI ground truth is not perfectly orthonormal, and the KITTI devkit works on the raw matrices.
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/StdVector>
+
+namespace dslo::tools {
+
+using Pose = Eigen::Matrix4d;
+using PoseList = std::vector<Pose, Eigen::aligned_allocator<Pose>>;
+
+enum class PoseFormat { kKitti, kTum };
+
+/// Parses "kitti" or "tum"; throws dslo::Error otherwise.
+PoseFormat parse_pose_format(const std::string& name);
+
+struct Trajectory {
+  PoseList poses;                  ///< T_world_cur, one per frame
+  std::vector<double> timestamps;  ///< [s]; empty for KITTI files
+};
+
+/// Reads a KITTI or TUM file, telling them apart by the field count of the first pose line
+/// (12 or 8). Blank lines are skipped; in TUM files '#' starts a comment line.
+/// Throws dslo::Error naming the file and line of the first malformed line.
+Trajectory read_trajectory(const std::string& path);
+
+/// Writes one pose as a single line (with '\n') in the given format. `timestamp` [s] is used
+/// only by TUM. Uses %.9e / %.9f so a round trip keeps ~1e-9 relative precision.
+void write_pose_line(std::FILE* out, PoseFormat format, const Pose& T_world_cur, double timestamp);
+
+/// Writes a whole trajectory; throws dslo::Error naming the file when it cannot be written.
+void write_trajectory(const std::string& path, PoseFormat format, const PoseList& poses,
+                      const std::vector<double>& timestamps = {});
+
+}  // namespace dslo::tools
