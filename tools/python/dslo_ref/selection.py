@@ -1,0 +1,126 @@
+"""Point selection in plain torch (CPU and GPU alike): farthest point sampling, kNN and ball
+query with the tie rules of docs/layer_graph.md (decisions 2-4), and index gathers.
+
+Shapes: xyz (B, n, 3) float32; indices int64 (B, m) or (B, m, k). Every distance is
+geometry.squared_distance, i.e. (dx*dx + dy*dy) + dz*dz with d = query - point.
+"""
+from __future__ import annotations
+
+import torch
+
+from .geometry import pairwise_squared_distance, squared_distance
+
+# Upper bound on B * queries * points per distance block, to bound memory (about 128 MB of d2).
+_BLOCK_ELEMS = 1 << 25
+
+
+def gather_points(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """x (B, n, C), idx (B, ...) int64 -> (B, ..., C)."""
+    B, n, C = x.shape
+    flat = idx.reshape(B, -1)
+    out = torch.gather(x, 1, flat.unsqueeze(-1).expand(B, flat.shape[1], C))
+    return out.reshape(idx.shape + (C,))
+
+
+def farthest_point_sample(xyz: torch.Tensor, m: int) -> torch.Tensor:
+    """Decision 2: min_d2 starts at +inf; the first pick is index 0; each later pick is the index
+    with the largest min_d2 after the update by the last pick, lowest index on ties (torch.argmax
+    returns the first maximal index). Returns (B, m) int64."""
+    B, n, _ = xyz.shape
+    if m > n:
+        raise ValueError(f"FPS of {m} points from {n}")
+    idx = torch.zeros(B, m, dtype=torch.long, device=xyz.device)
+    min_d2 = torch.full((B, n), float("inf"), dtype=xyz.dtype, device=xyz.device)
+    last = torch.zeros(B, dtype=torch.long, device=xyz.device)
+    batch = torch.arange(B, device=xyz.device)
+    for i in range(1, m):
+        picked = xyz[batch, last].unsqueeze(1)                 # (B, 1, 3)
+        d2 = squared_distance(picked, xyz)                    # (B, n)
+        min_d2 = torch.minimum(min_d2, d2)
+        last = torch.argmax(min_d2, dim=1)
+        idx[:, i] = last
+    return idx
+
+
+def _query_blocks(B: int, m: int, n: int):
+    step = max(1, _BLOCK_ELEMS // max(1, B * n))
+    for start in range(0, m, step):
+        yield start, min(m, start + step)
+
+
+def knn(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tensor:
+    """Decision 3: the k nearest `points` of every query, ordered by squared distance, then by
+    index (a stable sort of d2 in index order). query (B, m, 3), points (B, n, 3) -> (B, m, k).
+    When k > n the row is padded with its first (nearest) neighbour."""
+    B, m, _ = query.shape
+    n = points.shape[1]
+    kk = min(k, n)
+    out = []
+    for s, e in _query_blocks(B, m, n):
+        d2 = pairwise_squared_distance(query[:, s:e], points)              # (B, e-s, n)
+        out.append(_k_smallest_stable(d2, kk))
+    idx = torch.cat(out, dim=1)
+    if kk < k:
+        idx = torch.cat((idx, idx[..., :1].expand(B, m, k - kk)), dim=-1)
+    return idx
+
+
+def _k_smallest_stable(d2: torch.Tensor, k: int) -> torch.Tensor:
+    """Indices of the k smallest entries of each row of d2, ordered by (value, index): exactly
+    torch.sort(d2, stable=True)[1][..., :k], but through topk, which is much faster on the CPU.
+    topk's choice among equal values is unspecified, so (a) the chosen k are re-ordered by
+    (value, index), and (b) rows where ties straddle the k-th value (the (k+1)-th smallest value
+    equals the k-th) are redone with the full stable sort."""
+    n = d2.shape[-1]
+    k_probe = min(k + 1, n)
+    vals, idx = torch.topk(d2, k_probe, dim=-1, largest=False, sorted=True)
+    if k_probe > k:
+        straddle = vals[..., k] == vals[..., k - 1]
+        vals, idx = vals[..., :k], idx[..., :k]
+    else:
+        straddle = None
+    idx, by_index = torch.sort(idx, dim=-1)                    # index order ...
+    vals = torch.gather(vals, -1, by_index)
+    order = torch.sort(vals, dim=-1, stable=True)[1]           # ... then stable by value
+    idx = torch.gather(idx, -1, order)
+    if straddle is not None and bool(straddle.any()):
+        rows = straddle.nonzero(as_tuple=True)
+        idx[rows] = torch.sort(d2[rows], dim=-1, stable=True)[1][..., :k]
+    return idx
+
+
+def ball_query(query: torch.Tensor, points: torch.Tensor, radius: float, k: int) -> torch.Tensor:
+    """Decision 4 (PointNet++ semantics): the first k points in index order with d2 <= r*r
+    (r and r*r in float32); a short group is padded with its first member; a group with no member
+    is filled with the nearest point (lowest index on ties). -> (B, m, k) int64."""
+    B, m, _ = query.shape
+    n = points.shape[1]
+    r = torch.tensor(radius, dtype=torch.float32)
+    r2 = (r * r).to(query.device)
+    out = []
+    for s, e in _query_blocks(B, m, n):
+        d2 = pairwise_squared_distance(query[:, s:e], points)              # (B, e-s, n)
+        inside = d2 <= r2
+        index = torch.arange(n, device=query.device).expand_as(d2)
+        # Members keep their index as sort key, non-members sort after every member.
+        key = torch.where(inside, index, torch.full_like(index, n))
+        first, _ = torch.sort(key, dim=-1)
+        first = first[..., :min(k, n)]
+        if k > n:
+            first = torch.cat((first, first.new_full(first.shape[:-1] + (k - n,), n)), dim=-1)
+        count = inside.sum(dim=-1, keepdim=True)                              # (B, e-s, 1)
+        nearest = torch.argmin(d2, dim=-1, keepdim=True)
+        head = torch.where(count > 0, first[..., :1], nearest)
+        slot = torch.arange(k, device=query.device)
+        group = torch.where(slot < count, first, head.expand_as(first))
+        out.append(group)
+    return torch.cat(out, dim=1)
+
+
+def group(points: torch.Tensor, query: torch.Tensor, k: int, grouping: str, radius: float):
+    """The grouping of a pyramid level: kNN or ball query of `query` in `points`."""
+    if grouping == "knn":
+        return knn(query, points, k)
+    if grouping == "ball":
+        return ball_query(query, points, radius, k)
+    raise ValueError(f"unknown grouping {grouping!r}")
