@@ -20,3 +20,9 @@ target_link_libraries(dslo_cli PRIVATE dslo_warnings)
 add_executable(dslo_eval eval/dslo_eval.cpp)
 target_link_libraries(dslo_eval PRIVATE dslo_metrics dslo_cli nlohmann_json::nlohmann_json
                                         dslo_warnings)
+
+add_library(dslo_synth_lib STATIC synth/synth.cpp)
+target_link_libraries(dslo_synth_lib PUBLIC dslo_io PRIVATE dslo_warnings)
+
+add_executable(dslo_synth synth/dslo_synth.cpp)
+target_link_libraries(dslo_synth PRIVATE dslo_synth_lib dslo_cli dslo_warnings)
