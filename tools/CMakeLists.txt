@@ -2,6 +2,7 @@
 #   dslo_io       KITTI scans/calib/times and KITTI/TUM trajectory files
 #   dslo_metrics  the KITTI devkit metric, ATE, RPE, the SVG trajectory plot
 #   dslo_cli      argument parsing and the exit-code policy (0 ok, 1 runtime, 2 usage)
+#   dslo_tool_util latency statistics, the progress bar, the analytic FLOP count
 #   dslo_synth    the synthetic KITTI-format sequence generator
 # dslo_run, dslo_bench and the PCL adapter need the engine (target dslo) and are skipped
 # until it exists, so the project always configures and builds.
@@ -16,6 +17,12 @@ target_link_libraries(dslo_metrics PUBLIC dslo_io PRIVATE dslo_warnings)
 add_library(dslo_cli STATIC common/cli.cpp)
 target_include_directories(dslo_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(dslo_cli PRIVATE dslo_warnings)
+
+# Latency statistics, progress display, FLOP count (config only: no engine needed).
+add_library(dslo_tool_util STATIC common/stats.cpp common/progress.cpp common/flops.cpp)
+target_include_directories(dslo_tool_util PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
+                                                 ${CMAKE_CURRENT_SOURCE_DIR}/../include)
+target_link_libraries(dslo_tool_util PRIVATE dslo_warnings)
 
 add_executable(dslo_eval eval/dslo_eval.cpp)
 target_link_libraries(dslo_eval PRIVATE dslo_metrics dslo_cli nlohmann_json::nlohmann_json

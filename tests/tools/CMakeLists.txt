@@ -2,8 +2,10 @@
 # The real KITTI ground truth lives in ../shared beside the repository (CI: <repo>/../shared).
 get_filename_component(DSLO_SHARED_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../../../shared ABSOLUTE)
 
-add_executable(test_tools_metrics test_metrics.cpp test_io.cpp test_synth.cpp)
-target_link_libraries(test_tools_metrics PRIVATE dslo_metrics dslo_synth_lib dslo_catch_main dslo_warnings)
+add_executable(test_tools_metrics test_metrics.cpp test_io.cpp test_synth.cpp
+                                  test_stats_flops.cpp)
+target_link_libraries(test_tools_metrics PRIVATE dslo_metrics dslo_synth_lib dslo_tool_util
+                                                 dslo_catch_main dslo_warnings)
 target_compile_definitions(test_tools_metrics PRIVATE
   DSLO_SHARED_DIR="${DSLO_SHARED_DIR}")
 catch_discover_tests(test_tools_metrics TEST_PREFIX "tools.")
