@@ -1,0 +1,183 @@
+"""Tests of the trainer (dslo_train): ground truth of the triplets under augmentation, the
+quaternion convention, the lr schedule, and a real run (torchrun, gloo, one CPU process) that
+checkpoints, resumes and exports."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tools" / "python"))
+
+from dslo_train.data import (Augmentation, CachedSequence, TripletDataset, build_cache,  # noqa: E402
+                             matrix_to_quat_wxyz)
+from dslo_train.train import lr_at_epoch, named_config  # noqa: E402
+from dslo_ref.geometry import quat_to_matrix  # noqa: E402
+
+TINY_CONFIG = {
+    "num_points": 128, "sample_seed": 0,
+    "preprocess": {"ground_y_max": 1.1, "crop_abs_x": 30.0, "crop_abs_z": 30.0},
+    "levels": [{"points": 64, "k": 8, "grouping": "knn", "radius": 0.0},
+               {"points": 32, "k": 8, "grouping": "knn", "radius": 0.0},
+               {"points": 16, "k": 8, "grouping": "knn", "radius": 0.0},
+               {"points": 8, "k": 8, "grouping": "knn", "radius": 0.0}],
+    "coarse_cv": {"k_query": 8, "k_self": 4}, "refine_cv": {"k_query": 4, "k_self": 4},
+    "coarse_sa_k": 8, "upconv_k": 4, "relay_k": 4,
+}
+
+
+def random_rotation(rng) -> np.ndarray:
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+class RigidSequence:
+    """Frames that all see one fixed world cloud from camera poses P_k: frame k = P_k^-1 * world,
+    point i of every frame being the same world point (the CachedSequence interface)."""
+
+    def __init__(self, n_frames=6, n_points=64, seed=0):
+        rng = np.random.default_rng(seed)
+        self.world = rng.uniform(-20, 20, (n_points, 3))
+        self.poses = np.tile(np.eye(4), (n_frames, 1, 1))
+        for k in range(1, n_frames):
+            step = np.eye(4)
+            step[:3, :3] = random_rotation(rng) if k % 2 else np.eye(3)
+            step[:3, 3] = rng.normal(0, 1.0, 3)
+            self.poses[k] = self.poses[k - 1] @ step
+        self.name, self.num_points, self.frames = "rigid", n_points, np.arange(n_frames)
+
+    def __len__(self):
+        return len(self.poses)
+
+    def frame_points(self, k, m):
+        inv = np.linalg.inv(self.poses[k])
+        return (self.world @ inv[:3, :3].T + inv[:3, 3])[:m].astype(np.float32)
+
+    def consecutive(self, k, span):
+        return k + span < len(self)
+
+
+@pytest.mark.parametrize("augment", [None, Augmentation()])
+def test_triplet_ground_truth_maps_source_onto_reference(augment):
+    ds = TripletDataset([RigidSequence()], 64, augment, seed=5)
+    assert len(ds) == 4
+    for item in range(len(ds)):
+        s = ds[item]
+        pts = s["points"].double()
+        for j, (r, c) in enumerate(TripletDataset.PAIRS):
+            R = quat_to_matrix(s["q_gt"][j].double().unsqueeze(0))[0]
+            assert s["q_gt"][j, 0] >= 0
+            mapped = pts[c] @ R.T + s["t_gt"][j].double()
+            torch.testing.assert_close(mapped, pts[r], atol=2e-4, rtol=0)
+
+
+def test_augmentation_moves_the_sources_only():
+    plain = TripletDataset([RigidSequence()], 64, None)[1]
+    aug = TripletDataset([RigidSequence()], 64, Augmentation(), seed=1)[1]
+    torch.testing.assert_close(aug["points"][0], plain["points"][0])
+    for j in (1, 2):
+        assert (aug["points"][j] - plain["points"][j]).abs().max() > 1e-3
+
+
+def test_quaternion_of_matrix_roundtrip_and_sign():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        R = random_rotation(rng)
+        q = matrix_to_quat_wxyz(R)
+        assert q[0] >= 0 and abs(np.linalg.norm(q) - 1) < 1e-12
+        back = quat_to_matrix(torch.tensor(q).unsqueeze(0))[0].numpy()
+        np.testing.assert_allclose(back, R, atol=1e-9)
+    # A rotation by pi about y (w = 0) and the identity.
+    np.testing.assert_allclose(matrix_to_quat_wxyz(np.eye(3)), [1, 0, 0, 0])
+    np.testing.assert_allclose(np.abs(matrix_to_quat_wxyz(np.diag([-1.0, 1.0, -1.0]))), [0, 0, 1, 0], atol=1e-12)
+
+
+def test_lr_schedule_of_the_note():
+    f = lambda e: lr_at_epoch(e, 1e-3, 0.7, 26, 1e-5)
+    assert f(0) == 1e-3 and f(25) == 1e-3
+    assert f(26) == pytest.approx(7e-4) and f(52) == pytest.approx(4.9e-4)
+    assert f(10_000) == 1e-5
+
+
+def test_sim2048_config_is_valid():
+    cfg = named_config("sim2048")
+    assert cfg["num_points"] == 2048 and [lv["points"] for lv in cfg["levels"]] == [512, 256, 64, 32]
+
+
+def test_cache_roundtrip_and_prefix_sampling(tmp_path):
+    """A cache of N points serves any M < N: its first M are the M-point sample."""
+    from dslo_ref.preprocess import preprocess
+    rng = np.random.default_rng(0)
+    Tr = np.eye(4)
+    scans = [(i, np.concatenate([rng.uniform(-20, 20, (3000, 3)), np.zeros((3000, 1))], 1).astype(np.float32))
+             for i in range(4)]
+    cfg = dict(TINY_CONFIG, num_points=512)
+    build_cache(iter(scans), 4, Tr, np.tile(np.eye(4), (4, 1, 1)), cfg, tmp_path / "00")
+    seq = CachedSequence(tmp_path / "00")
+    assert len(seq) == 4 and seq.num_points == 512 and seq.consecutive(0, 2) and not seq.consecutive(2, 2)
+    small = dict(cfg, num_points=100)
+    for i, scan in scans:
+        np.testing.assert_array_equal(seq.frame_points(i, 100), preprocess(scan, Tr[:3], small, i)[0])
+
+
+def _tiny_cache(root: Path):
+    """Two sequences of a rigid world seen from moving poses, cached at 128 points."""
+    for name, seed in (("00", 1), ("07", 2)):
+        seq = RigidSequence(n_frames=8, n_points=400, seed=seed)
+        scans = [(k, np.concatenate([seq.frame_points(k, 400), np.zeros((400, 1), np.float32)], 1)) for k in range(8)]
+        build_cache(iter(scans), 8, np.eye(4), seq.poses, TINY_CONFIG, root / name)
+
+
+def _torchrun(args, env):
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=1", "--master_port=29517",
+           "-m", "dslo_train"] + args
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
+    cache, run = tmp_path / "cache", tmp_path / "run"
+    _tiny_cache(cache)
+    (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "tools" / "python"), OMP_NUM_THREADS="1")
+    common = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
+              "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--backend", "gloo",
+              "--device", "cpu", "--val-batches", "2"]
+    r = _torchrun(common + ["--max-steps", "2"], env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    start = recs[0]
+    assert start["event"] == "start" and start["world_size"] == 1 and start["train_triplets"] == 6
+    final = recs[-1]
+    assert final["event"] == "checkpoint" and final["step"] == 2 and np.isfinite(final["val_t_err_m"])
+    assert (run / "last.pt").exists() and (run / "best.pt").exists()
+    w_before = torch.load(run / "last.pt", weights_only=False)["model"]["head.l0.translation.weight"].clone()
+
+    r = _torchrun(common + ["--max-steps", "4", "--resume"], env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    assert any(rec["event"] == "resume" and rec["step"] == 2 for rec in recs)
+    ckpt = torch.load(run / "last.pt", weights_only=False)
+    assert ckpt["trainer"]["step"] == 4 and ckpt["trainer"]["samples"] == 8
+    # Each epoch is 3 batches of 2: step 4 is the first batch of epoch 1.
+    assert ckpt["trainer"]["epoch"] == 1 and ckpt["trainer"]["batch_in_epoch"] == 1
+    assert not torch.equal(ckpt["model"]["head.l0.translation.weight"], w_before)
+
+    out = tmp_path / "w.safetensors"
+    r = subprocess.run([sys.executable, "-m", "dslo_ref.export", str(run / "best.pt"), str(out)],
+                       env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    from dslo_ref.weights import read_weights
+    tensors, cfg, _meta = read_weights(str(out))
+    assert cfg == TINY_CONFIG
+    assert "head.l0.translation.weight" in tensors

@@ -1,0 +1,60 @@
+"""Build the preprocessed training cache.
+
+    python -m dslo_train.cache OUTDIR --seqs 00,01,... [--kitti ROOT] [--sim-root DIR]
+                                      [--frames a:b] [--seed S] [--num-points N]
+
+For each sequence, frames come from a KITTI-layout folder when one has scans (``--kitti ROOT``:
+ROOT/sequences/NN/velodyne, e.g. the real dataset, or ``--sim-root`` with dslo_sim output), and
+are otherwise simulated in memory along ROOT/poses/NN.txt with dslo_sim (no scans written).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from dslo_ref.config import get_config
+from dslo_sim.kitti_io import read_calib_tr, read_poses
+from dslo_sim.simulate import iter_scans, parse_frames
+
+from .data import KittiSequence, build_cache
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m dslo_train.cache", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("outdir")
+    ap.add_argument("--seqs", required=True, help="comma-separated sequence names, e.g. 00,01")
+    ap.add_argument("--kitti", default="/work/shared/kitti", help="root with poses/NN.txt and sequences/NN/calib.txt")
+    ap.add_argument("--sim-root", default=None, help="folder of KITTI-layout sequences with scans (NN/velodyne)")
+    ap.add_argument("--frames", default=None, help="a:b, frame range to cache (default: all)")
+    ap.add_argument("--seed", type=int, default=0, help="simulator world seed")
+    ap.add_argument("--num-points", type=int, default=8192)
+    args = ap.parse_args(argv)
+    cfg = get_config("full")
+    cfg["num_points"] = args.num_points
+    log = lambda m: print(m, file=sys.stderr, flush=True)
+    root = Path(args.kitti)
+    for name in args.seqs.split(","):
+        t0 = time.perf_counter()
+        scan_dir = Path(args.sim_root) / name if args.sim_root else root / "sequences" / name
+        if (scan_dir / "velodyne").is_dir():
+            seq = KittiSequence(scan_dir)
+            frames = parse_frames(args.frames, len(seq))
+            build_cache(((i, seq.scan(i)) for i in frames), len(frames), seq.Tr, seq.poses, cfg, Path(args.outdir) / name, log)
+        else:
+            poses_path = root / "poses" / f"{name}.txt"
+            calib = root / "sequences" / name / "calib.txt"
+            poses = read_poses(poses_path)
+            frames = parse_frames(args.frames, len(poses))
+            build_cache(iter_scans(poses_path, calib, frames, args.seed), len(frames), read_calib_tr(calib), poses, cfg,
+                        Path(args.outdir) / name, log)
+        n = len(frames)
+        dt = time.perf_counter() - t0
+        log(f"{name}: {n} frames cached in {dt:.0f} s ({1e3 * dt / max(n, 1):.0f} ms/frame)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

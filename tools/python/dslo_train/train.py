@@ -1,0 +1,320 @@
+"""The DSLO trainer (network.md "Training loss").
+
+    python -m dslo_train --cache data/cache --train-seqs 00,01 --val-seqs 07 --out data/run1 \
+        [--config full|small|sim2048] [--time-budget 3600] [--resume]
+    torchrun --nproc_per_node=G -m dslo_train ...          (DistributedDataParallel, one GPU each)
+
+A sample is three consecutive frames (t, t+1, t+2): the pair (t+1 in t) runs as a first pair
+(coarse estimate, zero state), the pair (t+2 in t+1) with sequential initialisation from it and
+its relayed LSTM state, and the pair (t+2 in t) as a first pair; the three losses add. Adam
+(0.9, 0.999), lr 1e-3 decayed x0.7 every 26 epochs down to 1e-5, batch 8 (the note's schedule;
+all four are options). Checkpoints are dslo_ref.export's format, so the exporter reads them.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.utils.data import DataLoader
+from torch.utils.data.distributed import DistributedSampler
+
+from dslo_ref.config import get_config, validate_config
+from dslo_ref.loss import PoseLoss
+from dslo_ref.model import DSLO
+
+from .data import Augmentation, CachedSequence, KittiSequence, LiveSequence, TripletDataset
+
+
+def named_config(name: str) -> dict:
+    """ "full" and "small" are dslo_ref's; "sim2048" is the reduced config the CPU-trained
+    default model uses: 2048 input points, levels 512/256/64/32, every other value the default."""
+    if name in ("full", "small"):
+        return get_config(name)
+    if name == "sim2048":
+        cfg = get_config("full")
+        cfg["num_points"] = 2048
+        for lv, n in zip(cfg["levels"], (512, 256, 64, 32)):
+            lv["points"] = n
+        validate_config(cfg)
+        return cfg
+    if name.endswith(".json"):
+        cfg = json.loads(Path(name).read_text())
+        validate_config(cfg)
+        return cfg
+    raise ValueError(f"unknown config {name!r} (full, small, sim2048 or a .json file)")
+
+
+class TripletForward(nn.Module):
+    """The whole training graph of one batch in one forward(), so DistributedDataParallel sees
+    every parameter use (the network and the loss's s_t, s_q) inside its own forward call."""
+
+    def __init__(self, model: DSLO, loss: PoseLoss):
+        super().__init__()
+        self.model = model
+        self.loss = loss
+
+    def forward(self, points: torch.Tensor, q_gt: torch.Tensor, t_gt: torch.Tensor):
+        """points (B, 3, N, 3) frames t, t+1, t+2; q_gt (B, 3, 4), t_gt (B, 3, 3) for the pairs
+        (t, t+1), (t+1, t+2), (t, t+2). -> (total loss, per-pair losses (3,), level-0 poses)."""
+        pyr = [self.model.build_pyramid(points[:, j]) for j in range(3)]
+        first = self.model.forward_pair(pyr[1], pyr[0])
+        # Sequential initialisation starts from the previous pair's output as a given input
+        # (as at inference); the relayed state stays in the graph so the relay learns.
+        init = tuple(x.detach() for x in first.pose)
+        second = self.model.forward_pair(pyr[2], pyr[1], init=init, state=first.state)
+        skip = self.model.forward_pair(pyr[2], pyr[0])
+        losses = torch.stack([self.loss(out.poses, q_gt[:, j], t_gt[:, j])
+                              for j, out in enumerate((first, second, skip))])
+        return losses.sum(), losses.detach(), [out.pose for out in (first, second, skip)]
+
+
+def lr_at_epoch(epoch: int, base: float, decay: float, every: int, floor: float) -> float:
+    """network.md: lr 1e-3 decayed x0.7 every 26 epochs, to 1e-5 (a floor, not a stop)."""
+    return max(base * decay ** (epoch // every), floor)
+
+
+def pose_errors(pose, q_gt: torch.Tensor, t_gt: torch.Tensor):
+    """Translation error [m] and rotation error [deg] of predicted (q, t) vs ground truth, (B,)."""
+    q, t = pose
+    t_err = (t - t_gt).norm(dim=-1)
+    dot = (q * q_gt).sum(-1).abs().clamp(max=1.0)
+    r_err = torch.rad2deg(2.0 * torch.acos(dot))
+    return t_err, r_err
+
+
+# ---- distributed set-up --------------------------------------------------------------------------
+def setup_distributed(backend: str | None):
+    """-> (rank, world size, device). torchrun sets WORLD_SIZE/RANK/LOCAL_RANK; gloo on the CPU,
+    nccl with CUDA unless --backend says otherwise."""
+    if "WORLD_SIZE" not in os.environ:
+        return 0, 1, torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    local_rank = int(os.environ.get("LOCAL_RANK", 0))
+    use_cuda = torch.cuda.is_available() and backend != "gloo"
+    if use_cuda:
+        torch.cuda.set_device(local_rank)
+    dist.init_process_group(backend or ("nccl" if use_cuda else "gloo"))
+    device = torch.device("cuda", local_rank) if use_cuda else torch.device("cpu")
+    return dist.get_rank(), dist.get_world_size(), device
+
+
+def is_distributed() -> bool:
+    return dist.is_available() and dist.is_initialized()
+
+
+# ---- checkpoints -----------------------------------------------------------------------------------
+def save_checkpoint(path: Path, model: DSLO, loss: PoseLoss, opt, state: dict, description: str) -> None:
+    """Atomic (write then rename). Keys "model", "config", "description" are what
+    dslo_ref.export reads; the rest is for --resume."""
+    tmp = path.with_suffix(".tmp")
+    torch.save({"model": model.state_dict(), "config": model.cfg, "description": description,
+                "loss": loss.state_dict(), "optimizer": opt.state_dict(), "trainer": state}, tmp)
+    tmp.replace(path)
+
+
+def load_sequences(args, names: list, cfg: dict, log) -> list:
+    if args.kitti_root:   # KITTI layout, preprocessed on the fly (e.g. the real data set)
+        return [LiveSequence(KittiSequence(Path(args.kitti_root) / "sequences" / n), cfg) for n in names]
+    seqs = []
+    for n in names:
+        stem = Path(args.cache) / n
+        if args.skip_missing and not stem.with_name(n + ".npy").exists():
+            log({"event": "warning", "message": f"cache {stem}.npy missing: sequence {n} left out"})
+            continue
+        seqs.append(CachedSequence(stem))
+    return seqs
+
+
+@torch.no_grad()
+def validate(net: TripletForward, loader, device, max_batches: int):
+    """Mean level-0 translation [m] / rotation [deg] error of the (t, t+1) and (t+1, t+2) pairs,
+    and the mean loss, over the first max_batches of the validation loader (eval mode)."""
+    net.eval()
+    t_errs, r_errs, losses = [], [], []
+    for b, batch in enumerate(loader):
+        if b >= max_batches:
+            break
+        pts, q_gt, t_gt = (batch[k].to(device) for k in ("points", "q_gt", "t_gt"))
+        loss, _, poses = net(pts, q_gt, t_gt)
+        losses.append(loss.item())
+        for j in (0, 1):
+            te, re = pose_errors(poses[j], q_gt[:, j], t_gt[:, j])
+            t_errs.append(te.cpu())
+            r_errs.append(re.cpu())
+    net.train()
+    if not losses:
+        return {}
+    return {"val_loss": float(np.mean(losses)), "val_t_err_m": float(torch.cat(t_errs).mean()),
+            "val_r_err_deg": float(torch.cat(r_errs).mean())}
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m dslo_train", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--cache", help="folder of preprocessed caches (python -m dslo_train.cache)")
+    src.add_argument("--kitti-root", help="KITTI layout root (sequences/NN/velodyne, poses/NN.txt), read live")
+    ap.add_argument("--train-seqs", default="00,01,02,03,04,05,06")
+    ap.add_argument("--val-seqs", default="07,08,09,10")
+    ap.add_argument("--out", required=True, help="run folder: last.pt, best.pt, log.jsonl")
+    ap.add_argument("--config", default="full", help="full, small, sim2048 or a config .json")
+    ap.add_argument("--batch-size", type=int, default=8, help="per process")
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--lr-decay", type=float, default=0.7)
+    ap.add_argument("--lr-decay-epochs", type=int, default=26)
+    ap.add_argument("--lr-min", type=float, default=1e-5)
+    ap.add_argument("--epochs", type=int, default=1000)
+    ap.add_argument("--epoch-samples", type=int, default=0,
+                    help="samples an epoch (0: the whole training set); the lr schedule counts these epochs")
+    ap.add_argument("--time-budget", type=float, default=0.0, help="seconds; stop with a checkpoint (0: none)")
+    ap.add_argument("--ckpt-every", type=float, default=600.0, help="seconds between checkpoints")
+    ap.add_argument("--val-batches", type=int, default=8)
+    ap.add_argument("--no-augment", action="store_true")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads a process")
+    ap.add_argument("--workers", type=int, default=0, help="DataLoader workers")
+    ap.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
+    ap.add_argument("--backend", default=None, help="torch.distributed backend (default gloo on CPU, nccl on CUDA)")
+    ap.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    ap.add_argument("--skip-missing", action="store_true",
+                    help="leave out sequences whose cache is not (yet) built, with a warning")
+    ap.add_argument("--max-steps", type=int, default=0, help="stop after this many optimizer steps (0: none)")
+    return ap.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    t_start = time.perf_counter()
+    torch.set_num_threads(args.threads)
+    rank, world, device = setup_distributed(args.backend)
+    if args.device:
+        device = torch.device(args.device)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log_path = out / "log.jsonl"
+
+    def log(rec: dict):
+        if rank == 0:
+            line = json.dumps(rec)
+            print(line, flush=True)
+            with open(log_path, "a") as f:
+                f.write(line + "\n")
+
+    cfg = named_config(args.config)
+    torch.manual_seed(args.seed + rank)
+    model = DSLO(copy.deepcopy(cfg)).to(device)
+    loss_fn = PoseLoss().to(device)
+    opt = torch.optim.Adam(list(model.parameters()) + list(loss_fn.parameters()), lr=args.lr, betas=(0.9, 0.999))
+    state = {"epoch": 0, "batch_in_epoch": 0, "step": 0, "samples": 0, "train_seconds": 0.0,
+             "best_val_t_err_m": math.inf}
+    if args.resume and (out / "last.pt").exists():
+        ckpt = torch.load(out / "last.pt", map_location=device, weights_only=False)
+        if ckpt["config"] != cfg:
+            raise ValueError(f"--config {args.config} differs from the checkpoint's config")
+        model.load_state_dict(ckpt["model"])
+        loss_fn.load_state_dict(ckpt["loss"])
+        opt.load_state_dict(ckpt["optimizer"])
+        state.update(ckpt["trainer"])
+        log({"event": "resume", **state})
+
+    train_set = TripletDataset(load_sequences(args, args.train_seqs.split(","), cfg, log), cfg["num_points"],
+                               None if args.no_augment else Augmentation(), seed=args.seed)
+    val_names = [n for n in args.val_seqs.split(",") if n]
+    val_set = TripletDataset(load_sequences(args, val_names, cfg, log), cfg["num_points"], None) if val_names else None
+    # A fixed, spread-out validation subset: every k-th triplet.
+    val_loader = None
+    if val_set is not None and len(val_set):
+        stride = max(1, len(val_set) // max(1, args.val_batches * args.batch_size))
+        val_loader = DataLoader(torch.utils.data.Subset(val_set, range(0, len(val_set), stride)),
+                                batch_size=args.batch_size, shuffle=False)
+    epoch_samples = args.epoch_samples or len(train_set)
+
+    net = TripletForward(model, loss_fn)
+    if is_distributed():
+        net = nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
+    net.train()
+    log({"event": "start", "config": cfg, "train_triplets": len(train_set),
+         "train_seqs": [s.name for s in train_set.sequences],
+         "val_triplets": len(val_set) if val_set else 0, "world_size": world, "device": str(device),
+         "params": sum(p.numel() for p in model.parameters()), "args": vars(args)})
+
+    last_ckpt = time.perf_counter()
+    description = (f"dslo_train: config {args.config}, train {args.train_seqs} "
+                   f"({'cache ' + args.cache if args.cache else 'live ' + args.kitti_root})")
+
+    def checkpoint(final=False):
+        nonlocal last_ckpt
+        state["train_seconds"] += time.perf_counter() - ckpt_clock[0]
+        ckpt_clock[0] = time.perf_counter()
+        val = validate(net.module if is_distributed() else net, val_loader, device, args.val_batches) \
+            if (val_loader is not None and rank == 0) else {}
+        if rank == 0:
+            desc = description + f", {state['step']} steps, {state['samples']} samples"
+            save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc)
+            if val and val["val_t_err_m"] < state["best_val_t_err_m"]:
+                state["best_val_t_err_m"] = val["val_t_err_m"]
+                save_checkpoint(out / "best.pt", model, loss_fn, opt, state, desc + f", val t err {val['val_t_err_m']:.4f} m")
+                save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc)
+            log({"event": "checkpoint", "final": final, **state, **val})
+        last_ckpt = time.perf_counter()
+
+    ckpt_clock = [time.perf_counter()]
+    stop = False
+    while state["epoch"] < args.epochs and not stop:
+        epoch = state["epoch"]
+        lr = lr_at_epoch(epoch, args.lr, args.lr_decay, args.lr_decay_epochs, args.lr_min)
+        for g in opt.param_groups:
+            g["lr"] = lr
+        train_set.set_epoch(epoch)
+        # The epoch's order: a seeded permutation of the training triplets (DistributedSampler
+        # splits it over the processes); on resume the batches already done are skipped.
+        sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=args.seed,
+                                     drop_last=True)
+        sampler.set_epoch(epoch)
+        order = list(sampler)[: max(1, epoch_samples // world)]
+        batches = [order[i:i + args.batch_size] for i in range(0, len(order) - args.batch_size + 1, args.batch_size)]
+        loader = DataLoader(train_set, batch_sampler=batches[state["batch_in_epoch"]:], num_workers=args.workers)
+        for batch in loader:
+            t0 = time.perf_counter()
+            pts, q_gt, t_gt = (batch[k].to(device) for k in ("points", "q_gt", "t_gt"))
+            loss, pair_losses, _ = net(pts, q_gt, t_gt)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            state["step"] += 1
+            state["batch_in_epoch"] += 1
+            state["samples"] += len(pts) * world
+            dt = time.perf_counter() - t0
+            if state["step"] % 10 == 0 or state["step"] <= 3:
+                log({"event": "step", "step": state["step"], "epoch": epoch, "lr": lr, "loss": loss.item(),
+                     "pair_losses": [round(float(x), 4) for x in pair_losses], "s_t": loss_fn.s_t.item(),
+                     "s_q": loss_fn.s_q.item(), "sec": round(dt, 3)})
+            elapsed = time.perf_counter() - t_start
+            out_of_time = args.time_budget and elapsed + 2 * dt > args.time_budget
+            out_of_steps = args.max_steps and state["step"] >= args.max_steps
+            stop_here = bool(out_of_time or out_of_steps)
+            if is_distributed():   # every process must leave the loop at the same step
+                flag = torch.tensor([int(stop_here)], device=device)
+                dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+                stop_here = bool(flag.item())
+            if stop_here:
+                stop = True
+                break
+            if time.perf_counter() - last_ckpt > args.ckpt_every:
+                checkpoint()
+        if not stop:
+            state["epoch"] += 1
+            state["batch_in_epoch"] = 0
+    checkpoint(final=True)
+    if is_distributed():
+        dist.destroy_process_group()
+    return 0
