@@ -1,3 +1,27 @@
-# Placeholder until the kernels land: an interface target so the project configures.
-add_library(dslo_kernels INTERFACE)
-target_include_directories(dslo_kernels INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/..)
+# dslo_kernels: math on arrays (no network knowledge). See the headers for shapes and contracts.
+add_library(dslo_kernels STATIC
+  threads.cpp
+  fps.cpp
+  knn.cpp
+  gather.cpp
+  mlp.cpp
+  reduce.cpp
+  quaternion.cpp)
+
+# The selecting kernels (and the geometry/warps that feed them) must round exactly like the
+# PyTorch reference: no FMA contraction (docs/layer_graph.md "Numeric conventions").
+# (knn.cpp gets it below, together with its warning exception.)
+set_source_files_properties(fps.cpp gather.cpp quaternion.cpp
+  PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+
+# GCC 12 reports false positives from inside third-party headers once they are inlined into
+# our code (system-header suppression does not cover inlined middle-end warnings): Eigen's
+# AVX-512 GEMM packing (-Wmaybe-uninitialized) and FLANN's tree (-Wnull-dereference).
+set_source_files_properties(mlp.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
+set_source_files_properties(knn.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-Wno-null-dereference")
+
+# `#include "kernels/fps.hpp"` from the repository root.
+target_include_directories(dslo_kernels PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(dslo_kernels
+  PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX dslo_arch
+  PRIVATE flann::flann_cpp dslo_warnings)

@@ -1,0 +1,293 @@
+// k-nearest neighbours (brute force and FLANN KD tree) and ball query.
+// Compiled with -ffp-contract=off (see CMakeLists.txt): every distance here, FLANN's included,
+// is the exact float32 d2 = (dx*dx + dy*dy) + dz*dz.
+#include "kernels/knn.hpp"
+
+#include <flann/algorithms/dist.h>
+#include <flann/algorithms/kdtree_single_index.h>
+#include <flann/util/result_set.h>
+
+#include <algorithm>
+#include <limits>
+#include <numeric>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "kernels/distance.hpp"
+
+namespace dslo::kernels {
+namespace {
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+constexpr int kDistanceBlock = 256;  // distances computed per vectorised pass (stack buffer)
+constexpr int kScanChunk = 16;       // candidates skipped at once when none beats the k-th
+
+// A sorted (d2, index) buffer of at most k entries, ordered by the tie rule. Candidates that
+// arrive in increasing index order need only a strict d2 comparison; the KD tree delivers them
+// in any order, so insert() compares full keys.
+struct SortedBuffer {
+  float* d2;
+  Index* idx;
+  int k;
+  int count = 0;
+
+  float worst() const { return count < k ? kInf : d2[k - 1]; }
+
+  // Key (d, i) goes before entry p when it is strictly smaller under (d2, index).
+  bool before(float d, Index i, int p) const { return d < d2[p] || (d == d2[p] && i < idx[p]); }
+
+  void insert(float d, Index i) {
+    int p;
+    if (count < k) {
+      p = count++;
+    } else {
+      if (!before(d, i, k - 1)) return;
+      p = k - 1;
+    }
+    while (p > 0 && before(d, i, p - 1)) {
+      d2[p] = d2[p - 1];
+      idx[p] = idx[p - 1];
+      --p;
+    }
+    d2[p] = d;
+    idx[p] = i;
+  }
+};
+
+// Pads rows shorter than k with their first neighbour (k > n).
+void pad_row(Index* row_idx, float* row_d2, int have, int k) {
+  for (int j = have; j < k; ++j) {
+    row_idx[j] = row_idx[0];
+    if (row_d2 != nullptr) row_d2[j] = row_d2[0];
+  }
+}
+
+// FLANN result set that turns its exact tree search into our exact, tie-ruled k-NN.
+// FLANN prunes a cell when its (rounded, incrementally updated) lower bound exceeds
+// worstDist(), and skips a point when its distance is not below worstDist(). Reporting the
+// k-th distance inflated by a relative margin far above that rounding (1e-4 vs ~1e-6 for a
+// depth-20 tree) and an absolute one for d2 = 0 means no point whose key could still enter the
+// buffer is ever pruned or skipped; the buffer itself then decides by the exact key. Distances
+// are recomputed from our own copy with squared_distance(), so FLANN's arithmetic does not
+// matter for the result, only for the pruning, which the margin covers.
+class ExactKnnResultSet : public flann::ResultSet<float> {
+ public:
+  ExactKnnResultSet(SortedBuffer* buffer, const float* query, const float* xyz)
+      : buffer_(buffer), query_(query), xyz_(xyz) {}
+
+  bool full() const override { return buffer_->count == buffer_->k; }
+
+  float worstDist() const override {
+    const float w = buffer_->worst();
+    return w == kInf ? kInf : w + w * 1e-4f + 1e-30f;
+  }
+
+  void addPoint(float /*flann_dist*/, size_t index) override {
+    const Index i = static_cast<Index>(index);
+    buffer_->insert(squared_distance(query_, &xyz_[3 * static_cast<std::size_t>(i)]), i);
+  }
+
+ private:
+  SortedBuffer* buffer_;
+  const float* query_;
+  const float* xyz_;
+};
+
+using FlannTree = flann::KDTreeSingleIndex<flann::L2_3D<float>>;
+
+void check_search_args(int n, int m, int k, const char* what) {
+  if (n < 1) throw std::invalid_argument(std::string("dslo::kernels::") + what + ": empty point set");
+  if (m < 0) throw std::invalid_argument(std::string("dslo::kernels::") + what + ": m < 0");
+  if (k < 1 || k > kKnnMaxK) {
+    throw std::invalid_argument(std::string("dslo::kernels::") + what + ": k = " +
+                                std::to_string(k) + " outside [1, " +
+                                std::to_string(kKnnMaxK) + "]");
+  }
+}
+
+}  // namespace
+
+struct KnnIndex::Impl {
+  int n = 0;
+  std::vector<float> xyz;         // (n, 3), FLANN's dataset and the exact recheck
+  std::vector<float> xs, ys, zs;  // structure of arrays for the vectorised scan
+  std::unique_ptr<FlannTree> tree;
+
+  // Brute force: the min(k, n) nearest of q into buf, in tie-rule order. Points are scanned in
+  // increasing index, so a candidate equal to the current k-th never displaces it.
+  void brute_one(const float* q, SortedBuffer& buf) const {
+    alignas(64) float d[kDistanceBlock];
+    const float qx = q[0], qy = q[1], qz = q[2];
+    for (int b = 0; b < n; b += kDistanceBlock) {
+      const int len = std::min(kDistanceBlock, n - b);
+      const float* bx = &xs[static_cast<std::size_t>(b)];
+      const float* by = &ys[static_cast<std::size_t>(b)];
+      const float* bz = &zs[static_cast<std::size_t>(b)];
+      for (int j = 0; j < len; ++j) {
+        const float dx = qx - bx[j];
+        const float dy = qy - by[j];
+        const float dz = qz - bz[j];
+        d[j] = (dx * dx + dy * dy) + dz * dz;
+      }
+      for (int c = 0; c < len; c += kScanChunk) {
+        const int end = std::min(len, c + kScanChunk);
+        float lo = d[c];
+        for (int j = c + 1; j < end; ++j) lo = std::min(lo, d[j]);
+        if (!(lo < buf.worst())) continue;  // nothing here beats the current k-th
+        for (int j = c; j < end; ++j) {
+          if (d[j] < buf.worst()) buf.insert(d[j], b + j);
+        }
+      }
+    }
+  }
+
+  void tree_one(const float* q, SortedBuffer& buf) const {
+    ExactKnnResultSet result(&buf, q, xyz.data());
+    tree->findNeighbors(result, q, flann::SearchParams(flann::FLANN_CHECKS_UNLIMITED, 0.f, false));
+  }
+};
+
+KnnBackend choose_knn_backend(int m, int n, int k) {
+  // Crossover measured with bench/dslo_kernel_bench ("kNN crossover") on the 2-core AVX-512
+  // development machine: the vectorised scan costs ~n per query, the tree ~log n + k plus a
+  // build of ~n log n shared by the m queries.
+  (void)m;
+  (void)k;
+  return n >= 4096 ? KnnBackend::kKdTree : KnnBackend::kBruteForce;
+}
+
+KnnIndex::KnnIndex() : impl_(std::make_unique<Impl>()) {}
+KnnIndex::~KnnIndex() = default;
+KnnIndex::KnnIndex(KnnIndex&&) noexcept = default;
+KnnIndex& KnnIndex::operator=(KnnIndex&&) noexcept = default;
+
+void KnnIndex::reserve(int max_n) {
+  const auto cap = static_cast<std::size_t>(std::max(0, max_n));
+  impl_->xyz.reserve(3 * cap);
+  impl_->xs.reserve(cap);
+  impl_->ys.reserve(cap);
+  impl_->zs.reserve(cap);
+}
+
+void KnnIndex::set_points(const float* xyz, int n, bool build_kd_tree) {
+  if (n < 1) throw std::invalid_argument("dslo::kernels::KnnIndex::set_points: empty point set");
+  Impl& s = *impl_;
+  s.tree.reset();
+  s.n = n;
+  const auto un = static_cast<std::size_t>(n);
+  s.xyz.assign(xyz, xyz + 3 * un);
+  s.xs.resize(un);
+  s.ys.resize(un);
+  s.zs.resize(un);
+  for (std::size_t i = 0; i < un; ++i) {
+    s.xs[i] = xyz[3 * i];
+    s.ys[i] = xyz[3 * i + 1];
+    s.zs[i] = xyz[3 * i + 2];
+  }
+  if (build_kd_tree) {
+    const flann::Matrix<float> data(s.xyz.data(), un, 3);
+    s.tree = std::make_unique<FlannTree>(data, flann::KDTreeSingleIndexParams(10, true));
+    s.tree->buildIndex();
+  }
+}
+
+int KnnIndex::size() const { return impl_->n; }
+bool KnnIndex::has_kd_tree() const { return impl_->tree != nullptr; }
+const float* KnnIndex::xyz() const { return impl_->xyz.data(); }
+
+void KnnIndex::search(Index* out_idx, float* out_d2, const float* queries, int m, int k,
+                      int num_threads, KnnBackend backend) const {
+  const Impl& s = *impl_;
+  check_search_args(s.n, m, k, "KnnIndex::search");
+  if (backend == KnnBackend::kAuto) {
+    backend = choose_knn_backend(m, s.n, k);
+    if (backend == KnnBackend::kKdTree && !s.tree) backend = KnnBackend::kBruteForce;
+  }
+  if (backend == KnnBackend::kKdTree && !s.tree) {
+    throw std::logic_error("dslo::kernels::KnnIndex::search: KD tree requested but not built");
+  }
+  const bool use_tree = backend == KnnBackend::kKdTree;
+  const int kk = std::min(k, s.n);
+#pragma omp parallel for schedule(static) num_threads(resolve_threads(num_threads))
+  for (int i = 0; i < m; ++i) {
+    float d2[kKnnMaxK];
+    Index* row_idx = out_idx + static_cast<std::size_t>(i) * k;
+    SortedBuffer buf{d2, row_idx, kk};
+    const float* q = queries + 3 * static_cast<std::size_t>(i);
+    if (use_tree) {
+      s.tree_one(q, buf);
+    } else {
+      s.brute_one(q, buf);
+    }
+    float* row_d2 = out_d2 != nullptr ? out_d2 + static_cast<std::size_t>(i) * k : nullptr;
+    if (row_d2 != nullptr) std::copy(d2, d2 + kk, row_d2);
+    pad_row(row_idx, row_d2, kk, k);
+  }
+}
+
+void KnnIndex::ball_query(Index* out_idx, const float* queries, int m, float radius, int k,
+                          int num_threads) const {
+  const Impl& s = *impl_;
+  if (s.n < 1) throw std::invalid_argument("dslo::kernels::KnnIndex::ball_query: empty point set");
+  if (m < 0 || k < 1 || !(radius >= 0.f)) {
+    throw std::invalid_argument("dslo::kernels::KnnIndex::ball_query: need m >= 0, k >= 1, radius >= 0");
+  }
+  const float r2 = radius * radius;
+#pragma omp parallel for schedule(static) num_threads(resolve_threads(num_threads))
+  for (int i = 0; i < m; ++i) {
+    Index* row = out_idx + static_cast<std::size_t>(i) * k;
+    const float* q = queries + 3 * static_cast<std::size_t>(i);
+    int found = 0;
+    for (int j = 0; j < s.n && found < k; ++j) {
+      const float dx = q[0] - s.xs[static_cast<std::size_t>(j)];
+      const float dy = q[1] - s.ys[static_cast<std::size_t>(j)];
+      const float dz = q[2] - s.zs[static_cast<std::size_t>(j)];
+      if ((dx * dx + dy * dy) + dz * dz <= r2) row[found++] = j;
+    }
+    if (found == 0) {  // empty ball: the nearest point everywhere (decision 4)
+      float d2;
+      SortedBuffer buf{&d2, row, 1};
+      s.brute_one(q, buf);
+      found = 1;
+    }
+    pad_row(row, nullptr, found, k);
+  }
+}
+
+void knn_reference(Index* out_idx, float* out_d2, const float* queries, int m, const float* xyz,
+                   int n, int k) {
+  if (n < 1 || m < 0 || k < 1) throw std::invalid_argument("dslo::kernels::knn_reference: bad sizes");
+  std::vector<std::pair<float, Index>> all(static_cast<std::size_t>(n));
+  for (int i = 0; i < m; ++i) {
+    for (int j = 0; j < n; ++j) all[j] = {squared_distance(&queries[3 * i], &xyz[3 * j]), j};
+    std::sort(all.begin(), all.end());  // pair order: d2, then index
+    for (int j = 0; j < k; ++j) {
+      const auto& pick = all[static_cast<std::size_t>(j < n ? j : 0)];
+      out_idx[static_cast<std::size_t>(i) * k + j] = pick.second;
+      if (out_d2 != nullptr) out_d2[static_cast<std::size_t>(i) * k + j] = pick.first;
+    }
+  }
+}
+
+void ball_query_reference(Index* out_idx, const float* queries, int m, const float* xyz, int n,
+                          float radius, int k) {
+  if (n < 1 || m < 0 || k < 1) throw std::invalid_argument("dslo::kernels::ball_query_reference: bad sizes");
+  for (int i = 0; i < m; ++i) {
+    std::vector<Index> members;
+    for (int j = 0; j < n; ++j) {
+      if (squared_distance(&queries[3 * i], &xyz[3 * j]) <= radius * radius) members.push_back(j);
+    }
+    if (members.empty()) {
+      Index nearest;
+      knn_reference(&nearest, nullptr, &queries[3 * i], 1, xyz, n, 1);
+      members.push_back(nearest);
+    }
+    for (int j = 0; j < k; ++j) {
+      out_idx[static_cast<std::size_t>(i) * k + j] =
+          j < static_cast<int>(members.size()) ? members[static_cast<std::size_t>(j)] : members[0];
+    }
+  }
+}
+
+}  // namespace dslo::kernels

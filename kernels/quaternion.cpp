@@ -1,0 +1,68 @@
+// Quaternions, transforms, pose composition. Compiled with -ffp-contract=off: warped points
+// feed the selecting kernels, so every product and sum rounds as written (layer_graph.md).
+#include "kernels/quaternion.hpp"
+
+#include <cmath>
+
+namespace dslo::kernels {
+
+Quaternion quat_multiply(const Quaternion& a, const Quaternion& b) {
+  // (w1 w2 - v1.v2, w1 v2 + w2 v1 + v1 x v2)
+  Quaternion r;
+  r.w = a.w * b.w - ((a.x * b.x + a.y * b.y) + a.z * b.z);
+  r.x = (a.w * b.x + b.w * a.x) + (a.y * b.z - a.z * b.y);
+  r.y = (a.w * b.y + b.w * a.y) + (a.z * b.x - a.x * b.z);
+  r.z = (a.w * b.z + b.w * a.z) + (a.x * b.y - a.y * b.x);
+  return r;
+}
+
+Quaternion quat_conjugate(const Quaternion& q) { return Quaternion{q.w, -q.x, -q.y, -q.z}; }
+
+Quaternion quat_normalize(const Quaternion& q) {
+  const float norm = std::sqrt((q.w * q.w + q.x * q.x) + (q.y * q.y + q.z * q.z));
+  return Quaternion{q.w / norm, q.x / norm, q.y / norm, q.z / norm};
+}
+
+void quat_to_rotation(float* R, const Quaternion& q) {
+  const float xx = q.x * q.x, yy = q.y * q.y, zz = q.z * q.z;
+  const float xy = q.x * q.y, xz = q.x * q.z, yz = q.y * q.z;
+  const float wx = q.w * q.x, wy = q.w * q.y, wz = q.w * q.z;
+  R[0] = 1.f - 2.f * (yy + zz);
+  R[1] = 2.f * (xy - wz);
+  R[2] = 2.f * (xz + wy);
+  R[3] = 2.f * (xy + wz);
+  R[4] = 1.f - 2.f * (xx + zz);
+  R[5] = 2.f * (yz - wx);
+  R[6] = 2.f * (xz - wy);
+  R[7] = 2.f * (yz + wx);
+  R[8] = 1.f - 2.f * (xx + yy);
+}
+
+void transform_points(float* out, const float* in, int in_stride, int n, const float* M,
+                      const float* t) {
+  for (int i = 0; i < n; ++i) {
+    const float* p = in + static_cast<std::size_t>(i) * in_stride;
+    const float x = p[0], y = p[1], z = p[2];  // read first: out may alias in
+    float* o = out + 3 * static_cast<std::size_t>(i);
+    o[0] = ((M[0] * x + M[1] * y) + M[2] * z) + t[0];
+    o[1] = ((M[3] * x + M[4] * y) + M[5] * z) + t[1];
+    o[2] = ((M[6] * x + M[7] * y) + M[8] * z) + t[2];
+  }
+}
+
+void warp_points(float* out, const float* in, int n, const Pose& pose) {
+  float R[9];
+  quat_to_rotation(R, pose.q);
+  transform_points(out, in, 3, n, R, pose.t);
+}
+
+Pose compose_pose(const Pose& residual, const Pose& current) {
+  Pose composed;
+  composed.q = quat_normalize(quat_multiply(residual.q, current.q));
+  float R[9];
+  quat_to_rotation(R, residual.q);
+  transform_points(composed.t, current.t, 3, 1, R, residual.t);
+  return composed;
+}
+
+}  // namespace dslo::kernels

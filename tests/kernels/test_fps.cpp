@@ -1,0 +1,89 @@
+// FPS against its plain reference, bit for bit, plus the rule's edge cases.
+#include <catch2/catch.hpp>
+
+#include <vector>
+
+#include "kernels/fps.hpp"
+#include "test_util.hpp"
+
+namespace k = dslo::kernels;
+
+namespace {
+
+std::vector<k::Index> run_fps(const std::vector<float>& xyz, int m, int threads) {
+  const int n = static_cast<int>(xyz.size() / 3);
+  std::vector<float> ws(k::fps_workspace_floats(n));
+  std::vector<k::Index> out(static_cast<std::size_t>(m), -1);
+  k::fps(out.data(), xyz.data(), n, m, ws.data(), threads);
+  return out;
+}
+
+std::vector<k::Index> run_reference(const std::vector<float>& xyz, int m) {
+  std::vector<k::Index> out(static_cast<std::size_t>(m), -1);
+  k::fps_reference(out.data(), xyz.data(), static_cast<int>(xyz.size() / 3), m);
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("fps matches the reference on random sets of several sizes") {
+  const auto [n, m] = GENERATE(table<int, int>({{1, 1}, {2, 2}, {17, 5}, {100, 100}, {1000, 250},
+                                                {4099, 1024}, {8192, 2048}}));
+  const auto xyz = k::test::random_points(n, 100u + static_cast<unsigned>(n));
+  const auto ref = run_reference(xyz, m);
+  CHECK(ref[0] == 0);
+  CHECK(run_fps(xyz, m, 1) == ref);
+  CHECK(run_fps(xyz, m, 2) == ref);
+}
+
+TEST_CASE("fps picks distinct points while distinct points remain") {
+  const auto xyz = k::test::random_points(500, 7u);
+  auto picks = run_fps(xyz, 500, 1);
+  std::sort(picks.begin(), picks.end());
+  CHECK(std::adjacent_find(picks.begin(), picks.end()) == picks.end());
+}
+
+TEST_CASE("fps on many exact duplicates follows the rule literally") {
+  // 64 distinct locations among 3000 points: after 64 picks every min_d2 is 0 and the rule
+  // (largest min_d2, lowest index) picks index 0 again and again.
+  const auto xyz = k::test::points_with_duplicates(3000, 64, 11u);
+  const auto ref = run_reference(xyz, 200);
+  CHECK(run_fps(xyz, 200, 1) == ref);
+  CHECK(run_fps(xyz, 200, 2) == ref);
+  for (int s = 64; s < 200; ++s) CHECK(ref[s] == 0);
+}
+
+TEST_CASE("fps with every point identical returns index 0 throughout") {
+  std::vector<float> xyz(3 * 50, 1.5f);
+  const auto out = run_fps(xyz, 10, 2);
+  CHECK(out == std::vector<k::Index>(10, 0));
+}
+
+TEST_CASE("fps breaks ties towards the lower index") {
+  // From (0,0,0), points 1 and 2 are equally far: 1 wins; then 2 is the farthest from {0, 1}.
+  const std::vector<float> xyz = {0, 0, 0, 1, 0, 0, -1, 0, 0, 0.5f, 0, 0};
+  CHECK(run_fps(xyz, 3, 1) == std::vector<k::Index>{0, 1, 2});
+  CHECK(run_reference(xyz, 3) == std::vector<k::Index>{0, 1, 2});
+}
+
+TEST_CASE("fps with m > n keeps applying the rule") {
+  const auto xyz = k::test::random_points(5, 3u);
+  const auto ref = run_reference(xyz, 9);
+  CHECK(run_fps(xyz, 9, 1) == ref);
+  CHECK(ref[5] == 0);  // all min_d2 are 0 after five picks
+}
+
+TEST_CASE("fps parallel path (large sets) is identical for 1, 2 and 3 threads") {
+  // Large enough that the kernel really splits the points between threads.
+  const auto xyz = k::test::points_with_duplicates(70000, 40000, 5u);
+  const auto ref = run_reference(xyz, 48);
+  CHECK(run_fps(xyz, 48, 1) == ref);
+  CHECK(run_fps(xyz, 48, 2) == ref);
+  CHECK(run_fps(xyz, 48, 3) == ref);
+}
+
+TEST_CASE("fps rejects an empty set") {
+  std::vector<float> ws(4);
+  k::Index out = 0;
+  CHECK_THROWS_AS(k::fps(&out, nullptr, 0, 1, ws.data(), 1), std::invalid_argument);
+}

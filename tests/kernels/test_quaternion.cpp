@@ -1,0 +1,123 @@
+// Quaternion algebra, warps and pose composition.
+#include <catch2/catch.hpp>
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <vector>
+
+#include "kernels/quaternion.hpp"
+#include "test_util.hpp"
+
+namespace k = dslo::kernels;
+
+namespace {
+
+k::Quaternion random_unit(std::uint32_t seed) {
+  const auto v = k::test::random_values(4, seed);
+  return k::quat_normalize({v[0], v[1], v[2], v[3]});
+}
+
+k::Pose random_pose(std::uint32_t seed) {
+  k::Pose p;
+  p.q = random_unit(seed);
+  const auto t = k::test::random_values(3, seed + 100, 2.f);
+  for (int c = 0; c < 3; ++c) p.t[c] = t[c];
+  return p;
+}
+
+}  // namespace
+
+TEST_CASE("quaternion product follows the Hamilton rules") {
+  const k::Quaternion i{0, 1, 0, 0}, j{0, 0, 1, 0}, kq{0, 0, 0, 1};
+  const auto ij = k::quat_multiply(i, j);
+  CHECK((ij.w == 0.f && ij.x == 0.f && ij.y == 0.f && ij.z == 1.f));
+  const auto ji = k::quat_multiply(j, i);
+  CHECK(ji.z == -1.f);
+  const auto kk = k::quat_multiply(kq, kq);
+  CHECK(kk.w == -1.f);
+  // q * conj(q) = |q|^2
+  const auto q = random_unit(1u);
+  const auto one = k::quat_multiply(q, k::quat_conjugate(q));
+  CHECK(one.w == Approx(1.f));
+  CHECK(std::abs(one.x) + std::abs(one.y) + std::abs(one.z) < 1e-6f);
+}
+
+TEST_CASE("quat_normalize gives a unit quaternion") {
+  const auto q = k::quat_normalize({2.f, -1.f, 0.5f, 3.f});
+  CHECK(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z == Approx(1.f));
+  CHECK(q.w == Approx(2.f / std::sqrt(14.25f)));
+}
+
+TEST_CASE("quat_to_rotation agrees with Eigen and composes like the product") {
+  for (std::uint32_t s = 0; s < 10; ++s) {
+    const auto q = random_unit(10u + s);
+    float R[9];
+    k::quat_to_rotation(R, q);
+    const Eigen::Matrix3f E = Eigen::Quaternionf(q.w, q.x, q.y, q.z).toRotationMatrix();
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) CHECK(R[3 * r + c] == Approx(E(r, c)).margin(1e-6));
+    // R(a * b) = R(a) R(b)
+    const auto b = random_unit(50u + s);
+    float Rb[9], Rab[9];
+    k::quat_to_rotation(Rb, b);
+    k::quat_to_rotation(Rab, k::quat_multiply(q, b));
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) {
+        float acc = 0.f;
+        for (int x = 0; x < 3; ++x) acc += R[3 * r + x] * Rb[3 * x + c];
+        CHECK(Rab[3 * r + c] == Approx(acc).margin(1e-5));
+      }
+  }
+}
+
+TEST_CASE("transform_points uses the written element order and reads strided input") {
+  const float M[9] = {0.1f, 0.2f, 0.3f, -1.f, 0.f, 2.f, 0.5f, 0.25f, -0.125f};
+  const float t[3] = {1.f, -2.f, 0.5f};
+  const std::vector<float> in = {1.f, 2.f, 3.f, 99.f, -4.f, 0.5f, 8.f, 99.f};  // x y z intensity
+  std::vector<float> out(6);
+  k::transform_points(out.data(), in.data(), 4, 2, M, t);
+  for (int i = 0; i < 2; ++i) {
+    const float x = in[4 * i], y = in[4 * i + 1], z = in[4 * i + 2];
+    for (int r = 0; r < 3; ++r) {
+      volatile float a = M[3 * r] * x;  // volatile: no contraction in the expectation either
+      volatile float b = M[3 * r + 1] * y;
+      volatile float ab = a + b;
+      volatile float c = M[3 * r + 2] * z;
+      volatile float abc = ab + c;
+      CHECK(out[3 * i + r] == abc + t[r]);
+    }
+  }
+}
+
+TEST_CASE("warp_points in place equals R x + t") {
+  const auto pose = random_pose(3u);
+  auto pts = k::test::random_points(100, 4u);
+  const auto orig = pts;
+  k::warp_points(pts.data(), pts.data(), 100, pose);
+  const Eigen::Matrix3f R = Eigen::Quaternionf(pose.q.w, pose.q.x, pose.q.y, pose.q.z).toRotationMatrix();
+  for (int i = 0; i < 100; ++i) {
+    const Eigen::Vector3f expected = R * Eigen::Vector3f(orig[3 * i], orig[3 * i + 1], orig[3 * i + 2]) +
+                                     Eigen::Vector3f(pose.t[0], pose.t[1], pose.t[2]);
+    for (int c = 0; c < 3; ++c) CHECK(pts[3 * i + c] == Approx(expected[c]).margin(1e-4));
+  }
+}
+
+TEST_CASE("compose_pose equals warping by the current pose, then by the residual") {
+  for (std::uint32_t s = 0; s < 5; ++s) {
+    const auto residual = random_pose(20u + s), current = random_pose(40u + s);
+    const auto composed = k::compose_pose(residual, current);
+    CHECK(composed.q.w * composed.q.w + composed.q.x * composed.q.x + composed.q.y * composed.q.y +
+              composed.q.z * composed.q.z == Approx(1.f));
+    const auto pts = k::test::random_points(20, 60u + s);
+    std::vector<float> twice(pts.size()), once(pts.size());
+    k::warp_points(twice.data(), pts.data(), 20, current);
+    k::warp_points(twice.data(), twice.data(), 20, residual);
+    k::warp_points(once.data(), pts.data(), 20, composed);
+    for (std::size_t i = 0; i < pts.size(); ++i) CHECK(once[i] == Approx(twice[i]).margin(1e-4));
+  }
+  // Identity residual leaves the pose unchanged.
+  const auto current = random_pose(7u);
+  const auto same = k::compose_pose(k::Pose{}, current);
+  CHECK(same.t[0] == current.t[0]);
+  CHECK(same.q.w == Approx(current.q.w));
+}
