@@ -139,8 +139,15 @@ def _tiny_cache(root: Path):
         build_cache(iter(scans), 8, np.eye(4), seq.poses, TINY_CONFIG, root / name)
 
 
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:   # a port nobody else's test run is using
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def _torchrun(args, env):
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=1", "--master_port=29517",
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=1", f"--master_port={_free_port()}",
            "-m", "dslo_train"] + args
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
 
