@@ -1,0 +1,76 @@
+#pragma once
+// Dense (1x1 convolution / Linear) layers on row-major point-major arrays: the building block of
+// every composite layer in kernels/layers/. A layer computes, per row (point or point pair),
+//   y = act(W x + b),   W (out, in) row-major (PyTorch order), b (out).
+// "Split first layer": W [a, b, c] = W_a a + W_b b + W_c c, where W_a, W_b, W_c are column slices
+// of W; Dense::columns() gives such a slice so a per-point part can be computed once per point
+// and gathered, instead of once per pair.
+//
+// Determinism: the parallel variants cut the rows into blocks of a fixed size (kRowBlock) that
+// does not depend on the thread count, so every output is bit-identical for any num_threads.
+// Nothing here allocates (Eigen's product blocking fits its stack buffer for the sizes of this
+// network; tests/engine checks the whole frame for allocations).
+#include <cstddef>
+
+namespace dslo::layers {
+
+/// A view of one layer's weights (not owned).
+struct Dense {
+  const float* weight = nullptr;  ///< (out, ld) row-major; the layer uses columns [0, in)
+  const float* bias = nullptr;    ///< (out) or nullptr
+  int out = 0, in = 0;
+  int ld = 0;                     ///< row stride of `weight` [floats]; 0 means `in`
+
+  [[nodiscard]] int stride() const { return ld > 0 ? ld : in; }
+  /// Columns [first, first + count) of W, without the bias.
+  [[nodiscard]] Dense columns(int first, int count) const {
+    return Dense{weight + first, nullptr, out, count, stride()};
+  }
+};
+
+enum class Activation { kNone, kRelu, kSigmoid, kTanh };
+
+/// A chain of Dense layers, each followed by the same activation (ReLU for network.md's "MLP").
+struct Mlp {
+  static constexpr int kMaxLayers = 3;
+  Dense layer[kMaxLayers];
+  int depth = 0;
+  [[nodiscard]] int in() const { return layer[0].in; }
+  [[nodiscard]] int out() const { return layer[depth - 1].out; }
+  [[nodiscard]] int max_width() const;  ///< widest output of any layer
+};
+
+/// Rows per block in every parallel layer kernel (fixed: results do not depend on thread count).
+constexpr int kRowBlock = 64;
+
+/// Serial. y (rows, ld_y) [= or +=] x (rows, ld_x)[:, 0:W.in] * W^T + b (b if W.bias != nullptr).
+///   y  (rows, ld_y), columns [0, W.out) written
+///   x  (rows, ld_x), columns [0, W.in) read
+void linear(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, bool accumulate);
+
+/// Serial. In place: y[r, c] = act(y[r, c]) for r < rows, c < cols.
+void activate(float* y, int ld_y, int rows, int cols, Activation act);
+
+/// Serial. y = act(x W^T + b).
+void dense(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, Activation act);
+
+/// Floats of scratch mlp() needs for `rows` rows: two ping-pong buffers of the widest layer.
+std::size_t mlp_scratch_floats(const Mlp& mlp, int rows);
+
+/// Serial. y (rows, ld_y) = MLP(x (rows, ld_x)), every layer followed by `act`.
+/// scratch: mlp_scratch_floats(mlp, rows) floats (unused when depth == 1).
+void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act, float* scratch);
+
+/// Parallel over fixed row blocks: y = act(x W^T + b), or y += x W^T (+ b) before act when
+/// `accumulate` (act then applies to the sum).
+void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, Activation act,
+                    bool accumulate, int num_threads);
+
+/// Floats of scratch mlp_parallel() needs (per thread, times threads).
+std::size_t mlp_parallel_scratch_floats(const Mlp& m, int num_threads);
+
+/// Parallel over fixed row blocks: y = MLP(x). scratch: mlp_parallel_scratch_floats(m, threads).
+void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act,
+                  float* scratch, int num_threads);
+
+}  // namespace dslo::layers

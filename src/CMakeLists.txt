@@ -1,0 +1,64 @@
+# libdslo: weights loading, the network bound to its weights, the odometry stream.
+# Shared by default so a robot stack links one library (its kernels are linked in privately).
+add_library(dslo SHARED
+  weights/crc32.cpp
+  weights/safetensors.cpp
+  weights/weights_file.cpp
+  network/layer_graph.cpp
+  network/weights.cpp
+  network/frame.cpp
+  network/preprocess.cpp
+  network/network.cpp
+  model/model.cpp
+  odometry/odometry.cpp)
+add_library(dslo::dslo ALIAS dslo)
+set_target_properties(dslo PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
+
+# The sampled points feed FPS and kNN: the transform must round like the reference (no FMA).
+set_source_files_properties(network/preprocess.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+
+target_include_directories(dslo
+  PUBLIC
+    $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+    $<BUILD_INTERFACE:${PROJECT_BINARY_DIR}/include>
+    $<INSTALL_INTERFACE:include>
+  PRIVATE
+    ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(dslo
+  PUBLIC Eigen3::Eigen
+  PRIVATE dslo_layers dslo_kernels nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX dslo_warnings dslo_arch)
+target_compile_options(dslo PRIVATE -O3)
+
+# Internal headers (src/, kernels/) for the engine tests and the benchmark, never installed.
+add_library(dslo_internal INTERFACE)
+target_include_directories(dslo_internal INTERFACE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR})
+target_link_libraries(dslo_internal INTERFACE dslo dslo_layers dslo_kernels nlohmann_json::nlohmann_json)
+
+# Engine benchmark: synthetic scene, per-stage medians, full schedule vs reuse/sequential off.
+add_executable(dslo_engine_bench bench/engine_bench.cpp)
+target_link_libraries(dslo_engine_bench PRIVATE dslo_internal dslo_warnings dslo_arch)
+
+# --- install / export: find_package(dslo) then target_link_libraries(app dslo::dslo) ----------
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(TARGETS dslo EXPORT dsloTargets
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR}
+  INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(FILES
+  ${PROJECT_SOURCE_DIR}/include/dslo/config.hpp
+  ${PROJECT_SOURCE_DIR}/include/dslo/error.hpp
+  ${PROJECT_SOURCE_DIR}/include/dslo/model.hpp
+  ${PROJECT_SOURCE_DIR}/include/dslo/odometry.hpp
+  ${PROJECT_SOURCE_DIR}/include/dslo/dslo.hpp
+  ${PROJECT_BINARY_DIR}/include/dslo/version.hpp
+  DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/dslo)
+set(DSLO_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/dslo)
+install(EXPORT dsloTargets NAMESPACE dslo:: DESTINATION ${DSLO_CMAKE_DIR})
+configure_package_config_file(cmake/dsloConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/dsloConfig.cmake
+  INSTALL_DESTINATION ${DSLO_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/dsloConfigVersion.cmake
+  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/dsloConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/dsloConfigVersion.cmake
+  DESTINATION ${DSLO_CMAKE_DIR})

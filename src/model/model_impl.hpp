@@ -1,0 +1,24 @@
+#pragma once
+// dslo::ModelImpl: the loaded weights file and the network weights bound to it. Immutable after
+// construction, so one instance serves any number of streams and threads.
+#include "network/weights.hpp"
+#include "weights/weights_file.hpp"
+
+namespace dslo {
+
+class ModelImpl {
+ public:
+  explicit ModelImpl(weights::WeightsFile file) : file_(std::move(file)), weights_(network::bind_weights(file_)) {}
+  ModelImpl(const ModelImpl&) = delete;
+  ModelImpl& operator=(const ModelImpl&) = delete;
+
+  [[nodiscard]] const weights::WeightsFile& file() const noexcept { return file_; }
+  [[nodiscard]] const network::NetworkWeights& weights() const noexcept { return weights_; }
+  [[nodiscard]] const ModelConfig& config() const noexcept { return file_.config; }
+
+ private:
+  weights::WeightsFile file_;         // owns the float data ...
+  network::NetworkWeights weights_;   // ... these views point into (so the class is not movable)
+};
+
+}  // namespace dslo

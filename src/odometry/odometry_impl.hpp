@@ -1,0 +1,51 @@
+#pragma once
+// dslo::OdometryImpl: one stream's state across frames (network.md "Switches", docs/layer_graph.md
+// decisions 9 and 10) and its run state. Internal header: the parity tests include it to set the
+// inspection tap; applications use dslo/odometry.hpp only.
+#include <array>
+#include <cstdint>
+#include <memory>
+
+#include "dslo/odometry.hpp"
+#include "network/frame.hpp"
+#include "network/network.hpp"
+#include "network/preprocess.hpp"
+
+namespace dslo {
+
+class OdometryImpl {
+ public:
+  OdometryImpl(std::shared_ptr<const Model> model, const Eigen::Isometry3d& T_cam_lidar, const OdometryOptions& options);
+
+  FrameResult push(const float* points, std::size_t count, std::size_t stride, double timestamp);
+  void reset();
+
+  [[nodiscard]] const OdometryOptions& options() const noexcept { return options_; }
+  [[nodiscard]] std::size_t frames_since_reset() const noexcept { return frames_since_reset_; }
+  [[nodiscard]] int num_threads() const noexcept { return threads_; }
+
+  /// Inspection hook for the parity tests (network/network.hpp Tap); empty in production.
+  network::Tap tap;
+
+ private:
+  std::shared_ptr<const Model> model_;
+  OdometryOptions options_;
+  int threads_ = 1;
+  float T_cam_lidar_[12];  ///< (3, 4) row-major, float32 as the preprocessing uses it [m]
+
+  // Run state, sized at construction; a steady-state push() allocates nothing.
+  std::array<network::FramePyramid, 2> frames_;  ///< [newest_] = frame t-1 once a frame is cached
+  int newest_ = 0;
+  std::array<network::PairState, 2> states_;     ///< [state_] = the previous pair's (c, E3)
+  int state_ = 0;
+  network::Workspace ws_;
+  network::PreprocessScratch preprocess_;
+
+  // Stream state.
+  std::size_t frames_since_reset_ = 0;  ///< frames accepted since reset (seeds the sampling)
+  bool have_prev_pose_ = false;
+  kernels::Pose prev_pose_;             ///< the previous pair's level-0 pose (sequential init)
+  Eigen::Isometry3d T_world_prev_ = Eigen::Isometry3d::Identity();
+};
+
+}  // namespace dslo
