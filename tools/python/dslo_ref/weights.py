@@ -68,34 +68,49 @@ def crc32_hex(data: bytes) -> str:
     return f"{zlib.crc32(data) & 0xFFFFFFFF:08x}"
 
 
-def serialize(tensors: Dict[str, torch.Tensor], cfg: dict, description: str) -> bytes:
-    """The bytes of a weights file (weights_format.md): tensors in byte-wise name order,
-    "__metadata__" first in the header, header padded with spaces to a 64-byte data start."""
-    validate_config(cfg)
-    names = sorted(tensors, key=lambda s: s.encode("utf-8"))
+_ST_DTYPES = {np.dtype("<f4"): "F32", np.dtype("<i4"): "I32"}
+
+
+def safetensors_bytes(arrays: Dict[str, np.ndarray], metadata: Dict[str, str]) -> bytes:
+    """A safetensors file with weights_format.md's layout rules: tensors in byte-wise name order
+    from data offset 0, "__metadata__" first in a compact ASCII header, padded with spaces so the
+    data start at a multiple of 64. arrays: float32 or int32 numpy arrays (little-endian)."""
+    names = sorted(arrays, key=lambda s: s.encode("utf-8"))
     blobs, entries, offset = [], {}, 0
     for name in names:
-        t = tensors[name]
-        if t.dtype != torch.float32:
-            raise WeightsError(f"tensor {name}: dtype {t.dtype}, format version 1 stores float32")
-        raw = t.detach().cpu().contiguous().numpy().astype("<f4", copy=False).tobytes()
-        entries[name] = {"dtype": "F32", "shape": list(t.shape),
+        a = np.ascontiguousarray(arrays[name])
+        a = a.astype(a.dtype.newbyteorder("<"), copy=False)
+        if a.dtype not in _ST_DTYPES:
+            raise WeightsError(f"tensor {name}: dtype {a.dtype} is neither float32 nor int32")
+        raw = a.tobytes()
+        entries[name] = {"dtype": _ST_DTYPES[a.dtype], "shape": list(a.shape),
                          "data_offsets": [offset, offset + len(raw)]}
         blobs.append(raw)
         offset += len(raw)
     data = b"".join(blobs)
-    header = {"__metadata__": {
+    meta = dict(metadata)
+    meta.setdefault("dslo_checksum", crc32_hex(data))
+    header = {"__metadata__": meta}
+    header.update(entries)
+    text = json.dumps(header, separators=(",", ":"), ensure_ascii=True).encode("ascii")
+    text += b" " * ((-(8 + len(text))) % DATA_ALIGNMENT)
+    return struct.pack("<Q", len(text)) + text + data
+
+
+def serialize(tensors: Dict[str, torch.Tensor], cfg: dict, description: str) -> bytes:
+    """The bytes of a weights file (weights_format.md)."""
+    validate_config(cfg)
+    arrays = {}
+    for name, t in tensors.items():
+        if t.dtype != torch.float32:
+            raise WeightsError(f"tensor {name}: dtype {t.dtype}, format version 1 stores float32")
+        arrays[name] = t.detach().cpu().contiguous().numpy()
+    return safetensors_bytes(arrays, {
         "format": FORMAT_NAME,
         "dslo_format_version": str(FORMAT_VERSION),
         "dslo_config": config_to_json(cfg),
-        "dslo_checksum": crc32_hex(data),
         "dslo_description": description,
-    }}
-    header.update(entries)
-    text = json.dumps(header, separators=(",", ":"), ensure_ascii=True).encode("ascii")
-    pad = (-(8 + len(text))) % DATA_ALIGNMENT
-    text += b" " * pad
-    return struct.pack("<Q", len(text)) + text + data
+    })
 
 
 def write_weights(path: str, tensors: Dict[str, torch.Tensor], cfg: dict, description: str) -> None:
