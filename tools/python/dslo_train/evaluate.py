@@ -1,0 +1,187 @@
+"""Odometry accuracy on KITTI-format sequences (simulated 07-10 by default):
+
+    python -m dslo_train.evaluate --root data/sim/sequences --seqs 07,08,09,10 \
+        [--weights models/dslo_default.safetensors] [--out data/eval] [--methods dslo,kiss_icp,lagged_gt]
+
+Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
+  dslo       the C++ engine through dslo_run when it is built (build-tools/ or build/), else the
+             PyTorch reference stream (dslo_ref.odometry) on the same weights; the table says which
+  kiss_icp   KISS-ICP's Python API on the same Velodyne scans (defaults, no de-skewing since the
+             simulated scans are instantaneous, 1 thread), poses moved into camera 0 with Tr
+  lagged_gt  the floor: each frame moves as the previous frame truly moved
+Metrics: dslo_eval EST GT --json when built, else dslo_train.metrics (the same devkit metric).
+ms/frame is wall time per frame of the method's own loop (dslo_run: the whole process, model
+load included), on whatever else the machine runs at the time.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dslo_sim.kitti_io import read_poses, write_poses
+
+from .data import KittiSequence
+from .metrics import kitti_metrics, lagged_ground_truth
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+def find_binary(name: str) -> str | None:
+    for pattern in (f"build-tools/tools/*/{name}", f"build-tools/**/{name}", f"build/tools/*/{name}", f"build/**/{name}"):
+        hits = [p for p in glob.glob(str(REPO / pattern), recursive=True) if os.access(p, os.X_OK) and Path(p).is_file()]
+        if hits:
+            return sorted(hits)[0]
+    return None
+
+
+# ---- methods ---------------------------------------------------------------------------------------
+def run_dslo_cpp(binary: str, seq_dir: Path, weights: str, out: Path, n: int):
+    t0 = time.perf_counter()
+    r = subprocess.run([binary, str(seq_dir), "--weights", weights, "--out", str(out), "--threads", "1", "--quiet"],
+                       capture_output=True, text=True)
+    dt = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise RuntimeError(f"dslo_run failed ({r.returncode}): {r.stderr.strip()[-500:]}")
+    return read_poses(out), 1e3 * dt / n
+
+
+def run_dslo_python(seq: KittiSequence, weights: str, out: Path):
+    import torch
+    from dslo_ref.odometry import ReferenceOdometry
+    from dslo_ref.weights import load_folded_model
+    torch.set_num_threads(1)
+    odo = ReferenceOdometry(load_folded_model(weights), seq.Tr[:3, :4])
+    poses, times = [], []
+    for i in range(len(seq)):
+        scan = seq.scan(i)
+        t0 = time.perf_counter()
+        res = odo.push(scan)
+        times.append(time.perf_counter() - t0)
+        if res.status == "ok":
+            poses.append(res.T_world_cur)
+        else:   # first frame (identity) or an empty one (repeat the previous pose)
+            poses.append(poses[-1] if poses else np.eye(4))
+    poses = np.stack(poses)
+    write_poses(out, poses)
+    return poses, 1e3 * float(np.mean(times[1:] if len(times) > 1 else times))
+
+
+def run_kiss_icp(seq: KittiSequence, out: Path):
+    from kiss_icp.config import KISSConfig
+    from kiss_icp.kiss_icp import KissICP
+    cfg = KISSConfig()
+    cfg.data.deskew = False
+    cfg.registration.max_num_threads = 1
+    cfg.mapping.voxel_size = cfg.data.max_range / 100.0   # what KISS-ICP's own pipeline picks
+    odo = KissICP(cfg)
+    Tr, Tr_inv = seq.Tr, np.linalg.inv(seq.Tr)
+    poses, times = [], []
+    for i in range(len(seq)):
+        pts = seq.scan(i)[:, :3].astype(np.float64)
+        t0 = time.perf_counter()
+        odo.register_frame(pts, np.zeros(len(pts)))
+        times.append(time.perf_counter() - t0)
+        # KISS-ICP's pose is the Velodyne's in the first scan's Velodyne frame: into camera 0.
+        poses.append(Tr @ odo.last_pose @ Tr_inv)
+    poses = np.stack(poses)
+    write_poses(out, poses)
+    return poses, 1e3 * float(np.mean(times))
+
+
+def score(est_path: Path, gt_path: Path, est: np.ndarray, gt: np.ndarray, dslo_eval: str | None) -> dict:
+    if dslo_eval:
+        r = subprocess.run([dslo_eval, str(est_path), str(gt_path), "--json"], capture_output=True, text=True)
+        if r.returncode == 0:
+            j = json.loads(r.stdout)
+            return {"rte_pct": j["rte_pct"], "rre_deg_per_100m": j["rre_deg_per_100m"],
+                    "segments": j["segments"], "metric": "dslo_eval"}
+        print(f"dslo_eval failed ({r.returncode}), using the Python metric: {r.stderr.strip()[-300:]}", file=sys.stderr)
+    return {**kitti_metrics(est, gt), "metric": "python"}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m dslo_train.evaluate", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--root", default=str(REPO / "data" / "sim" / "sequences"))
+    ap.add_argument("--seqs", default="07,08,09,10")
+    ap.add_argument("--weights", default=str(REPO / "models" / "dslo_default.safetensors"))
+    ap.add_argument("--out", default=str(REPO / "data" / "eval"))
+    ap.add_argument("--methods", default="dslo,kiss_icp,lagged_gt")
+    ap.add_argument("--engine", default="auto", choices=["auto", "cpp", "python"],
+                    help="dslo through dslo_run (cpp), the PyTorch reference (python), or cpp when built")
+    ap.add_argument("--json", default=None, help="also write the rows as JSON here")
+    args = ap.parse_args(argv)
+    methods = args.methods.split(",")
+    dslo_run = find_binary("dslo_run") if args.engine != "python" else None
+    if args.engine == "cpp" and not dslo_run:
+        raise SystemExit("dslo_run is not built (looked in build-tools/ and build/)")
+    dslo_eval = find_binary("dslo_eval")
+    rows = []
+    for name in args.seqs.split(","):
+        seq_dir = Path(args.root) / name
+        seq = KittiSequence(seq_dir)
+        gt = seq.poses[: len(seq)]
+        gt_path = Path(args.out) / name / "gt.txt"
+        gt_path.parent.mkdir(parents=True, exist_ok=True)
+        write_poses(gt_path, gt)
+        path_m = float(np.sum(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)))
+        for method in methods:
+            est_path = gt_path.with_name(f"{method}.txt")
+            engine = ""
+            if method == "dslo":
+                est, ms = None, None
+                if dslo_run:
+                    try:
+                        est, ms = run_dslo_cpp(dslo_run, seq_dir, args.weights, est_path, len(seq))
+                        engine = "C++ dslo_run"
+                    except RuntimeError as e:
+                        if args.engine == "cpp":
+                            raise
+                        print(f"{e}; falling back to the PyTorch reference", file=sys.stderr)
+                if est is None:
+                    est, ms = run_dslo_python(seq, args.weights, est_path)
+                    engine = "PyTorch reference"
+            elif method == "kiss_icp":
+                est, ms = run_kiss_icp(seq, est_path)
+                engine = "kiss-icp (Python API)"
+            elif method == "lagged_gt":
+                est, ms = lagged_ground_truth(gt), 0.0
+                write_poses(est_path, est)
+                engine = "oracle"
+            else:
+                raise SystemExit(f"unknown method {method!r}")
+            m = score(est_path, gt_path, est, gt, dslo_eval)
+            row = {"seq": name, "method": method, "engine": engine, "frames": len(seq), "path_m": path_m,
+                   "ms_per_frame": ms, **m}
+            rows.append(row)
+            print(json.dumps(row), file=sys.stderr, flush=True)
+    print_table(rows)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+def print_table(rows: list) -> None:
+    print("| seq | method | engine | frames | path [m] | RTE [%] | RRE [deg/100 m] | ms/frame | metric |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['seq']} | {r['method']} | {r['engine']} | {r['frames']} | {r['path_m']:.0f} | "
+              f"{r['rte_pct']:.2f} | {r['rre_deg_per_100m']:.2f} | {r['ms_per_frame']:.0f} | {r['metric']} |")
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    for m in methods:
+        sel = [r for r in rows if r["method"] == m]
+        print(f"| mean | {m} | | {sum(r['frames'] for r in sel)} | {sum(r['path_m'] for r in sel):.0f} | "
+              f"{np.mean([r['rte_pct'] for r in sel]):.2f} | {np.mean([r['rre_deg_per_100m'] for r in sel]):.2f} | "
+              f"{np.mean([r['ms_per_frame'] for r in sel]):.0f} | |")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

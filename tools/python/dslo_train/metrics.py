@@ -1,0 +1,64 @@
+"""The KITTI odometry devkit metric (Geiger et al., CVPR 2012), re-implemented from its definition:
+segments of 100, 200, ..., 800 m of path length starting at every 10th frame; for a segment from
+frame f to the first frame l whose path distance exceeds dist[f] + L, the error pose is
+``inv(inv(E_f) E_l) inv(G_f) G_l``; its translation norm / L and rotation angle / L are averaged
+over all segments. Reported as RTE [%] and RRE [deg / 100 m]. Used when dslo_eval is not built.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+LENGTHS_M = (100, 200, 300, 400, 500, 600, 700, 800)
+STEP_FRAMES = 10
+
+
+def path_distances(poses: np.ndarray) -> np.ndarray:
+    d = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(d)])
+
+
+def rotation_angle(R: np.ndarray) -> float:
+    """Angle [rad] of a rotation matrix, acos((trace - 1) / 2) clamped to [-1, 1]."""
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def kitti_segments(est: np.ndarray, gt: np.ndarray, lengths=LENGTHS_M, step=STEP_FRAMES):
+    """-> list of (first frame, length [m], t_err [m/m], r_err [rad/m]). est, gt (n, 4, 4)."""
+    if est.shape != gt.shape:
+        raise ValueError(f"estimate has {len(est)} poses, ground truth {len(gt)}")
+    dist = path_distances(gt)
+    out = []
+    for first in range(0, len(gt), step):
+        for length in lengths:
+            beyond = np.nonzero(dist > dist[first] + length)[0]
+            beyond = beyond[beyond >= first]
+            if not len(beyond):
+                continue
+            last = int(beyond[0])
+            d_gt = np.linalg.inv(gt[first]) @ gt[last]
+            d_est = np.linalg.inv(est[first]) @ est[last]
+            err = np.linalg.inv(d_est) @ d_gt
+            out.append((first, length, float(np.linalg.norm(err[:3, 3])) / length,
+                        rotation_angle(err[:3, :3]) / length))
+    return out
+
+
+def kitti_metrics(est: np.ndarray, gt: np.ndarray) -> dict:
+    """RTE [%] and RRE [deg/100 m], means over every segment (NaN when the trajectory is
+    shorter than 100 m), and the segment count."""
+    segs = kitti_segments(est, gt)
+    if not segs:
+        return {"rte_pct": float("nan"), "rre_deg_per_100m": float("nan"), "segments": 0}
+    t = np.mean([s[2] for s in segs])
+    r = np.mean([s[3] for s in segs])
+    return {"rte_pct": 100.0 * t, "rre_deg_per_100m": np.degrees(r) * 100.0, "segments": len(segs)}
+
+
+def lagged_ground_truth(gt: np.ndarray) -> np.ndarray:
+    """The floor: each frame moves exactly as the previous frame truly moved (constant velocity
+    fed by a one-frame-late oracle). T_est(t-1, t) = T_gt(t-2, t-1); the first motion is identity."""
+    est = np.tile(np.eye(4), (len(gt), 1, 1))
+    for t in range(2, len(gt)):
+        est[t] = est[t - 1] @ (np.linalg.inv(gt[t - 2]) @ gt[t - 1])
+    return est
