@@ -7,7 +7,7 @@
 # dslo_run, dslo_bench and the PCL adapter need the engine (target dslo) and are skipped
 # until it exists, so the project always configures and builds.
 
-add_library(dslo_io STATIC common/pose_io.cpp common/kitti_io.cpp)
+add_library(dslo_io STATIC common/pose_io.cpp common/kitti_io.cpp common/model_path.cpp)
 target_include_directories(dslo_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/../include)
 target_link_libraries(dslo_io PUBLIC Eigen3::Eigen PRIVATE dslo_warnings)
 
@@ -33,3 +33,24 @@ target_link_libraries(dslo_synth_lib PUBLIC dslo_io PRIVATE dslo_warnings)
 
 add_executable(dslo_synth synth/dslo_synth.cpp)
 target_link_libraries(dslo_synth PRIVATE dslo_synth_lib dslo_cli dslo_warnings)
+
+# ---- Tools on the engine -------------------------------------------------------------------
+if(TARGET dslo)
+  add_executable(dslo_run run/dslo_run.cpp)
+  # dslo_arch: Eigen types cross the API (FrameResult), so the tools must be compiled for the
+  # same instruction set as the engine, or the structs' alignment and layout differ.
+  target_link_libraries(dslo_run PRIVATE dslo dslo_metrics dslo_tool_util dslo_cli dslo_arch
+                                         dslo_warnings)
+  # The default model of this source tree (see dslo_run --help).
+  get_filename_component(DSLO_SOURCE_MODELS_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../models ABSOLUTE)
+  target_compile_definitions(dslo_run PRIVATE DSLO_SOURCE_MODELS_DIR="${DSLO_SOURCE_MODELS_DIR}")
+
+  add_executable(dslo_bench bench/dslo_bench.cpp)
+  target_link_libraries(dslo_bench PRIVATE dslo dslo_synth_lib dslo_tool_util dslo_cli
+                                           nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX
+                                           dslo_arch dslo_warnings)
+  target_include_directories(dslo_bench PRIVATE ${PROJECT_BINARY_DIR}/include)  # dslo/version.hpp
+  target_compile_definitions(dslo_bench PRIVATE DSLO_SOURCE_MODELS_DIR="${DSLO_SOURCE_MODELS_DIR}")
+else()
+  message(STATUS "tools: engine target 'dslo' not found; dslo_run, dslo_bench, dslo_pcl skipped")
+endif()

@@ -78,7 +78,10 @@ int run_tool(const std::string& program, const std::function<int()>& body) {
     std::fprintf(stderr, "%s: %s\nTry '%s --help'.\n", program.c_str(), e.what(), program.c_str());
     return 2;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "%s: error: %s\n", program.c_str(), e.what());
+    // dslo::Error prefixes "dslo: "; the program name already says where the message is from.
+    std::string what = e.what();
+    if (what.rfind("dslo: ", 0) == 0) what = what.substr(6);
+    std::fprintf(stderr, "%s: error: %s\n", program.c_str(), what.c_str());
     return 1;
   }
 }

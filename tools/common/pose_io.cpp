@@ -116,4 +116,16 @@ void write_trajectory(const std::string& path, PoseFormat format, const PoseList
   if (std::fflush(out.get()) != 0) throw Error(path + ": write error");
 }
 
+PoseList rebase(const PoseList& poses, std::size_t first, std::size_t last) {
+  if (first > last || last >= poses.size()) {
+    throw Error("pose range " + std::to_string(first) + ".." + std::to_string(last) +
+                " does not fit " + std::to_string(poses.size()) + " poses");
+  }
+  const Pose origin_inv = poses[first].inverse();
+  PoseList out;
+  out.reserve(last - first + 1);
+  for (std::size_t i = first; i <= last; ++i) out.push_back(origin_inv * poses[i]);
+  return out;
+}
+
 }  // namespace dslo::tools

@@ -37,4 +37,9 @@ void write_pose_line(std::FILE* out, PoseFormat format, const Pose& T_world_cur,
 void write_trajectory(const std::string& path, PoseFormat format, const PoseList& poses,
                       const std::vector<double>& timestamps = {});
 
+/// poses[first..last] (inclusive) re-expressed in the frame of poses[first], so that a
+/// sub-range of a ground-truth file starts at the identity like an odometry estimate does.
+/// Throws dslo::Error when the range does not fit.
+PoseList rebase(const PoseList& poses, std::size_t first, std::size_t last);
+
 }  // namespace dslo::tools
