@@ -3,6 +3,10 @@
 
 #include <omp.h>
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <limits>
 #include <stdexcept>
@@ -35,7 +39,7 @@ inline bool better(const Candidate& a, const Candidate& b) {
 }
 
 // Updates min_d2[lo, hi) with the distances to pick (px, py, pz) and returns the chunk's best.
-Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const float* zs, int lo,
+Candidate update_chunk_generic(float* min_d2, const float* xs, const float* ys, const float* zs, int lo,
                        int hi, float px, float py, float pz) {
   float lane_d2[kLanes];
   Index lane_idx[kLanes];
@@ -74,6 +78,57 @@ Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const fl
   }
   return best;
 }
+
+#if defined(__AVX512F__)
+// AVX-512 form of update_chunk_generic(): the same arithmetic, sixteen lanes per instruction
+// (separate multiply and add instructions, so the rounding is the scalar formula's), with the
+// lane maxima and their indices kept in registers.
+Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const float* zs, int lo,
+                       int hi, float px, float py, float pz) {
+  const __m512 vx = _mm512_set1_ps(px), vy = _mm512_set1_ps(py), vz = _mm512_set1_ps(pz);
+  __m512 lane_d2 = _mm512_set1_ps(-1.f);
+  __m512i lane_idx = _mm512_set1_epi32(lo);
+  __m512i idx = _mm512_add_epi32(_mm512_set1_epi32(lo),
+                                 _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15));
+  const __m512i step = _mm512_set1_epi32(kLanes);
+  int j0 = lo;
+  for (; j0 + kLanes <= hi; j0 += kLanes) {
+    const __m512 dx = _mm512_sub_ps(_mm512_loadu_ps(xs + j0), vx);
+    const __m512 dy = _mm512_sub_ps(_mm512_loadu_ps(ys + j0), vy);
+    const __m512 dz = _mm512_sub_ps(_mm512_loadu_ps(zs + j0), vz);
+    const __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+                                    _mm512_mul_ps(dz, dz));
+    // std::min(old, d2) as a blend: (d2 < old) ? d2 : old (and no _mm512_min_ps, which makes
+    // GCC 12 warn about its own undefined-vector idiom).
+    const __m512 old = _mm512_loadu_ps(min_d2 + j0);
+    const __m512 md = _mm512_mask_mov_ps(old, _mm512_cmp_ps_mask(d2, old, _CMP_LT_OQ), d2);
+    _mm512_storeu_ps(min_d2 + j0, md);
+    const __mmask16 gt = _mm512_cmp_ps_mask(md, lane_d2, _CMP_GT_OQ);
+    lane_d2 = _mm512_mask_mov_ps(lane_d2, gt, md);
+    lane_idx = _mm512_mask_mov_epi32(lane_idx, gt, idx);
+    idx = _mm512_add_epi32(idx, step);
+  }
+  alignas(64) float d2s[kLanes];
+  alignas(64) Index ids[kLanes];
+  _mm512_store_ps(d2s, lane_d2);
+  _mm512_store_si512(reinterpret_cast<__m512i*>(ids), lane_idx);
+  Candidate best{-1.f, lo};
+  for (int l = 0; l < kLanes; ++l) {
+    const Candidate c{d2s[l], ids[l]};
+    if (better(c, best)) best = c;
+  }
+  if (j0 < hi) {  // tail: indices above every lane's
+    const Candidate tail = update_chunk_generic(min_d2, xs, ys, zs, j0, hi, px, py, pz);
+    if (tail.d2 > best.d2) best = tail;
+  }
+  return best;
+}
+#else
+Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const float* zs, int lo,
+                       int hi, float px, float py, float pz) {
+  return update_chunk_generic(min_d2, xs, ys, zs, lo, hi, px, py, pz);
+}
+#endif
 
 }  // namespace
 

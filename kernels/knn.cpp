@@ -7,6 +7,10 @@
 #include <flann/algorithms/kdtree_single_index.h>
 #include <flann/util/result_set.h>
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <limits>
 #include <numeric>
@@ -21,7 +25,6 @@ namespace {
 
 constexpr float kInf = std::numeric_limits<float>::infinity();
 constexpr int kDistanceBlock = 256;  // distances computed per vectorised pass (stack buffer)
-constexpr int kScanChunk = 16;       // candidates skipped at once when none beats the k-th
 
 // A sorted (d2, index) buffer of at most k entries, ordered by the tie rule. Candidates that
 // arrive in increasing index order need only a strict d2 comparison; the KD tree delivers them
@@ -116,6 +119,33 @@ struct KnnIndex::Impl {
 
   // Brute force: the min(k, n) nearest of q into buf, in tie-rule order. Points are scanned in
   // increasing index, so a candidate equal to the current k-th never displaces it.
+#if defined(__AVX512F__)
+  // Sixteen distances per step (separate multiply/add instructions: the scalar rounding), a
+  // compare mask against the current k-th distance, and scalar insertion of the few hits only.
+  void brute_one(const float* q, SortedBuffer& buf) const {
+    const __m512 qx = _mm512_set1_ps(q[0]), qy = _mm512_set1_ps(q[1]), qz = _mm512_set1_ps(q[2]);
+    __m512 worst = _mm512_set1_ps(buf.worst());
+    alignas(64) float d[16];
+    for (int b = 0; b < n; b += 16) {
+      const int len = std::min(16, n - b);
+      const __mmask16 valid = static_cast<__mmask16>(len == 16 ? 0xFFFFu : (1u << len) - 1u);
+      const __m512 dx = _mm512_sub_ps(qx, _mm512_maskz_loadu_ps(valid, &xs[static_cast<std::size_t>(b)]));
+      const __m512 dy = _mm512_sub_ps(qy, _mm512_maskz_loadu_ps(valid, &ys[static_cast<std::size_t>(b)]));
+      const __m512 dz = _mm512_sub_ps(qz, _mm512_maskz_loadu_ps(valid, &zs[static_cast<std::size_t>(b)]));
+      const __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+                                      _mm512_mul_ps(dz, dz));
+      unsigned hits = _mm512_mask_cmp_ps_mask(valid, d2, worst, _CMP_LT_OQ);
+      if (hits == 0) continue;
+      _mm512_store_ps(d, d2);
+      while (hits != 0) {  // lanes in increasing index order
+        const int l = __builtin_ctz(hits);
+        hits &= hits - 1;
+        if (d[l] < buf.worst()) buf.insert(d[l], b + l);
+      }
+      worst = _mm512_set1_ps(buf.worst());
+    }
+  }
+#else
   void brute_one(const float* q, SortedBuffer& buf) const {
     alignas(64) float d[kDistanceBlock];
     const float qx = q[0], qy = q[1], qz = q[2];
@@ -130,17 +160,12 @@ struct KnnIndex::Impl {
         const float dz = qz - bz[j];
         d[j] = (dx * dx + dy * dy) + dz * dz;
       }
-      for (int c = 0; c < len; c += kScanChunk) {
-        const int end = std::min(len, c + kScanChunk);
-        float lo = d[c];
-        for (int j = c + 1; j < end; ++j) lo = std::min(lo, d[j]);
-        if (!(lo < buf.worst())) continue;  // nothing here beats the current k-th
-        for (int j = c; j < end; ++j) {
-          if (d[j] < buf.worst()) buf.insert(d[j], b + j);
-        }
+      for (int j = 0; j < len; ++j) {
+        if (d[j] < buf.worst()) buf.insert(d[j], b + j);
       }
     }
   }
+#endif
 
   void tree_one(const float* q, SortedBuffer& buf) const {
     ExactKnnResultSet result(&buf, q, xyz.data());
