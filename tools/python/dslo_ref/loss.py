@@ -10,6 +10,8 @@ from typing import Dict, Tuple
 import torch
 from torch import nn
 
+from .geometry import norm_from_d2
+
 LEVEL_WEIGHTS = {"coarse": 1.6, "l3": 1.6, "l2": 0.8, "l1": 0.4, "l0": 0.2}
 
 
@@ -30,7 +32,7 @@ class PoseLoss(nn.Module):
         """Batch mean of one level's loss. q (B, 4), t (B, 3) predicted; q_gt, t_gt ground truth."""
         q_gt = canonical_quaternion(q_gt)
         l_t = (t_gt - t).abs().sum(dim=-1)
-        l_q = torch.sqrt(((q_gt - q) ** 2).sum(dim=-1) + 1e-12)   # epsilon: finite gradient at 0
+        l_q = norm_from_d2(((q_gt - q) ** 2).sum(dim=-1))   # exact; zero gradient at 0
         return (l_t * torch.exp(-self.s_t) + self.s_t + l_q * torch.exp(-self.s_q) + self.s_q).mean()
 
     def forward(self, poses: Dict[str, Tuple[torch.Tensor, torch.Tensor]], q_gt, t_gt):
