@@ -7,7 +7,9 @@
 //   dslo_kernel_bench --budget S      seconds of timed runs per case (default 0.3)
 //
 // Each case: two warm-up runs (not timed), then repeated timed runs until the budget is spent
-// (at least 5, at most 40); prints the median and p90 in milliseconds.
+// (at least 5, at most 40); prints the wall-clock median and p90 and the median process CPU
+// time (all threads) in milliseconds. On a shared machine a CPU time well below the wall time
+// means the kernel was waiting for a core, not computing.
 #include <omp.h>
 
 #include <Eigen/Core>
@@ -16,6 +18,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <functional>
 #include <random>
 #include <string>
@@ -39,32 +42,44 @@ struct Options {
 };
 
 struct Timing {
-  double median_ms = 0.0, p90_ms = 0.0;
+  double median_ms = 0.0, p90_ms = 0.0;  // wall clock
+  double cpu_median_ms = 0.0;            // process CPU time (all threads): shows a loaded machine
   int reps = 0;
 };
+
+double cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+}
 
 Timing measure(const std::function<void()>& run, double budget_s) {
   using clock = std::chrono::steady_clock;
   run();
   run();  // warm-up: caches, page faults, OpenMP thread pool
-  std::vector<double> ms;
+  std::vector<double> ms, cpu;
   const auto start = clock::now();
   while (ms.size() < 5 ||
          (ms.size() < 40 && std::chrono::duration<double>(clock::now() - start).count() < budget_s)) {
+    const double c0 = cpu_ms();
     const auto t0 = clock::now();
     run();
     ms.push_back(std::chrono::duration<double, std::milli>(clock::now() - t0).count());
+    cpu.push_back(cpu_ms() - c0);
   }
   std::sort(ms.begin(), ms.end());
+  std::sort(cpu.begin(), cpu.end());
   Timing t;
   t.reps = static_cast<int>(ms.size());
   t.median_ms = ms[ms.size() / 2];
+  t.cpu_median_ms = cpu[cpu.size() / 2];
   t.p90_ms = ms[std::min(ms.size() - 1, static_cast<std::size_t>(0.9 * static_cast<double>(ms.size())))];
   return t;
 }
 
 void report(const std::string& name, int threads, const Timing& t) {
-  std::printf("  %-58s %2d  %10.3f  %10.3f  %4d\n", name.c_str(), threads, t.median_ms, t.p90_ms, t.reps);
+  std::printf("  %-62s %2d %9.3f %9.3f %9.3f %4d\n", name.c_str(), threads, t.median_ms, t.p90_ms,
+              t.cpu_median_ms, t.reps);
   std::fflush(stdout);
 }
 
@@ -232,7 +247,7 @@ int main(int argc, char** argv) {
   std::printf("  timing: 2 warm-up runs, then >= 5 runs for %.2f s per case; milliseconds\n\n", o.budget_s);
   for (const int t : o.threads) {
     std::printf("== %d thread%s ==\n", t, t == 1 ? "" : "s");
-    std::printf("  %-58s %2s  %10s  %10s  %4s\n", "case", "th", "median", "p90", "reps");
+    std::printf("  %-62s %2s %9s %9s %9s %4s\n", "case", "th", "median", "p90", "cpu med", "reps");
     bench_fps(o, t);
     bench_knn_shape(o, t, 2048, 2048, 6, "2048 in 2048, k=6");
     bench_knn_shape(o, t, 2048, 1024, 8, "2048 in 1024, k=8");

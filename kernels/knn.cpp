@@ -174,12 +174,15 @@ struct KnnIndex::Impl {
 };
 
 KnnBackend choose_knn_backend(int m, int n, int k) {
-  // Crossover measured with bench/dslo_kernel_bench ("kNN crossover") on the 2-core AVX-512
-  // development machine: the vectorised scan costs ~n per query, the tree ~log n + k plus a
-  // build of ~n log n shared by the m queries.
-  (void)m;
-  (void)k;
-  return n >= 4096 ? KnnBackend::kKdTree : KnnBackend::kBruteForce;
+  // Cost model fitted to bench/dslo_kernel_bench ("kNN crossover", 1 thread, 2-core AVX-512
+  // development machine, uniform points in the 60 m crop box): building the tree costs about
+  // 0.11 us per point; per query, the brute-force scan costs about 0.35 ns per point plus
+  // 0.08 us per neighbour (its insertions) more than a tree search. The tree pays when the
+  // m queries save more than its build. Counts the build for every search: when a set is
+  // searched several times the tree pays even earlier, which the caller may exploit.
+  const double build_us = 0.11 * n;
+  const double saving_us = static_cast<double>(m) * (0.35e-3 * n + 0.08 * k);
+  return saving_us > build_us ? KnnBackend::kKdTree : KnnBackend::kBruteForce;
 }
 
 KnnIndex::KnnIndex() : impl_(std::make_unique<Impl>()) {}

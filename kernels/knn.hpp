@@ -18,8 +18,10 @@ enum class KnnBackend {
   kKdTree,      ///< FLANN KD tree, made exact by a radius re-check (see KnnIndex::search)
 };
 
-/// The backend KnnBackend::kAuto picks for m queries into n points with k neighbours. The
-/// crossover is the one measured by bench/dslo_kernel_bench ("kNN crossover" section).
+/// The backend KnnBackend::kAuto picks for m queries into n points with k neighbours: the KD
+/// tree when the queries' saving over brute force exceeds the tree's build cost, by a cost model
+/// fitted to bench/dslo_kernel_bench ("kNN crossover" section); e.g. 2048 queries: the tree
+/// for every n >= 256; 64 queries: brute force for n >= 4096 (the build dominates).
 KnnBackend choose_knn_backend(int m, int n, int k);
 
 /// Largest k the optimised kernels accept (their per-thread buffers live on the stack).
