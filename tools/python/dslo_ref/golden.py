@@ -80,8 +80,17 @@ def run_variant(model, scans, options: StreamOptions, stages: bool) -> Dict[str,
 
 
 def generate(outdir: str) -> Dict[str, str]:
-    """Writes every golden file into outdir; returns file name -> sha256."""
+    """Writes every golden file into outdir; returns file name -> sha256. Runs on one thread
+    (the caller's thread count is restored afterwards)."""
+    threads = torch.get_num_threads()
     torch.set_num_threads(1)
+    try:
+        return _generate(outdir)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _generate(outdir: str) -> Dict[str, str]:
     os.makedirs(outdir, exist_ok=True)
     scans = [scene.scan(t) for t in range(NUM_FRAMES)]
     env = environment()
