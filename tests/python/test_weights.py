@@ -1,5 +1,6 @@
 """The weights file: fold, export, re-import, the strict reader, and third-party readability."""
 import json
+import os
 import struct
 import zlib
 
@@ -187,3 +188,14 @@ def test_expected_shapes_match_unfolded_model():
     for layer, shape in convs.items():
         assert shapes[layer + ".weight"] == shape and shapes[layer + ".bias"] == shape[:1]
     assert len(shapes) == 240
+
+
+def test_format_doc_lists_every_tensor():
+    """weights_format.md's generated list is the reader's canonical set, in file order."""
+    from conftest import ROOT
+    text = open(os.path.join(ROOT, "weights_format.md")).read()
+    listing = text.split("## Generated tensor list (file order)")[1].split("```")[1]
+    names = [line.split(" ")[0] for line in listing.strip().splitlines()]
+    shapes = [json.loads(line.split(" ", 1)[1]) for line in listing.strip().splitlines()]
+    assert names == list(weights.expected_shapes())
+    assert [tuple(s) for s in shapes] == list(weights.expected_shapes().values())
