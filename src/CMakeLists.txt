@@ -36,7 +36,8 @@ target_link_libraries(dslo_internal INTERFACE dslo dslo_layers dslo_kernels nloh
 
 # Engine benchmark: synthetic scene, per-stage medians, full schedule vs reuse/sequential off.
 add_executable(dslo_engine_bench bench/engine_bench.cpp)
-target_link_libraries(dslo_engine_bench PRIVATE dslo_internal dslo_warnings dslo_arch)
+target_include_directories(dslo_engine_bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(dslo_engine_bench PRIVATE dslo OpenMP::OpenMP_CXX dslo_warnings dslo_arch)
 
 # --- install / export: find_package(dslo) then target_link_libraries(app dslo::dslo) ----------
 include(GNUInstallDirs)

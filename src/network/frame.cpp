@@ -7,7 +7,8 @@ namespace dslo::network {
 void FramePyramid::allocate(const ModelConfig& config) {
   num_points = config.num_points;
   points.assign(3 * static_cast<std::size_t>(num_points), 0.f);
-  index[0].reserve(num_points);
+  grid[0].reserve(num_points);
+  ball[0].reserve(num_points);
   for (std::size_t l = 0; l < 4; ++l) {
     const auto nl = static_cast<std::size_t>(config.levels[l].points);
     n[l] = config.levels[l].points;
@@ -17,7 +18,8 @@ void FramePyramid::allocate(const ModelConfig& config) {
     feat[l].assign(nl * static_cast<std::size_t>(feature_width(static_cast<int>(l))), 0.f);
     self_nbr[l].assign(nl * static_cast<std::size_t>(config.refine_k_self), 0);
     if (l < 3) up_nbr[l].assign(nl * static_cast<std::size_t>(config.upconv_k), 0);
-    index[l + 1].reserve(config.levels[l].points);
+    grid[l + 1].reserve(config.levels[l].points);
+    ball[l + 1].reserve(config.levels[l].points);
   }
   coarse_self_nbr.assign(static_cast<std::size_t>(n[2]) * static_cast<std::size_t>(config.coarse_k_self), 0);
   coarse_sa_groups.assign(static_cast<std::size_t>(n[3]) * static_cast<std::size_t>(config.coarse_sa_k), 0);

@@ -10,6 +10,7 @@
 
 #include "dslo/config.hpp"
 #include "kernels/knn.hpp"
+#include "kernels/layers/grid_knn.hpp"
 
 namespace dslo::network {
 
@@ -29,14 +30,16 @@ struct FramePyramid {
   std::vector<std::int32_t> coarse_sa_groups;         ///< (n_3, coarse_sa_k) into level 2 (decision 12)
   bool has_source_neighbourhoods = false;
 
-  /// Searchable copies of `points` (index 0) and of xyz[l] (index l + 1).
-  std::array<kernels::KnnIndex, 5> index;
+  /// Exact kNN over `points` (index 0) and over xyz[l] (index l + 1).
+  std::array<layers::GridKnn, 5> grid;
+  /// Ball-query copies of the same sets, bound only for levels whose grouping is "ball".
+  std::array<kernels::KnnIndex, 5> ball;
   bool valid = false;
 
   /// Sizes every buffer for `config` (the only allocation).
   void allocate(const ModelConfig& config);
-  /// The searchable set of level l (-1 = the sampled points).
-  [[nodiscard]] const kernels::KnnIndex& level_index(int level) const { return index[static_cast<std::size_t>(level + 1)]; }
+  /// The kNN search over level l (-1 = the sampled points).
+  [[nodiscard]] const layers::GridKnn& knn(int level) const { return grid[static_cast<std::size_t>(level + 1)]; }
 };
 
 }  // namespace dslo::network

@@ -59,8 +59,7 @@ void cost_volume_level(const std::string& name, const layers::CostVolumeWeights&
                        int k_self, Workspace& ws, const Tap* tap) {
   const auto l = static_cast<std::size_t>(level);
   const int n = S.n[l], m = R.n[l];
-  R.level_index(level).search(ws.nbr_query.data(), nullptr, p_warped, n, k_query, ws.num_threads,
-                              kernels::KnnBackend::kBruteForce);
+  R.knn(level).search(ws.nbr_query.data(), p_warped, n, k_query, ws.num_threads);
   layers::cost_volume(ws.cv_out.data(), tapping(tap) ? ws.cv_embedding.data() : nullptr, p_warped, S.feat[l].data(), n,
                       R.xyz[l].data(), R.feat[l].data(), m, ws.nbr_query.data(), k_query, self_nbr, k_self, w,
                       ws.arena.data(), ws.num_threads);
@@ -151,8 +150,7 @@ void Workspace::allocate(const ModelConfig& c, int threads) {
 void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelConfig& config, bool source_neighbourhoods,
                    Workspace& ws, const Tap* tap) {
   const int nt = ws.num_threads;
-  const auto brute = kernels::KnnBackend::kBruteForce;
-  f.index[0].set_points(f.points.data(), f.num_points, false);
+  f.grid[0].set_points(f.points.data(), f.num_points);
   // network.md "Point feature pyramid": FPS centroids of the level below, grouping, MLP, max.
   for (int l = 0; l < 4; ++l) {
     const auto L = static_cast<std::size_t>(l);
@@ -163,13 +161,15 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
     const int c_in = l == 0 ? 3 : feature_width(l - 1);
     kernels::fps(f.fps_idx[L].data(), xyz_in, n_in, f.n[L], ws.arena.data(), nt);
     gather_xyz(f.xyz[L].data(), xyz_in, f.fps_idx[L].data(), f.n[L]);
-    if (level.grouping == Grouping::kKnn)
-      f.level_index(l - 1).search(f.groups[L].data(), nullptr, f.xyz[L].data(), f.n[L], level.k, nt, brute);
-    else
-      f.level_index(l - 1).ball_query(f.groups[L].data(), f.xyz[L].data(), f.n[L], level.radius, level.k, nt);
+    if (level.grouping == Grouping::kKnn) {
+      f.knn(l - 1).search(f.groups[L].data(), f.xyz[L].data(), f.n[L], level.k, nt);
+    } else {
+      f.ball[L].set_points(xyz_in, n_in, false);  // brute-force ball query (reserved: no allocation)
+      f.ball[L].ball_query(f.groups[L].data(), f.xyz[L].data(), f.n[L], level.radius, level.k, nt);
+    }
     layers::set_abstraction(f.feat[L].data(), f.xyz[L].data(), f.n[L], xyz_in, feat_in, c_in, f.groups[L].data(), level.k,
                             weights.pyramid[L], ws.arena.data(), nt);
-    f.index[L + 1].set_points(f.xyz[L].data(), f.n[L], false);
+    f.grid[L + 1].set_points(f.xyz[L].data(), f.n[L]);
     if (tapping(tap)) {
       const std::string name = "pyramid.l" + std::to_string(l);
       tap_floats(tap, name + ".xyz", f.xyz[L].data(), f.n[L], 3);
@@ -183,19 +183,18 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
     // Decision 5: CV step-2 neighbours on the unwarped source; decision 6: upconv neighbours.
     for (int l = 0; l < 4; ++l) {
       const auto L = static_cast<std::size_t>(l);
-      f.level_index(l).search(f.self_nbr[L].data(), nullptr, f.xyz[L].data(), f.n[L], config.refine_k_self, nt, brute);
-      if (l < 3)
-        f.level_index(l + 1).search(f.up_nbr[L].data(), nullptr, f.xyz[L].data(), f.n[L], config.upconv_k, nt, brute);
+      f.knn(l).search(f.self_nbr[L].data(), f.xyz[L].data(), f.n[L], config.refine_k_self, nt);
+      if (l < 3) f.knn(l + 1).search(f.up_nbr[L].data(), f.xyz[L].data(), f.n[L], config.upconv_k, nt);
     }
     if (config.coarse_k_self == config.refine_k_self)
       f.coarse_self_nbr = f.self_nbr[2];
     else
-      f.level_index(2).search(f.coarse_self_nbr.data(), nullptr, f.xyz[2].data(), f.n[2], config.coarse_k_self, nt, brute);
+      f.knn(2).search(f.coarse_self_nbr.data(), f.xyz[2].data(), f.n[2], config.coarse_k_self, nt);
     // Decision 12: level 3's own groups when they are the same kNN search.
     if (config.levels[3].grouping == Grouping::kKnn && config.levels[3].k == config.coarse_sa_k)
       f.coarse_sa_groups = f.groups[3];
     else
-      f.level_index(2).search(f.coarse_sa_groups.data(), nullptr, f.xyz[3].data(), f.n[3], config.coarse_sa_k, nt, brute);
+      f.knn(2).search(f.coarse_sa_groups.data(), f.xyz[3].data(), f.n[3], config.coarse_sa_k, nt);
   }
   f.valid = true;
 }
@@ -241,8 +240,7 @@ kernels::Pose run_pair(const FramePyramid& S, const FramePyramid& R, const kerne
   concat(ws.x.data(), n3, ws.cv_out.data(), kW, S.feat[3].data(), 128);
   // Motion information relay: the previous pair's (c, E) on R_3, gathered by each warped p_i.
   if (state_in != nullptr && state_in->valid) {
-    R.level_index(3).search(ws.relay_nbr.data(), nullptr, ws.warped.data(), n3, config.relay_k, nt,
-                            kernels::KnnBackend::kBruteForce);
+    R.knn(3).search(ws.relay_nbr.data(), ws.warped.data(), n3, config.relay_k, nt);
     if (relay == RelayMode::kNearest) {
       layers::relay_nearest(ws.relay_cell.data(), n3, state_in->cell.data(), ws.relay_nbr.data(), config.relay_k);
       layers::relay_nearest(ws.relay_hidden.data(), n3, state_in->hidden.data(), ws.relay_nbr.data(), config.relay_k);

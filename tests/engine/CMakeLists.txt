@@ -1,0 +1,16 @@
+# Engine tests: weights loader, parity with the reference's golden vectors, stream behaviour.
+set(DSLO_ENGINE_SCRATCH ${CMAKE_CURRENT_BINARY_DIR}/scratch)
+file(MAKE_DIRECTORY ${DSLO_ENGINE_SCRATCH})
+
+function(dslo_engine_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE dslo_internal dslo_catch_main dslo_warnings dslo_arch)
+  target_compile_definitions(${name} PRIVATE
+    DSLO_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/tests/data"
+    DSLO_TEST_SCRATCH_DIR="${DSLO_ENGINE_SCRATCH}")
+  catch_discover_tests(${name})
+endfunction()
+
+dslo_engine_test(test_engine_weights test_weights.cpp)
+dslo_engine_test(test_engine_parity test_parity.cpp)
+dslo_engine_test(test_engine_stream test_stream.cpp)

@@ -1,0 +1,192 @@
+// Weights loader (weights_format.md "What a reader checks"): a valid file loads; every defect
+// gives a dslo::Error naming the file and the first problem.
+#include <catch2/catch.hpp>
+
+#include <cstdio>
+
+#include "dslo/error.hpp"
+#include "dslo/model.hpp"
+#include "network/layer_graph.hpp"
+#include "test_support.hpp"
+#include "weights/crc32.hpp"
+#include "weights/weights_file.hpp"
+
+using dslo::test::WeightsWriter;
+
+namespace {
+
+const std::string kScratch = DSLO_TEST_SCRATCH_DIR;
+
+// A valid writer holding the reference's small golden weights (every canonical tensor).
+WeightsWriter valid_writer() {
+  const std::string source = dslo::test::golden_dir() + "/golden_small_weights.safetensors";
+  REQUIRE(dslo::test::file_exists(source));
+  WeightsWriter w;
+  w.tensors = dslo::test::read_tensors(source, &w.metadata);
+  return w;
+}
+
+// Writes `bytes` to a scratch file and returns the loader's error message ("" when it loads).
+std::string load_error(const std::vector<unsigned char>& bytes, const std::string& name) {
+  const std::string path = kScratch + "/" + name + ".safetensors";
+  dslo::test::write_file(path, bytes);
+  try {
+    (void)dslo::Model::load(path);
+  } catch (const dslo::Error& e) {
+    const std::string what = e.what();
+    CHECK(what.find(path) != std::string::npos);  // every message names the file
+    return what;
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST_CASE("crc32 matches zlib's check value", "[weights]") {
+  CHECK(dslo::weights::crc32("123456789", 9) == 0xcbf43926u);
+  CHECK(dslo::weights::crc32("", 0) == 0u);
+}
+
+TEST_CASE("a valid weights file loads, with its config and description", "[weights]") {
+  const WeightsWriter w = valid_writer();
+  CHECK(load_error(w.bytes(), "valid").empty());
+  const auto model = dslo::Model::load(kScratch + "/valid.safetensors");
+  CHECK(model->config().num_points == 1024);  // the small config
+  CHECK(model->config().levels[3].points == 32);
+  CHECK(model->description().find("untrained") != std::string::npos);
+  // The engine's list of layers is exactly the file's set of tensors.
+  CHECK(dslo::network::layer_specs(model->config()).size() * 2 == w.tensors.size());
+}
+
+TEST_CASE("loader failures name the file and the first problem", "[weights]") {
+  const WeightsWriter valid = valid_writer();
+
+  SECTION("missing file") {
+    CHECK_THROWS_WITH(dslo::Model::load(kScratch + "/does_not_exist.safetensors"),
+                      Catch::Contains("cannot open"));
+  }
+  SECTION("truncated file") {
+    auto bytes = valid.bytes();
+    bytes.resize(bytes.size() - 100);
+    CHECK_THAT(load_error(bytes, "truncated"), Catch::Contains("truncated"));
+    bytes.resize(5);
+    CHECK_THAT(load_error(bytes, "truncated_tiny"), Catch::Contains("truncated"));
+  }
+  SECTION("corrupt data byte -> checksum") {
+    auto bytes = valid.bytes();
+    bytes[bytes.size() - 7] ^= 0x40;
+    CHECK_THAT(load_error(bytes, "corrupt"), Catch::Contains("checksum mismatch"));
+  }
+  SECTION("newer format version names both numbers") {
+    WeightsWriter w = valid;
+    w.metadata["dslo_format_version"] = "2";
+    CHECK_THAT(load_error(w.bytes(), "version"), Catch::Contains("format version 2 is newer than this library's 1"));
+    w.metadata["dslo_format_version"] = "0";
+    CHECK_THAT(load_error(w.bytes(), "version0"), Catch::Contains("format version 0 is invalid"));
+    w.metadata["dslo_format_version"] = "one";
+    CHECK_THAT(load_error(w.bytes(), "version_text"), Catch::Contains("not a decimal integer"));
+  }
+  SECTION("not a DSLO file") {
+    WeightsWriter w = valid;
+    w.metadata["format"] = "gguf";
+    CHECK_THAT(load_error(w.bytes(), "format"), Catch::Contains("expected 'dslo'"));
+    w.metadata.erase("format");
+    CHECK_THAT(load_error(w.bytes(), "format_missing"), Catch::Contains("'format' is missing"));
+  }
+  SECTION("missing tensor") {
+    WeightsWriter w = valid;
+    w.tensors.erase("lstm.forget.bias");
+    CHECK_THAT(load_error(w.bytes(), "missing"), Catch::Contains("missing tensor 'lstm.forget.bias'"));
+  }
+  SECTION("unexpected extra tensor") {
+    WeightsWriter w = valid;
+    w.tensors["lstm.peephole.weight"] = w.tensors["lstm.forget.bias"];
+    CHECK_THAT(load_error(w.bytes(), "extra"), Catch::Contains("unexpected tensor 'lstm.peephole.weight'"));
+  }
+  SECTION("wrong shape") {
+    WeightsWriter w = valid;
+    w.tensors["relay.cell.mlp.0.weight"].shape = {67, 64};
+    CHECK_THAT(load_error(w.bytes(), "shape"),
+               Catch::Contains("'relay.cell.mlp.0.weight' has shape [67, 64], expected [64, 67]"));
+  }
+  SECTION("wrong dtype") {
+    WeightsWriter w = valid;
+    w.tensors["head.l0.hidden.bias"].dtype = "I32";
+    CHECK_THAT(load_error(w.bytes(), "dtype"), Catch::Contains("dtype I32, expected F32"));
+  }
+  SECTION("bad JSON header") {
+    const auto data = valid.data_section();
+    std::string header = valid.header(data);
+    header[header.size() / 2] = '{';
+    CHECK_THAT(load_error(WeightsWriter::assemble(header, data), "json"), Catch::Contains("bad JSON header"));
+  }
+  SECTION("duplicate tensor name") {
+    const auto data = valid.data_section();
+    const nlohmann::ordered_json h = nlohmann::ordered_json::parse(valid.header(data));
+    // Repeat the first tensor's entry at the end: a parser that keeps one of the two would hide it.
+    const auto first = std::next(h.begin());  // after __metadata__
+    std::string header = h.dump();
+    header.pop_back();
+    header += ",\"" + first.key() + "\":" + first.value().dump() + "}";
+    CHECK_THAT(load_error(WeightsWriter::assemble(header, data), "duplicate"), Catch::Contains("duplicate key"));
+  }
+  SECTION("misaligned data section") {
+    const auto data = valid.data_section();
+    std::string header = valid.header(data) + "  ";
+    while ((8 + header.size()) % 64 != 1) header.push_back(' ');
+    std::vector<unsigned char> file(8);
+    for (int i = 0; i < 8; ++i) file[static_cast<std::size_t>(i)] = static_cast<unsigned char>(header.size() >> (8 * i));
+    file.insert(file.end(), header.begin(), header.end());
+    file.insert(file.end(), data.begin(), data.end());
+    CHECK_THAT(load_error(file, "misaligned"), Catch::Contains("not a multiple of 64"));
+  }
+  SECTION("hole and overlap in the data section") {
+    const auto data = valid.data_section();
+    nlohmann::ordered_json h = nlohmann::ordered_json::parse(valid.header(data));
+    auto shifted = h;
+    for (auto it = shifted.begin(); it != shifted.end(); ++it)
+      if (it.key() != "__metadata__") {
+        auto& off = it.value()["data_offsets"];
+        if (off[0].get<std::size_t>() > 0) {  // every tensor but the first moves 4 bytes later
+          off[0] = off[0].get<std::size_t>() + 4;
+          off[1] = off[1].get<std::size_t>() + 4;
+        }
+      }
+    auto padded = data;
+    padded.insert(padded.end(), 4, 0);
+    // The checksum is over the data as written, so only the layout rule fails.
+    char hex[9];
+    std::snprintf(hex, sizeof hex, "%08x", dslo::weights::crc32(padded.data(), padded.size()));
+    shifted["__metadata__"]["dslo_checksum"] = hex;
+    CHECK_THAT(load_error(WeightsWriter::assemble(shifted.dump(), padded), "hole"), Catch::Contains("hole in the data section"));
+
+    auto overlapping = h;
+    for (auto it = overlapping.begin(); it != overlapping.end(); ++it)
+      if (it.key() != "__metadata__" && it.value()["data_offsets"][0].get<std::size_t>() > 0) {
+        auto& off = it.value()["data_offsets"];
+        off[0] = off[0].get<std::size_t>() - 4;
+        off[1] = off[1].get<std::size_t>() - 4;
+        break;  // only the second tensor moves back onto the first
+      }
+    CHECK_THAT(load_error(WeightsWriter::assemble(overlapping.dump(), data), "overlap"), Catch::Contains("overlaps"));
+  }
+  SECTION("invalid config") {
+    WeightsWriter w = valid;
+    auto config = nlohmann::json::parse(w.metadata["dslo_config"]);
+    config["levels"][0]["points"] = 4096;  // more than num_points (1024)
+    w.metadata["dslo_config"] = config.dump();
+    CHECK_THAT(load_error(w.bytes(), "config_points"), Catch::Contains("levels[0].points = 4096 exceeds"));
+    config = nlohmann::json::parse(valid.metadata.at("dslo_config"));
+    config["relay_k"] = 4.0;  // integers must be JSON integers
+    w.metadata["dslo_config"] = config.dump();
+    CHECK_THAT(load_error(w.bytes(), "config_float"), Catch::Contains("'relay_k' must be a JSON integer"));
+    config = nlohmann::json::parse(valid.metadata.at("dslo_config"));
+    config["extra"] = 1;
+    w.metadata["dslo_config"] = config.dump();
+    CHECK_THAT(load_error(w.bytes(), "config_extra"), Catch::Contains("unexpected key 'extra'"));
+    config = nlohmann::json::parse(valid.metadata.at("dslo_config"));
+    config.erase("upconv_k");
+    w.metadata["dslo_config"] = config.dump();
+    CHECK_THAT(load_error(w.bytes(), "config_missing"), Catch::Contains("missing key 'upconv_k'"));
+  }
+}
