@@ -8,6 +8,8 @@ function(dslo_engine_test name)
   target_compile_definitions(${name} PRIVATE
     DSLO_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/tests/data"
     DSLO_TEST_SCRATCH_DIR="${DSLO_ENGINE_SCRATCH}")
+  # GCC 12 false positive inside avx512fintrin.h when Eigen's fixed-size code is inlined.
+  target_compile_options(${name} PRIVATE -Wno-maybe-uninitialized)
   catch_discover_tests(${name})
 endfunction()
 

@@ -1,1 +1,222 @@
+// dslo::Odometry as a stream: no allocation in steady state, results independent of the thread
+// count and of other instances running concurrently, deterministic, bad input -> a status with
+// the stream's state untouched, reset().
 #include <catch2/catch.hpp>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <limits>
+#include <new>
+#include <thread>
+
+#include "bench/synthetic_scene.hpp"
+#include "dslo/dslo.hpp"
+#include "test_support.hpp"
+
+// ---- allocation counting: every operator new and malloc-family call of the process ----------
+namespace {
+std::atomic<bool> g_counting{false};
+std::atomic<long> g_allocations{0};
+inline void note_allocation() {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+}
+}  // namespace
+
+extern "C" {
+void* __libc_malloc(std::size_t);
+void* __libc_calloc(std::size_t, std::size_t);
+void* __libc_realloc(void*, std::size_t);
+void* __libc_memalign(std::size_t, std::size_t);
+// Interposed for the whole process (libdslo.so and libgomp included): glibc routes through these.
+void* malloc(std::size_t n) {
+  note_allocation();
+  return __libc_malloc(n);
+}
+void* calloc(std::size_t count, std::size_t n) {
+  note_allocation();
+  return __libc_calloc(count, n);
+}
+void* realloc(void* p, std::size_t n) {
+  note_allocation();
+  return __libc_realloc(p, n);
+}
+int posix_memalign(void** out, std::size_t alignment, std::size_t n) {
+  note_allocation();
+  *out = __libc_memalign(alignment, n);
+  return *out != nullptr ? 0 : ENOMEM;
+}
+void* aligned_alloc(std::size_t alignment, std::size_t n) {
+  note_allocation();
+  return __libc_memalign(alignment, n);
+}
+}
+void* operator new(std::size_t n) {
+  note_allocation();
+  if (void* p = __libc_malloc(n == 0 ? 1 : n)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t n) { return operator new(n); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+namespace {
+
+std::shared_ptr<const dslo::Model> model(const std::string& config) {
+  const std::string path = dslo::test::golden_dir() + "/golden_" + config + "_weights.safetensors";
+  INFO("weights: " << path);
+  REQUIRE(dslo::test::file_exists(path));
+  return dslo::Model::load(path);
+}
+
+std::vector<std::vector<float>> scans(int count, int points = 30000) {
+  std::vector<std::vector<float>> out;
+  for (int t = 0; t < count; ++t) out.push_back(dslo::bench::synthetic_scan(t, points));
+  return out;
+}
+
+dslo::OdometryOptions threads(int n) {
+  dslo::OdometryOptions o;
+  o.num_threads = n;
+  return o;
+}
+
+// T_prev_cur of every frame, as 16 doubles each.
+std::vector<Eigen::Matrix4d> run(const std::shared_ptr<const dslo::Model>& m, const std::vector<std::vector<float>>& in,
+                                 const dslo::OdometryOptions& options) {
+  dslo::Odometry odom(m, dslo::bench::kitti_tr_00(), options);
+  std::vector<Eigen::Matrix4d> poses;
+  for (std::size_t t = 0; t < in.size(); ++t) {
+    const dslo::FrameResult r = odom.push(in[t].data(), in[t].size() / 4, 4, static_cast<double>(t));
+    REQUIRE(r.status == (t == 0 ? dslo::FrameStatus::kFirstFrame : dslo::FrameStatus::kOk));
+    poses.push_back(r.T_prev_cur.matrix());
+  }
+  return poses;
+}
+
+}  // namespace
+
+TEST_CASE("a steady-state frame allocates nothing", "[stream]") {
+  for (const std::string config : {"small", "full"}) {
+    INFO("config " << config);
+    const auto m = model(config);
+    const auto in = scans(8);
+    for (const int nt : {1, 2}) {
+      dslo::Odometry odom(m, dslo::bench::kitti_tr_00(), threads(nt));
+      for (int t = 0; t < 4; ++t) REQUIRE(odom.push(in[static_cast<std::size_t>(t)].data(), in[0].size() / 4, 4, t).status !=
+                                          dslo::FrameStatus::kInvalidInput);
+      g_allocations = 0;
+      g_counting = true;
+      int ok = 0;
+      for (std::size_t t = 4; t < in.size(); ++t) ok += odom.push(in[t].data(), in[t].size() / 4, 4, 0.1).ok();
+      g_counting = false;
+      INFO(nt << " thread(s)");
+      CHECK(ok == 4);
+      CHECK(g_allocations.load() == 0);
+    }
+  }
+  // The counter sees allocations inside libdslo: constructing a stream allocates its run state.
+  g_allocations = 0;
+  g_counting = true;
+  { dslo::Odometry probe(model("small"), dslo::bench::kitti_tr_00(), threads(1)); }
+  g_counting = false;
+  CHECK(g_allocations.load() >= 10);
+}
+
+TEST_CASE("results are identical for any thread count and deterministic", "[stream]") {
+  const auto m = model("full");
+  const auto in = scans(4);
+  const auto one = run(m, in, threads(1));
+  const auto two = run(m, in, threads(2));
+  const auto again = run(m, in, threads(2));
+  for (std::size_t t = 0; t < in.size(); ++t) {
+    CHECK(one[t] == two[t]);  // bit for bit
+    CHECK(two[t] == again[t]);
+  }
+  CHECK(!one[1].isApprox(Eigen::Matrix4d::Identity(), 1e-12));  // a real pose was computed
+}
+
+TEST_CASE("two streams in two threads give the results each gives alone", "[stream]") {
+  const auto m = model("small");
+  const auto a = scans(4);
+  std::vector<std::vector<float>> b;  // a different sequence: the same scene seen from later on
+  for (int t = 10; t < 14; ++t) b.push_back(dslo::bench::synthetic_scan(t, 30000));
+  const auto alone_a = run(m, a, threads(1));
+  const auto alone_b = run(m, b, threads(1));
+  std::vector<Eigen::Matrix4d> together_a, together_b;
+  std::thread ta([&] { together_a = run(m, a, threads(1)); });
+  std::thread tb([&] { together_b = run(m, b, threads(1)); });
+  ta.join();
+  tb.join();
+  REQUIRE(together_a.size() == a.size());
+  REQUIRE(together_b.size() == b.size());
+  for (std::size_t t = 0; t < a.size(); ++t) {
+    CHECK(together_a[t] == alone_a[t]);
+    CHECK(together_b[t] == alone_b[t]);
+  }
+}
+
+TEST_CASE("bad input returns a status and leaves the stream as it was", "[stream]") {
+  const auto m = model("small");
+  const auto in = scans(4);
+  const auto clean = run(m, in, threads(2));
+
+  dslo::Odometry odom(m, dslo::bench::kitti_tr_00(), threads(2));
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  std::vector<float> all_nan(400, nan);
+  std::vector<float> far_away(400, 500.f);  // every point cropped
+  auto check_rejected = [&](int frame) {
+    INFO("after frame " << frame);
+    CHECK(odom.push(nullptr, 10, 4, 0.0).status == dslo::FrameStatus::kInvalidInput);
+    CHECK(odom.push(in[0].data(), in[0].size() / 4, 2, 0.0).status == dslo::FrameStatus::kInvalidInput);
+    CHECK(odom.push(in[0].data(), in[0].size() / 4, 4, std::nan("")).status == dslo::FrameStatus::kInvalidInput);
+    CHECK(odom.push(in[0].data(), 0, 4, 0.0).status == dslo::FrameStatus::kEmptyFrame);
+    CHECK(odom.push(nullptr, 0, 4, 0.0).status == dslo::FrameStatus::kEmptyFrame);
+    CHECK(odom.push(all_nan.data(), 100, 4, 0.0).status == dslo::FrameStatus::kEmptyFrame);
+    const dslo::FrameResult r = odom.push(far_away.data(), 100, 4, 0.0);
+    CHECK(r.status == dslo::FrameStatus::kEmptyFrame);
+    CHECK(r.points_in == 100);
+    CHECK(r.points_kept == 0);
+  };
+  for (std::size_t t = 0; t < in.size(); ++t) {
+    check_rejected(static_cast<int>(t));
+    // NaN points are dropped: interleaving them does not change the pose.
+    std::vector<float> with_nans;
+    for (std::size_t i = 0; i < in[t].size(); i += 4) {
+      with_nans.insert(with_nans.end(), in[t].begin() + static_cast<std::ptrdiff_t>(i),
+                       in[t].begin() + static_cast<std::ptrdiff_t>(i + 4));
+      if (i % 40 == 0) with_nans.insert(with_nans.end(), {nan, 1.f, 2.f, 0.f});
+    }
+    const dslo::FrameResult r = odom.push(with_nans.data(), with_nans.size() / 4, 4, static_cast<double>(t));
+    CHECK(r.status == (t == 0 ? dslo::FrameStatus::kFirstFrame : dslo::FrameStatus::kOk));
+    CHECK(r.T_prev_cur.matrix() == clean[t]);
+    CHECK(odom.frames_since_reset() == t + 1);
+  }
+}
+
+TEST_CASE("reset() starts a new sequence", "[stream]") {
+  const auto m = model("small");
+  const auto in = scans(3);
+  const auto fresh = run(m, in, threads(2));
+  dslo::Odometry odom(m, dslo::bench::kitti_tr_00(), threads(2));
+  // Some other sequence first.
+  for (int t = 20; t < 23; ++t) {
+    const auto s = dslo::bench::synthetic_scan(t, 30000);
+    (void)odom.push(s.data(), s.size() / 4, 4, 0.0);
+  }
+  odom.reset();
+  CHECK(odom.frames_since_reset() == 0);
+  Eigen::Isometry3d world = Eigen::Isometry3d::Identity();
+  for (std::size_t t = 0; t < in.size(); ++t) {
+    const dslo::FrameResult r = odom.push(in[t].data(), in[t].size() / 4, 4, 1.0);
+    CHECK(r.status == (t == 0 ? dslo::FrameStatus::kFirstFrame : dslo::FrameStatus::kOk));
+    CHECK(r.init == (t == 0 ? dslo::InitSource::kNone : t == 1 ? dslo::InitSource::kCoarse : dslo::InitSource::kSequential));
+    CHECK(r.T_prev_cur.matrix() == fresh[t]);
+    // Decision 10: the global pose chains the relative ones.
+    world = world * r.T_prev_cur;
+    CHECK(r.T_world_cur.matrix().isApprox(world.matrix(), 1e-12));
+    CHECK(r.timestamp == 1.0);
+  }
+}
