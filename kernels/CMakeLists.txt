@@ -3,6 +3,7 @@ add_library(dslo_kernels STATIC
   threads.cpp
   fps.cpp
   knn.cpp
+  kdtree.cpp
   gather.cpp
   mlp.cpp
   reduce.cpp
@@ -11,7 +12,7 @@ add_library(dslo_kernels STATIC
 # The selecting kernels (and the geometry/warps that feed them) must round exactly like the
 # PyTorch reference: no FMA contraction (docs/layer_graph.md "Numeric conventions").
 # (knn.cpp gets it below, together with its warning exception.)
-set_source_files_properties(fps.cpp gather.cpp quaternion.cpp
+set_source_files_properties(fps.cpp kdtree.cpp gather.cpp quaternion.cpp
   PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 
 # GCC 12 reports false positives from inside third-party headers once they are inlined into

@@ -1,4 +1,4 @@
-// k-nearest neighbours (brute force and FLANN KD tree) and ball query.
+// k-nearest neighbours (brute force, our KD tree, FLANN KD tree) and ball query.
 // Compiled with -ffp-contract=off (see CMakeLists.txt): every distance here, FLANN's included,
 // is the exact float32 d2 = (dx*dx + dy*dy) + dz*dz.
 #include "kernels/knn.hpp"
@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "kernels/distance.hpp"
+#include "kernels/kdtree.hpp"
 
 namespace dslo::kernels {
 namespace {
@@ -26,37 +27,7 @@ namespace {
 constexpr float kInf = std::numeric_limits<float>::infinity();
 constexpr int kDistanceBlock = 256;  // distances computed per vectorised pass (stack buffer)
 
-// A sorted (d2, index) buffer of at most k entries, ordered by the tie rule. Candidates that
-// arrive in increasing index order need only a strict d2 comparison; the KD tree delivers them
-// in any order, so insert() compares full keys.
-struct SortedBuffer {
-  float* d2;
-  Index* idx;
-  int k;
-  int count = 0;
-
-  float worst() const { return count < k ? kInf : d2[k - 1]; }
-
-  // Key (d, i) goes before entry p when it is strictly smaller under (d2, index).
-  bool before(float d, Index i, int p) const { return d < d2[p] || (d == d2[p] && i < idx[p]); }
-
-  void insert(float d, Index i) {
-    int p;
-    if (count < k) {
-      p = count++;
-    } else {
-      if (!before(d, i, k - 1)) return;
-      p = k - 1;
-    }
-    while (p > 0 && before(d, i, p - 1)) {
-      d2[p] = d2[p - 1];
-      idx[p] = idx[p - 1];
-      --p;
-    }
-    d2[p] = d;
-    idx[p] = i;
-  }
-};
+using detail::SortedBuffer;
 
 // Pads rows shorter than k with their first neighbour (k > n).
 void pad_row(Index* row_idx, float* row_d2, int have, int k) {
@@ -115,7 +86,8 @@ struct KnnIndex::Impl {
   int n = 0;
   std::vector<float> xyz;         // (n, 3), FLANN's dataset and the exact recheck
   std::vector<float> xs, ys, zs;  // structure of arrays for the vectorised scan
-  std::unique_ptr<FlannTree> tree;
+  detail::KdTree kd;               // backend kKdTree
+  std::unique_ptr<FlannTree> flann;  // backend kFlann
 
   // Brute force: the min(k, n) nearest of q into buf, in tie-rule order. Points are scanned in
   // increasing index, so a candidate equal to the current k-th never displaces it.
@@ -167,9 +139,9 @@ struct KnnIndex::Impl {
   }
 #endif
 
-  void tree_one(const float* q, SortedBuffer& buf) const {
+  void flann_one(const float* q, SortedBuffer& buf) const {
     ExactKnnResultSet result(&buf, q, xyz.data());
-    tree->findNeighbors(result, q, flann::SearchParams(flann::FLANN_CHECKS_UNLIMITED, 0.f, false));
+    flann->findNeighbors(result, q, flann::SearchParams(flann::FLANN_CHECKS_UNLIMITED, 0.f, false));
   }
 };
 
@@ -196,12 +168,14 @@ void KnnIndex::reserve(int max_n) {
   impl_->xs.reserve(cap);
   impl_->ys.reserve(cap);
   impl_->zs.reserve(cap);
+  impl_->kd.reserve(max_n);
 }
 
 void KnnIndex::set_points(const float* xyz, int n, bool build_kd_tree) {
   if (n < 1) throw std::invalid_argument("dslo::kernels::KnnIndex::set_points: empty point set");
   Impl& s = *impl_;
-  s.tree.reset();
+  s.flann.reset();
+  s.kd.clear();
   s.n = n;
   const auto un = static_cast<std::size_t>(n);
   s.xyz.assign(xyz, xyz + 3 * un);
@@ -213,15 +187,20 @@ void KnnIndex::set_points(const float* xyz, int n, bool build_kd_tree) {
     s.ys[i] = xyz[3 * i + 1];
     s.zs[i] = xyz[3 * i + 2];
   }
-  if (build_kd_tree) {
-    const flann::Matrix<float> data(s.xyz.data(), un, 3);
-    s.tree = std::make_unique<FlannTree>(data, flann::KDTreeSingleIndexParams(10, true));
-    s.tree->buildIndex();
-  }
+  if (build_kd_tree) s.kd.build(s.xyz.data(), n);
+}
+
+void KnnIndex::build_flann_tree() {
+  Impl& s = *impl_;
+  if (s.n < 1) throw std::logic_error("dslo::kernels::KnnIndex::build_flann_tree: no points bound");
+  const flann::Matrix<float> data(s.xyz.data(), static_cast<std::size_t>(s.n), 3);
+  s.flann = std::make_unique<FlannTree>(data, flann::KDTreeSingleIndexParams(10, true));
+  s.flann->buildIndex();
 }
 
 int KnnIndex::size() const { return impl_->n; }
-bool KnnIndex::has_kd_tree() const { return impl_->tree != nullptr; }
+bool KnnIndex::has_kd_tree() const { return impl_->kd.built(); }
+bool KnnIndex::has_flann_tree() const { return impl_->flann != nullptr; }
 const float* KnnIndex::xyz() const { return impl_->xyz.data(); }
 
 void KnnIndex::search(Index* out_idx, float* out_d2, const float* queries, int m, int k,
@@ -230,12 +209,14 @@ void KnnIndex::search(Index* out_idx, float* out_d2, const float* queries, int m
   check_search_args(s.n, m, k, "KnnIndex::search");
   if (backend == KnnBackend::kAuto) {
     backend = choose_knn_backend(m, s.n, k);
-    if (backend == KnnBackend::kKdTree && !s.tree) backend = KnnBackend::kBruteForce;
+    if (backend == KnnBackend::kKdTree && !s.kd.built()) backend = KnnBackend::kBruteForce;
   }
-  if (backend == KnnBackend::kKdTree && !s.tree) {
+  if (backend == KnnBackend::kKdTree && !s.kd.built()) {
     throw std::logic_error("dslo::kernels::KnnIndex::search: KD tree requested but not built");
   }
-  const bool use_tree = backend == KnnBackend::kKdTree;
+  if (backend == KnnBackend::kFlann && !s.flann) {
+    throw std::logic_error("dslo::kernels::KnnIndex::search: FLANN tree requested but not built");
+  }
   const int kk = std::min(k, s.n);
 #pragma omp parallel for schedule(static) num_threads(resolve_threads(num_threads))
   for (int i = 0; i < m; ++i) {
@@ -243,10 +224,10 @@ void KnnIndex::search(Index* out_idx, float* out_d2, const float* queries, int m
     Index* row_idx = out_idx + static_cast<std::size_t>(i) * k;
     SortedBuffer buf{d2, row_idx, kk};
     const float* q = queries + 3 * static_cast<std::size_t>(i);
-    if (use_tree) {
-      s.tree_one(q, buf);
-    } else {
-      s.brute_one(q, buf);
+    switch (backend) {
+      case KnnBackend::kKdTree: s.kd.search(q, buf); break;
+      case KnnBackend::kFlann: s.flann_one(q, buf); break;
+      default: s.brute_one(q, buf); break;
     }
     float* row_d2 = out_d2 != nullptr ? out_d2 + static_cast<std::size_t>(i) * k : nullptr;
     if (row_d2 != nullptr) std::copy(d2, d2 + kk, row_d2);

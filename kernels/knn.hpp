@@ -14,8 +14,12 @@ namespace dslo::kernels {
 
 enum class KnnBackend {
   kAuto,        ///< choose_knn_backend(m, n, k), brute force when no KD tree was built
-  kBruteForce,  ///< exact scan of every point, blocked distances, small sorted insertion buffer
-  kKdTree,      ///< FLANN KD tree, made exact by a radius re-check (see KnnIndex::search)
+  kBruteForce,  ///< exact scan of every point, vectorised distances, sorted insertion buffer
+  kKdTree,      ///< this library's KD tree (kernels/kdtree.hpp): exact by construction, its
+                ///< search allocates nothing; built by set_points(..., build_kd_tree = true)
+  kFlann,       ///< FLANN's KDTreeSingleIndex, made exact by a tie-aware result set with a
+                ///< pruning margin; built by build_flann_tree(); allocates inside FLANN (a
+                ///< small vector per query). A second, independent exact backend.
 };
 
 /// The backend KnnBackend::kAuto picks for m queries into n points with k neighbours: the KD
@@ -31,10 +35,10 @@ constexpr int kKnnMaxK = 256;
 /// per frame and searches it several times (FPS centroids, cost volume, upconv, relay).
 ///
 /// Owns copies of the points (both (n,3) and structure-of-arrays), so the caller's buffer may be
-/// reused after set_points(). Memory: reserve(max_n) allocates once; set_points() then allocates
-/// nothing for the brute-force path. Building the KD tree allocates inside FLANN (its own nodes),
-/// and a KD-tree search allocates O(threads) small result buffers per call; the brute-force path
-/// and ball_query() never allocate.
+/// reused after set_points(). Memory: reserve(max_n) allocates once; set_points() (with or
+/// without the KD tree) then allocates nothing for sets of up to max_n points, and searches with
+/// kBruteForce, kKdTree or kAuto and ball_query() never allocate. Only the FLANN backend
+/// allocates (its build, and inside each of its searches).
 ///
 /// Thread safety: search()/ball_query() are const and safe to call concurrently; set_points()
 /// and reserve() must not overlap with anything else on the same object.
@@ -50,13 +54,18 @@ class KnnIndex {
   /// Allocates room for sets of up to max_n points so later set_points() calls do not allocate.
   void reserve(int max_n);
 
-  /// Binds the index to xyz (n,3), n >= 1 (copied). With build_kd_tree the FLANN tree is built
-  /// now (O(n log n)); without it, kKdTree searches throw std::logic_error and kAuto uses brute
-  /// force. Tip: pass `choose_knn_backend(m, n, k) == KnnBackend::kKdTree` for the searches planned.
+  /// Binds the index to xyz (n,3), n >= 1 (copied). With build_kd_tree the library's KD tree is
+  /// built now (O(n log n), deterministic); without it, kKdTree searches throw std::logic_error
+  /// and kAuto uses brute force. Any FLANN tree of the previous set is dropped.
+  /// Tip: pass `choose_knn_backend(m, n, k) == KnnBackend::kKdTree` for the searches planned.
   void set_points(const float* xyz, int n, bool build_kd_tree);
+
+  /// Builds the FLANN tree over the bound points (for KnnBackend::kFlann). Allocates.
+  void build_flann_tree();
 
   int size() const;
   bool has_kd_tree() const;
+  bool has_flann_tree() const;
   const float* xyz() const;  ///< the bound points (n,3)
 
   /// k nearest points of each of m queries.
@@ -64,8 +73,9 @@ class KnnIndex {
   ///   out_d2  (m, k) float32 exact squared distances, or nullptr when not wanted
   ///   queries (m, 3)
   /// 1 <= k <= kKnnMaxK; k > size() pads with the first neighbour. Throws std::invalid_argument
-  /// on bad sizes. Complexity: brute force O(m * n) distance evaluations (vectorised) plus
-  /// O(m * k) insertions in the typical case; KD tree ~O(m * (log n + k)).
+  /// on bad sizes, std::logic_error when the requested tree was not built. Complexity: brute
+  /// force O(m * n) distance evaluations (vectorised) plus O(m * k log(n / k)) insertions;
+  /// KD trees ~O(m * (log n + k)) for spread-out points.
   /// Threads: OpenMP over queries (static schedule); each query's result depends only on the
   /// query, so results are identical for any thread count and for either backend.
   void search(Index* out_idx, float* out_d2, const float* queries, int m, int k, int num_threads,

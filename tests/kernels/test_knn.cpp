@@ -1,6 +1,7 @@
 // kNN backends and ball query against their plain references, by indices and exact distances.
 #include <catch2/catch.hpp>
 
+#include <cmath>
 #include <vector>
 
 #include "kernels/knn.hpp"
@@ -35,8 +36,10 @@ Result search(const k::KnnIndex& index, const std::vector<float>& q, int kk, int
 void check_all_backends(const std::vector<float>& q, const std::vector<float>& xyz, int kk) {
   k::KnnIndex index;
   index.set_points(xyz.data(), static_cast<int>(xyz.size() / 3), true);
+  index.build_flann_tree();
   const Result ref = reference(q, xyz, kk);
-  for (const auto backend : {k::KnnBackend::kBruteForce, k::KnnBackend::kKdTree, k::KnnBackend::kAuto}) {
+  for (const auto backend : {k::KnnBackend::kBruteForce, k::KnnBackend::kKdTree, k::KnnBackend::kFlann,
+                             k::KnnBackend::kAuto}) {
     for (const int threads : {1, 2}) {
       INFO("backend " << static_cast<int>(backend) << ", threads " << threads);
       CHECK(search(index, q, kk, threads, backend) == ref);
@@ -59,7 +62,8 @@ TEST_CASE("knn of a set into itself returns each point first") {
   const auto xyz = k::test::random_points(1500, 4u);
   k::KnnIndex index;
   index.set_points(xyz.data(), 1500, true);
-  for (const auto backend : {k::KnnBackend::kBruteForce, k::KnnBackend::kKdTree}) {
+  index.build_flann_tree();
+  for (const auto backend : {k::KnnBackend::kBruteForce, k::KnnBackend::kKdTree, k::KnnBackend::kFlann}) {
     const Result r = search(index, xyz, 6, 2, backend);
     for (int i = 0; i < 1500; ++i) {
       CHECK(r.idx[static_cast<std::size_t>(i) * 6] == i);
@@ -118,6 +122,9 @@ TEST_CASE("knn without a tree: auto falls back to brute force, explicit KD tree 
   std::vector<k::Index> idx(50 * 4);
   CHECK_THROWS_AS(index.search(idx.data(), nullptr, q.data(), 50, 4, 1, k::KnnBackend::kKdTree),
                   std::logic_error);
+  CHECK_FALSE(index.has_flann_tree());
+  CHECK_THROWS_AS(index.search(idx.data(), nullptr, q.data(), 50, 4, 1, k::KnnBackend::kFlann),
+                  std::logic_error);
   CHECK_THROWS_AS(index.search(idx.data(), nullptr, q.data(), 50, 0, 1), std::invalid_argument);
 }
 
@@ -128,7 +135,10 @@ TEST_CASE("knn index can be rebound to another set and reused") {
     const auto xyz = k::test::random_points(1000 + 900 * static_cast<int>(s), 50u + s);
     const auto q = k::test::random_points(64, 60u + s);
     index.set_points(xyz.data(), static_cast<int>(xyz.size() / 3), true);
+    CHECK_FALSE(index.has_flann_tree());  // dropped with the previous set
+    index.build_flann_tree();
     CHECK(search(index, q, 8, 2, k::KnnBackend::kKdTree) == reference(q, xyz, 8));
+    CHECK(search(index, q, 8, 2, k::KnnBackend::kFlann) == reference(q, xyz, 8));
     CHECK(search(index, q, 8, 2, k::KnnBackend::kBruteForce) == reference(q, xyz, 8));
   }
 }
@@ -184,4 +194,23 @@ TEST_CASE("ball query with radius 0 groups exact duplicates only") {
   const auto xyz = k::test::points_with_duplicates(800, 100, 31u);
   const auto ref = ball_reference(xyz, xyz, 0.f, 8);
   CHECK(ball(xyz, xyz, 0.f, 8, 2) == ref);
+}
+
+TEST_CASE("knn on points with equal coordinates along the split axis (KD tree median ties)") {
+  // Few distinct x values, so the tree's median splits fall inside runs of equal coordinates.
+  std::vector<float> xyz = k::test::random_points(3000, 90u);
+  for (std::size_t i = 0; i < xyz.size(); i += 3) xyz[i] = std::round(xyz[i] / 5.f);
+  const auto q = k::test::random_points(400, 91u);
+  check_all_backends(q, xyz, 12);
+  check_all_backends(xyz, xyz, 5);
+}
+
+TEST_CASE("knn on degenerate sets: a line and a plane") {
+  std::vector<float> line, plane;
+  for (int i = 0; i < 600; ++i) {
+    line.insert(line.end(), {0.25f * static_cast<float>(i % 97), 0.f, 0.f});
+    plane.insert(plane.end(), {static_cast<float>(i % 25), 1.f, static_cast<float>(i / 25)});
+  }
+  check_all_backends(line, line, 9);
+  check_all_backends(k::test::random_points(200, 92u), plane, 20);
 }
