@@ -112,34 +112,39 @@ void bench_fps(const Options& o, int threads) {
          measure([&] { k::fps(out.data(), xyz.data(), 8192, 2048, ws.data(), threads); }, o.budget_s));
 }
 
-// One kNN shape: brute force, KD tree search alone (tree prebuilt), KD tree build + search.
+// One kNN shape: brute force; our KD tree and FLANN's, each as search alone (tree prebuilt) and
+// as build + search (the per-frame cost when a set is searched once); the auto choice.
 void bench_knn_shape(const Options& o, int threads, int m, int n, int kk, const char* label) {
   const auto pts = uniform_points(n, 2u);
   const auto q = m == n ? pts : uniform_points(m, 3u);
   std::vector<k::Index> idx(static_cast<std::size_t>(m) * kk);
-  k::KnnIndex brute, tree;
-  brute.set_points(pts.data(), n, false);
-  tree.set_points(pts.data(), n, true);
-  char name[128];
-  std::snprintf(name, sizeof name, "knn %s brute force", label);
-  report(name, threads, measure([&] { brute.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kBruteForce); }, o.budget_s));
-  std::snprintf(name, sizeof name, "knn %s KD tree (search only)", label);
-  report(name, threads, measure([&] { tree.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kKdTree); }, o.budget_s));
-  std::snprintf(name, sizeof name, "knn %s KD tree (build + search)", label);
+  k::KnnIndex built;
+  built.set_points(pts.data(), n, true);
+  built.build_flann_tree();
   k::KnnIndex fresh;
   fresh.reserve(n);
-  report(name, threads, measure([&] {
-           fresh.set_points(pts.data(), n, true);
-           fresh.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kKdTree);
-         }, o.budget_s));
-  std::snprintf(name, sizeof name, "knn %s auto (%s)", label,
-                k::choose_knn_backend(m, n, kk) == k::KnnBackend::kKdTree ? "KD tree, with build" : "brute force");
-  k::KnnIndex autoidx;
-  autoidx.reserve(n);
-  report(name, threads, measure([&] {
-           autoidx.set_points(pts.data(), n, k::choose_knn_backend(m, n, kk) == k::KnnBackend::kKdTree);
-           autoidx.search(idx.data(), nullptr, q.data(), m, kk, threads);
-         }, o.budget_s));
+  char name[128];
+  auto line = [&](const char* what, const std::function<void()>& run) {
+    std::snprintf(name, sizeof name, "knn %s %s", label, what);
+    report(name, threads, measure(run, o.budget_s));
+  };
+  line("brute force", [&] { built.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kBruteForce); });
+  line("KD tree (search)", [&] { built.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kKdTree); });
+  line("KD tree (build + search)", [&] {
+    fresh.set_points(pts.data(), n, true);
+    fresh.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kKdTree);
+  });
+  line("FLANN (search)", [&] { built.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kFlann); });
+  line("FLANN (build + search)", [&] {
+    fresh.set_points(pts.data(), n, false);
+    fresh.build_flann_tree();
+    fresh.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kFlann);
+  });
+  const bool use_tree = k::choose_knn_backend(m, n, kk) == k::KnnBackend::kKdTree;
+  line(use_tree ? "auto = KD tree (build + search)" : "auto = brute force", [&] {
+    fresh.set_points(pts.data(), n, use_tree);
+    fresh.search(idx.data(), nullptr, q.data(), m, kk, threads);
+  });
 }
 
 // Level-0 refinement cost volume embedding: 2048 queries, k = 6, input [G_ij (10), f_i (16),
@@ -181,11 +186,12 @@ void bench_grouping_mlp(const Options& o, int threads) {
          }, o.budget_s));
 }
 
-// Brute force vs KD tree (build included, the per-frame cost) for a sweep of set sizes.
+// Brute force vs the KD trees (build included: the cost of a set searched once) over a sweep.
 void bench_crossover(const Options& o, int threads) {
   const std::vector<int> sizes = o.quick ? std::vector<int>{256, 1024, 4096, 8192}
                                          : std::vector<int>{128, 256, 512, 1024, 2048, 4096, 8192, 16384};
-  std::printf("  %-8s %-6s %-4s %12s %12s %12s  %s\n", "n", "m", "k", "brute ms", "kd+build ms", "kd only ms", "winner (with build) / auto");
+  std::printf("  %-6s %-5s %-3s %9s %9s %9s %9s  %s\n", "n", "m", "k", "brute", "kd+build", "kd", "flann+b",
+              "faster (brute vs kd+build) / auto");
   for (const int kk : {6, 32}) {
     for (const int n : sizes) {
       for (const int m : {64, 2048}) {
@@ -193,22 +199,25 @@ void bench_crossover(const Options& o, int threads) {
         const auto pts = uniform_points(n, 30u + static_cast<unsigned>(n));
         const auto q = uniform_points(m, 40u + static_cast<unsigned>(m));
         std::vector<k::Index> idx(static_cast<std::size_t>(m) * kk);
-        k::KnnIndex index;
-        index.reserve(n);
+        k::KnnIndex index, fresh;
         index.set_points(pts.data(), n, true);
-        const double budget = o.budget_s / 2;
+        fresh.reserve(n);
+        const double budget = o.budget_s / 3;
         const Timing brute = measure([&] { index.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kBruteForce); }, budget);
         const Timing kd = measure([&] { index.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kKdTree); }, budget);
-        k::KnnIndex fresh;
-        fresh.reserve(n);
         const Timing kd_build = measure([&] {
           fresh.set_points(pts.data(), n, true);
           fresh.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kKdTree);
         }, budget);
+        const Timing flann_build = measure([&] {
+          fresh.set_points(pts.data(), n, false);
+          fresh.build_flann_tree();
+          fresh.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kFlann);
+        }, budget);
         const bool auto_kd = k::choose_knn_backend(m, n, kk) == k::KnnBackend::kKdTree;
-        std::printf("  %-8d %-6d %-4d %12.3f %12.3f %12.3f  %s / %s\n", n, m, kk, brute.median_ms,
-                    kd_build.median_ms, kd.median_ms, kd_build.median_ms < brute.median_ms ? "kd" : "brute",
-                    auto_kd ? "kd" : "brute");
+        std::printf("  %-6d %-5d %-3d %9.3f %9.3f %9.3f %9.3f  %s / %s\n", n, m, kk, brute.median_ms,
+                    kd_build.median_ms, kd.median_ms, flann_build.median_ms,
+                    kd_build.median_ms < brute.median_ms ? "kd" : "brute", auto_kd ? "kd" : "brute");
         std::fflush(stdout);
       }
     }
