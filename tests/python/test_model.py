@@ -130,22 +130,20 @@ def run_stream(model, options, frames=3):
     return [stream.push(scan(t)) for t in range(frames)]
 
 
-def test_stream_switches(small_model):
+def test_stream_states_and_global_pose(small_model):
+    """The schedule of decision 9 and the chaining of decision 10. (The switches are checked on
+    the golden runs, tests/python/test_golden.py, which regenerates them.)"""
     default = run_stream(small_model, StreamOptions())
     assert [r.status for r in default] == ["first_frame", "ok", "ok"]
     assert [r.init for r in default[1:]] == ["coarse", "sequential"]
-    no_reuse = run_stream(small_model, StreamOptions(reuse_pyramid=False))
-    no_seq = run_stream(small_model, StreamOptions(sequential_init=False))
-    no_temp = run_stream(small_model, StreamOptions(temporal=False))
-    nearest = run_stream(small_model, StreamOptions(relay="nearest"))
-    assert [r.init for r in no_seq[1:]] == ["coarse", "coarse"]
-    for r, d in zip(no_reuse[1:], default[1:]):      # the pyramid is deterministic
-        assert np.array_equal(r.T_prev_cur, d.T_prev_cur)
-    for other in (no_seq, no_temp, nearest):        # the first pair is the same graph
-        assert np.array_equal(other[1].T_prev_cur, default[1].T_prev_cur)
-        assert not np.array_equal(other[2].T_prev_cur, default[2].T_prev_cur)
+    assert "coarse" in default[1].poses and "coarse" not in default[2].poses
+    np.testing.assert_allclose(default[1].T_world_cur, default[1].T_prev_cur, atol=0)
     np.testing.assert_allclose(default[2].T_world_cur,
                                default[1].T_world_cur @ default[2].T_prev_cur, atol=1e-12)
+    no_seq = run_stream(small_model, StreamOptions(sequential_init=False), frames=3)
+    assert [r.init for r in no_seq[1:]] == ["coarse", "coarse"]
+    with pytest.raises(ValueError, match="relay"):
+        ReferenceOdometry(small_model, KITTI_TR_00, StreamOptions(relay="furthest"))
 
 
 def test_stream_empty_frame_keeps_state(small_model):
