@@ -4,8 +4,10 @@
         [--weights models/dslo_default.safetensors] [--out data/eval] [--methods dslo,kiss_icp,lagged_gt]
 
 Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
-  dslo       the C++ engine through dslo_run when it is built (build-tools/ or build/), else the
-             PyTorch reference stream (dslo_ref.odometry) on the same weights; the table says which
+  dslo       the C++ engine through dslo_run when a build of it (build/, build-tools/; never a
+             mock build) passes a parity gate (its first 6 poses equal the PyTorch reference's
+             on the same weights within 1e-3), else the PyTorch reference stream
+             (dslo_ref.odometry); the table says which
   kiss_icp   KISS-ICP's Python API on the same Velodyne scans (defaults, no de-skewing since the
              simulated scans are instantaneous, 1 thread), poses moved into camera 0 with Tr
   lagged_gt  the floor: each frame moves as the previous frame truly moved
@@ -34,12 +36,41 @@ from .metrics import kitti_metrics, lagged_ground_truth
 REPO = Path(__file__).resolve().parents[3]
 
 
+def find_binaries(name: str) -> list:
+    """Built tools, the project build (build/) first. Builds linked against a mock engine (any
+    path with "mock") are never used."""
+    out = []
+    for pattern in (f"build/tools/{name}", f"build/tools/*/{name}", f"build-tools/tools/{name}",
+                    f"build-tools/tools/*/{name}", f"build-*/tools/{name}"):
+        for p in sorted(glob.glob(str(REPO / pattern))):
+            if "mock" not in p and os.access(p, os.X_OK) and Path(p).is_file() and p not in out:
+                out.append(p)
+    return out
+
+
 def find_binary(name: str) -> str | None:
-    for pattern in (f"build-tools/tools/*/{name}", f"build-tools/**/{name}", f"build/tools/*/{name}", f"build/**/{name}"):
-        hits = [p for p in glob.glob(str(REPO / pattern), recursive=True) if os.access(p, os.X_OK) and Path(p).is_file()]
-        if hits:
-            return sorted(hits)[0]
-    return None
+    hits = find_binaries(name)
+    return hits[0] if hits else None
+
+
+def engine_agrees(binary: str, seq_dir: Path, weights: str, frames: int = 6, tol: float = 1e-3) -> tuple:
+    """Parity gate: dslo_run's poses on the first frames must match the PyTorch reference stream
+    on the same weights (max abs difference of the 3x4 pose entries <= tol), so a stale or mock
+    build never reports numbers as DSLO's. -> (agrees, max difference or error text)."""
+    import tempfile
+    seq = KittiSequence(seq_dir)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "poses.txt"
+        r = subprocess.run([binary, str(seq_dir), "--weights", weights, "--out", str(out), "--threads", "1",
+                            "--quiet", "--last", str(frames - 1)], capture_output=True, text=True)
+        if r.returncode != 0:
+            return False, f"exit {r.returncode}: {r.stderr.strip()[-300:]}"
+        cpp = read_poses(out)
+        ref = _python_poses(seq, weights, frames)
+    if cpp.shape != ref.shape:
+        return False, f"{len(cpp)} poses for {frames} frames"
+    diff = float(np.abs(cpp[:, :3, :4] - ref[:, :3, :4]).max())
+    return diff <= tol, diff
 
 
 # ---- methods ---------------------------------------------------------------------------------------
@@ -53,23 +84,29 @@ def run_dslo_cpp(binary: str, seq_dir: Path, weights: str, out: Path, n: int):
     return read_poses(out), 1e3 * dt / n
 
 
-def run_dslo_python(seq: KittiSequence, weights: str, out: Path):
+def _python_poses(seq: KittiSequence, weights: str, frames: int | None = None, times: list | None = None):
     import torch
     from dslo_ref.odometry import ReferenceOdometry
     from dslo_ref.weights import load_folded_model
     torch.set_num_threads(1)
     odo = ReferenceOdometry(load_folded_model(weights), seq.Tr[:3, :4])
-    poses, times = [], []
-    for i in range(len(seq)):
+    poses = []
+    for i in range(len(seq) if frames is None else frames):
         scan = seq.scan(i)
         t0 = time.perf_counter()
         res = odo.push(scan)
-        times.append(time.perf_counter() - t0)
+        if times is not None:
+            times.append(time.perf_counter() - t0)
         if res.status == "ok":
             poses.append(res.T_world_cur)
         else:   # first frame (identity) or an empty one (repeat the previous pose)
             poses.append(poses[-1] if poses else np.eye(4))
-    poses = np.stack(poses)
+    return np.stack(poses)
+
+
+def run_dslo_python(seq: KittiSequence, weights: str, out: Path):
+    times = []
+    poses = _python_poses(seq, weights, None, times)
     write_poses(out, poses)
     return poses, 1e3 * float(np.mean(times[1:] if len(times) > 1 else times))
 
@@ -120,9 +157,17 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
-    dslo_run = find_binary("dslo_run") if args.engine != "python" else None
-    if args.engine == "cpp" and not dslo_run:
-        raise SystemExit("dslo_run is not built (looked in build-tools/ and build/)")
+    dslo_run = None
+    if "dslo" in methods and args.engine != "python":
+        first_seq = Path(args.root) / args.seqs.split(",")[0]
+        for cand in find_binaries("dslo_run"):
+            ok, detail = engine_agrees(cand, first_seq, args.weights)
+            print(f"parity gate {cand}: {'pass' if ok else 'FAIL'} ({detail})", file=sys.stderr)
+            if ok:
+                dslo_run = cand
+                break
+        if args.engine == "cpp" and not dslo_run:
+            raise SystemExit("no built dslo_run agrees with the PyTorch reference (build/, build-tools/)")
     dslo_eval = find_binary("dslo_eval")
     rows = []
     for name in args.seqs.split(","):

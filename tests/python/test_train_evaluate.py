@@ -1,0 +1,38 @@
+"""End to end: the evaluation on a short simulated drive (KISS-ICP through Tr, the lagged floor)."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools" / "python"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from dslo_sim import write_poses  # noqa: E402
+from dslo_sim.__main__ import main as sim_main  # noqa: E402
+from dslo_train.evaluate import main as eval_main  # noqa: E402
+from test_sim import CALIB, REPO_CALIB_FALLBACK, straight_poses  # noqa: E402
+
+
+def test_kiss_icp_and_floor_on_a_simulated_drive(tmp_path):
+    calib = CALIB
+    if not calib.exists():
+        calib = tmp_path / "calib.txt"
+        calib.write_text(REPO_CALIB_FALLBACK)
+    poses_path = tmp_path / "poses.txt"
+    write_poses(poses_path, straight_poses(110, step_m=1.0, yaw_rate=0.0))   # 109 m, one segment
+    root = tmp_path / "sequences"
+    assert sim_main([str(poses_path), str(calib), str(root / "00"), "--seed", "1"]) == 0
+    rows_path = tmp_path / "rows.json"
+    assert eval_main(["--root", str(root), "--seqs", "00", "--methods", "kiss_icp,lagged_gt",
+                      "--out", str(tmp_path / "eval"), "--json", str(rows_path)]) == 0
+    rows = {r["method"]: r for r in json.loads(rows_path.read_text())}
+    # The floor misses the first frame's 1 m and then follows exactly: 1 m short over 100 m.
+    assert rows["lagged_gt"]["segments"] == 1
+    assert abs(rows["lagged_gt"]["rte_pct"] - 1.0) < 1e-6
+    # KISS-ICP on a static, de-skewed world registers well; a wrong Tr conversion would not.
+    assert rows["kiss_icp"]["rte_pct"] < 1.0 and rows["kiss_icp"]["rre_deg_per_100m"] < 1.0
+    est = np.loadtxt(tmp_path / "eval" / "00" / "kiss_icp.txt")
+    assert est.shape == (110, 12) and abs(est[-1, 11] - 109.0) < 1.5   # forward along camera z
