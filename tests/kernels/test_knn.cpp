@@ -88,7 +88,7 @@ TEST_CASE("knn on an integer grid (many equal distances) is exact on every backe
   check_all_backends(half, xyz, 8);
 }
 
-TEST_CASE("knn with k > n pads with the first neighbour; k == n returns all points") {
+TEST_CASE("knn with k > n pads with the first neighbour, k == n returns all points") {
   const auto xyz = k::test::random_points(5, 8u);
   const auto q = k::test::random_points(9, 10u);
   check_all_backends(q, xyz, 5);

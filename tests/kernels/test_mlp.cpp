@@ -114,7 +114,7 @@ TEST_CASE("pair_mlp_forward equals the MLP on the concatenated pair input") {
   }
 }
 
-TEST_CASE("pair_mlp_forward: an omitted part is a zero input; one layer; per-query only") {
+TEST_CASE("pair_mlp_forward: an omitted part is a zero input, one layer, per-query only") {
   const int m = 50, kk = 4;
   const Mlp mlp({67, 64}, 40u);  // relay-like: [c_k (64, per neighbour), x_k - p_i (3, per pair)]
   const auto rel = k::test::random_values(static_cast<std::size_t>(m) * kk * 3, 41u);
