@@ -9,20 +9,23 @@
 
 add_library(dslo_io STATIC common/pose_io.cpp common/kitti_io.cpp common/model_path.cpp)
 target_include_directories(dslo_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/../include)
-target_link_libraries(dslo_io PUBLIC Eigen3::Eigen PRIVATE dslo_warnings)
+# dslo_arch is PUBLIC on purpose: fixed-size Eigen types (Matrix4d in PoseList, Isometry3d in
+# FrameResult) cross every target boundary here, and code compiled for AVX assumes 32-byte
+# alignment where SSE code allocated 16. All tool code shares the engine's instruction set.
+target_link_libraries(dslo_io PUBLIC Eigen3::Eigen dslo_arch PRIVATE dslo_warnings)
 
 add_library(dslo_metrics STATIC common/metrics.cpp common/svg_plot.cpp)
 target_link_libraries(dslo_metrics PUBLIC dslo_io PRIVATE dslo_warnings)
 
 add_library(dslo_cli STATIC common/cli.cpp)
 target_include_directories(dslo_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(dslo_cli PRIVATE dslo_warnings)
+target_link_libraries(dslo_cli PUBLIC dslo_arch PRIVATE dslo_warnings)
 
 # Latency statistics, progress display, FLOP count (config only: no engine needed).
 add_library(dslo_tool_util STATIC common/stats.cpp common/progress.cpp common/flops.cpp)
 target_include_directories(dslo_tool_util PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
                                                  ${CMAKE_CURRENT_SOURCE_DIR}/../include)
-target_link_libraries(dslo_tool_util PRIVATE dslo_warnings)
+target_link_libraries(dslo_tool_util PUBLIC dslo_arch PRIVATE dslo_warnings)
 
 add_executable(dslo_eval eval/dslo_eval.cpp)
 target_link_libraries(dslo_eval PRIVATE dslo_metrics dslo_cli nlohmann_json::nlohmann_json

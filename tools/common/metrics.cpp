@@ -106,18 +106,36 @@ KittiMetrics kitti_metrics(const PoseList& est, const PoseList& gt,
 AteRpe ate_rpe(const PoseList& est, const PoseList& gt) {
   require_same_length(est, gt);
   if (gt.size() < 2) throw Error("ATE/RPE need at least 2 poses, got " + std::to_string(gt.size()));
-  const auto n = static_cast<Eigen::Index>(gt.size());
-  Eigen::Matrix3Xd p_est(3, n), p_gt(3, n);
-  for (Eigen::Index i = 0; i < n; ++i) {
-    p_est.col(i) = est[static_cast<std::size_t>(i)].topRightCorner<3, 1>();
-    p_gt.col(i) = gt[static_cast<std::size_t>(i)].topRightCorner<3, 1>();
-  }
   AteRpe r;
-  // Umeyama (1991) without scale = Horn's closed-form rigid alignment of est onto gt.
-  r.T_gt_est = Eigen::umeyama(p_est, p_gt, /*with_scaling=*/false);
-  const Eigen::Matrix3Xd aligned =
-      (r.T_gt_est.topLeftCorner<3, 3>() * p_est).colwise() + r.T_gt_est.topRightCorner<3, 1>();
-  r.ate_rmse_m = std::sqrt((aligned - p_gt).colwise().squaredNorm().mean());
+  // Umeyama (1991) without scale, i.e. Horn's closed-form rigid alignment of est onto gt:
+  // covariance of the centred positions, its SVD U D V^T, R = U S V^T with S fixing a
+  // reflection, t = mean_gt - R mean_est. Fixed-size 3x3 arithmetic throughout.
+  const auto n = static_cast<double>(gt.size());
+  Eigen::Vector3d mean_est = Eigen::Vector3d::Zero(), mean_gt = Eigen::Vector3d::Zero();
+  for (std::size_t i = 0; i < gt.size(); ++i) {
+    mean_est += est[i].topRightCorner<3, 1>();
+    mean_gt += gt[i].topRightCorner<3, 1>();
+  }
+  mean_est /= n;
+  mean_gt /= n;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // sum (gt - mean_gt)(est - mean_est)^T / n
+  for (std::size_t i = 0; i < gt.size(); ++i) {
+    covariance += (gt[i].topRightCorner<3, 1>() - mean_gt) *
+                  (est[i].topRightCorner<3, 1>() - mean_est).transpose();
+  }
+  covariance /= n;
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(covariance, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d S = Eigen::Matrix3d::Identity();
+  if (svd.matrixU().determinant() * svd.matrixV().determinant() < 0) S(2, 2) = -1;
+  const Eigen::Matrix3d R = svd.matrixU() * S * svd.matrixV().transpose();
+  r.T_gt_est.topLeftCorner<3, 3>() = R;
+  r.T_gt_est.topRightCorner<3, 1>() = mean_gt - R * mean_est;
+  double sum_sq = 0;
+  for (std::size_t i = 0; i < gt.size(); ++i) {
+    const Eigen::Vector3d aligned = R * est[i].topRightCorner<3, 1>() + r.T_gt_est.topRightCorner<3, 1>();
+    sum_sq += (aligned - gt[i].topRightCorner<3, 1>()).squaredNorm();
+  }
+  r.ate_rmse_m = std::sqrt(sum_sq / n);
 
   double t2 = 0, r2 = 0;
   for (std::size_t i = 0; i + 1 < gt.size(); ++i) {
