@@ -22,7 +22,7 @@ def pairwise_squared_distance(query: torch.Tensor, points: torch.Tensor) -> torc
     (B, m, 3) and points (B, n, 3) -> (B, m, n). Same values as squared_distance; the in-place
     steps only save memory traffic (each still rounds once, in the same order)."""
     def comp(c):
-        return query[..., c].unsqueeze(-1) - points[..., c].unsqueeze(-2)
+        return query[..., c].contiguous().unsqueeze(-1) - points[..., c].contiguous().unsqueeze(-2)
     d2 = comp(0)
     d2.mul_(d2)
     dy = comp(1)

@@ -10,8 +10,11 @@ import torch
 
 from .geometry import pairwise_squared_distance, squared_distance
 
-# Upper bound on B * queries * points per distance block, to bound memory (about 128 MB of d2).
-_BLOCK_ELEMS = 1 << 25
+# Upper bound on B * queries * points per distance block. On the CPU a block of d2 that stays in
+# cache (1 MB) is about twice as fast as one big block; on a GPU large blocks (128 MB) keep the
+# launches few while bounding memory. The choice never changes a result.
+_BLOCK_ELEMS_CPU = 1 << 18
+_BLOCK_ELEMS_GPU = 1 << 25
 
 
 def gather_points(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -25,25 +28,28 @@ def gather_points(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 def farthest_point_sample(xyz: torch.Tensor, m: int) -> torch.Tensor:
     """Decision 2: min_d2 starts at +inf; the first pick is index 0; each later pick is the index
     with the largest min_d2 after the update by the last pick, lowest index on ties (torch.argmax
-    returns the first maximal index). Returns (B, m) int64."""
+    returns the first maximal index). Returns (B, m) int64.
+    d2 = (dx*dx + dy*dy) + dz*dz with d = pick - point, on contiguous coordinate planes (the
+    in-place steps round exactly like the expression)."""
     B, n, _ = xyz.shape
     if m > n:
         raise ValueError(f"FPS of {m} points from {n}")
+    planes = [xyz[..., c].contiguous() for c in range(3)]             # 3 x (B, n)
     idx = torch.zeros(B, m, dtype=torch.long, device=xyz.device)
     min_d2 = torch.full((B, n), float("inf"), dtype=xyz.dtype, device=xyz.device)
-    last = torch.zeros(B, dtype=torch.long, device=xyz.device)
-    batch = torch.arange(B, device=xyz.device)
+    last = torch.zeros(B, 1, dtype=torch.long, device=xyz.device)
     for i in range(1, m):
-        picked = xyz[batch, last].unsqueeze(1)                 # (B, 1, 3)
-        d2 = squared_distance(picked, xyz)                    # (B, n)
-        min_d2 = torch.minimum(min_d2, d2)
-        last = torch.argmax(min_d2, dim=1)
-        idx[:, i] = last
+        dx, dy, dz = (torch.gather(p, 1, last) - p for p in planes)    # (B, n) each
+        d2 = dx.mul_(dx).add_(dy.mul_(dy)).add_(dz.mul_(dz))
+        torch.minimum(min_d2, d2, out=min_d2)
+        last = torch.argmax(min_d2, dim=1, keepdim=True)
+        idx[:, i:i + 1] = last
     return idx
 
 
-def _query_blocks(B: int, m: int, n: int):
-    step = max(1, _BLOCK_ELEMS // max(1, B * n))
+def _query_blocks(B: int, m: int, n: int, device: torch.device):
+    budget = _BLOCK_ELEMS_CPU if device.type == "cpu" else _BLOCK_ELEMS_GPU
+    step = max(1, budget // max(1, B * n))
     for start in range(0, m, step):
         yield start, min(m, start + step)
 
@@ -56,7 +62,7 @@ def knn(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tensor:
     n = points.shape[1]
     kk = min(k, n)
     out = []
-    for s, e in _query_blocks(B, m, n):
+    for s, e in _query_blocks(B, m, n, query.device):
         d2 = pairwise_squared_distance(query[:, s:e], points)              # (B, e-s, n)
         out.append(_k_smallest_stable(d2, kk))
     idx = torch.cat(out, dim=1)
@@ -98,7 +104,7 @@ def ball_query(query: torch.Tensor, points: torch.Tensor, radius: float, k: int)
     r = torch.tensor(radius, dtype=torch.float32)
     r2 = (r * r).to(query.device)
     out = []
-    for s, e in _query_blocks(B, m, n):
+    for s, e in _query_blocks(B, m, n, query.device):
         d2 = pairwise_squared_distance(query[:, s:e], points)              # (B, e-s, n)
         inside = d2 <= r2
         index = torch.arange(n, device=query.device).expand_as(d2)
