@@ -54,6 +54,18 @@ if(TARGET dslo)
                                            dslo_arch dslo_warnings)
   target_include_directories(dslo_bench PRIVATE ${PROJECT_BINARY_DIR}/include)  # dslo/version.hpp
   target_compile_definitions(dslo_bench PRIVATE DSLO_SOURCE_MODELS_DIR="${DSLO_SOURCE_MODELS_DIR}")
+
+  # The PCL adapter (include/dslo/pcl.hpp): header-only, PCL only here, never in the core.
+  if(DSLO_WITH_PCL)
+    find_package(PCL 1.10 QUIET COMPONENTS common)
+    if(PCL_FOUND)
+      add_library(dslo_pcl INTERFACE)
+      target_include_directories(dslo_pcl SYSTEM INTERFACE ${PCL_INCLUDE_DIRS})
+      target_link_libraries(dslo_pcl INTERFACE dslo ${PCL_COMMON_LIBRARIES})
+    else()
+      message(STATUS "tools: PCL (common) not found; dslo_pcl skipped")
+    endif()
+  endif()
 else()
   message(STATUS "tools: engine target 'dslo' not found; dslo_run, dslo_bench, dslo_pcl skipped")
 endif()
