@@ -18,3 +18,84 @@ if(TARGET dslo_pcl)
   target_compile_definitions(test_tools_pcl PRIVATE DSLO_TEST_DATA_DIR="${DSLO_TEST_DATA_DIR}")
   catch_discover_tests(test_tools_pcl TEST_PREFIX "tools.")
 endif()
+
+# ---- Command-line smoke tests: --help, a small run, and the error messages of bad inputs ----
+set(cli ${CMAKE_CURRENT_BINARY_DIR}/cli)
+set(run_cli ${CMAKE_COMMAND} -P ${CMAKE_CURRENT_SOURCE_DIR}/run_cli.cmake)
+function(dslo_cli_test name rc regex cmd)
+  add_test(NAME tools.cli.${name}
+           COMMAND ${CMAKE_COMMAND} -DCMD=${cmd} -DRC=${rc} -DREGEX=${regex} ${ARGN}
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/run_cli.cmake)
+endfunction()
+
+foreach(tool dslo_eval dslo_synth dslo_run dslo_bench)
+  if(TARGET ${tool})
+    dslo_cli_test(${tool}.help 0 "usage: ${tool}" "$<TARGET_FILE:${tool}>|--help")
+    dslo_cli_test(${tool}.bad_option 2 "unknown option --nope.*Try '${tool} --help'"
+                  "$<TARGET_FILE:${tool}>|--nope")
+  endif()
+endforeach()
+
+# A small synthetic sequence for the runs below (fixture), and broken copies of it.
+add_test(NAME tools.cli.synth_sequence
+         COMMAND dslo_synth ${cli}/seq/00 --frames 4 --columns 360)
+set_tests_properties(tools.cli.synth_sequence PROPERTIES FIXTURES_SETUP cli_seq)
+add_test(NAME tools.cli.bad_inputs
+         COMMAND ${CMAKE_COMMAND} -DSRC=${cli}/seq/00 -DDST=${cli}/bad -P
+                 ${CMAKE_CURRENT_SOURCE_DIR}/make_bad_inputs.cmake)
+set_tests_properties(tools.cli.bad_inputs PROPERTIES FIXTURES_REQUIRED cli_seq
+                                                     FIXTURES_SETUP cli_bad)
+
+dslo_cli_test(dslo_eval.too_short 1 "too short for any segment"
+              "$<TARGET_FILE:dslo_eval>|${cli}/seq/00/poses.txt|${cli}/seq/00/poses.txt")
+set_tests_properties(tools.cli.dslo_eval.too_short PROPERTIES FIXTURES_REQUIRED cli_seq)
+dslo_cli_test(dslo_eval.missing 1 "nope.txt: cannot open pose file"
+              "$<TARGET_FILE:dslo_eval>|${cli}/nope.txt|${cli}/nope.txt")
+if(EXISTS ${DSLO_SHARED_DIR}/kitti/poses/00.txt)
+  dslo_cli_test(dslo_eval.kitti 0 "RTE +0.0000 %.*800 +375"
+                "$<TARGET_FILE:dslo_eval>|${DSLO_SHARED_DIR}/kitti/poses/00.txt|${DSLO_SHARED_DIR}/kitti/poses/00.txt|--plot|${cli}/00.svg")
+  dslo_cli_test(dslo_eval.lengths 1 "different lengths: .*01.txt has 1101 poses"
+                "$<TARGET_FILE:dslo_eval>|${DSLO_SHARED_DIR}/kitti/poses/01.txt|${DSLO_SHARED_DIR}/kitti/poses/00.txt")
+else()
+  message(STATUS "tests/tools: ${DSLO_SHARED_DIR}/kitti not found; the KITTI CLI tests are skipped")
+endif()
+
+# dslo_run and dslo_bench with the small untrained model of the reference (tests/data).
+set(small_model ${CMAKE_CURRENT_SOURCE_DIR}/../data/golden_small_weights.safetensors)
+if(TARGET dslo_run AND EXISTS ${small_model})
+  set(run "$<TARGET_FILE:dslo_run>")
+  dslo_cli_test(dslo_run.small 0 "untrained.*frames +4 \\(0 without a pose\\).*ground truth"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--out|${cli}/run.txt|--threads|2"
+                -DOUT_FILE=${cli}/run.txt -DOUT_LINES=4)
+  dslo_cli_test(dslo_run.tum_range 0 "frames 1..2 of 4"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--format|tum|--first|1|--last|2|--out|${cli}/run_tum.txt|--quiet"
+                -DOUT_FILE=${cli}/run_tum.txt -DOUT_LINES=2)
+  set_tests_properties(tools.cli.dslo_run.small tools.cli.dslo_run.tum_range
+                       PROPERTIES FIXTURES_REQUIRED cli_seq)
+  dslo_cli_test(dslo_run.missing_folder 1 "nowhere: no such sequence folder"
+                "${run}|${cli}/nowhere|--weights|${small_model}")
+  dslo_cli_test(dslo_run.bad_bin 1 "000001.bin: bad velodyne scan size 20 bytes"
+                "${run}|${cli}/bad/bad_bin|--weights|${small_model}|--quiet|--out|${cli}/bad.txt")
+  dslo_cli_test(dslo_run.bad_calib 1 "calib.txt:2: malformed Tr line: 8 numbers"
+                "${run}|${cli}/bad/bad_calib|--weights|${small_model}")
+  dslo_cli_test(dslo_run.no_calib 1 "calib.txt: cannot open calibration file"
+                "${run}|${cli}/bad/no_calib|--weights|${small_model}")
+  dslo_cli_test(dslo_run.no_scans 1 "no scans \\(\\*.bin\\) found"
+                "${run}|${cli}/bad/no_scans|--weights|${small_model}")
+  dslo_cli_test(dslo_run.bad_weights 1 "nope.safetensors"
+                "${run}|${cli}/seq/00|--weights|${cli}/nope.safetensors")
+  dslo_cli_test(dslo_run.bad_range 1 "frame 9 asked, the sequence has 4 scans"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--last|9")
+  set_tests_properties(tools.cli.dslo_run.bad_bin tools.cli.dslo_run.bad_calib
+                       tools.cli.dslo_run.no_calib tools.cli.dslo_run.no_scans
+                       PROPERTIES FIXTURES_REQUIRED cli_bad)
+  set_tests_properties(tools.cli.dslo_run.bad_weights tools.cli.dslo_run.bad_range
+                       PROPERTIES FIXTURES_REQUIRED cli_seq)
+endif()
+if(TARGET dslo_bench AND EXISTS ${small_model})
+  dslo_cli_test(dslo_bench.small 0 "\"gflop_per_s\".*\"peak_rss_mb\""
+                "$<TARGET_FILE:dslo_bench>|--weights|${small_model}|--frames|2|--warmup|2|--threads|1|--schedules|full,no-seq|--columns|120|--json")
+  dslo_cli_test(dslo_bench.short_sequence 1 "4 scans, the benchmark needs warm-up \\+ timed = 102"
+                "$<TARGET_FILE:dslo_bench>|${cli}/seq/00|--weights|${small_model}|--warmup|2")
+  set_tests_properties(tools.cli.dslo_bench.short_sequence PROPERTIES FIXTURES_REQUIRED cli_seq)
+endif()
