@@ -153,3 +153,21 @@ def test_stream_empty_frame_keeps_state(small_model):
     assert stream.push(ground_only).status == "empty_frame"
     assert stream.frame_index == 1
     assert stream.push(scan(1)).init == "coarse"
+
+
+def test_ball_query_grouping_config():
+    """Config alternative: ball query at level 0 (decision 4), and decision 12's own search."""
+    cfg = get_config("small")
+    cfg["levels"][0].update(grouping="ball", radius=2.0)
+    cfg["levels"][3]["k"] = 4                      # != coarse_sa_k: the coarse SA searches itself
+    model = DSLO(cfg).eval()
+    a, b = clouds(1)
+    with torch.no_grad():
+        pa = model.build_pyramid(a)
+        out = model.forward_pair(pa, model.build_pyramid(b))
+    gidx, c = pa.group_idx[0][0], pa.xyz[0][0]
+    d2 = ((a[0][gidx] - c[:, None]) ** 2).sum(-1)
+    assert bool((d2 <= 4.0 + 1e-5).all())          # members only (short groups repeat the first)
+    assert bool((gidx[:, 0] == pa.fps_idx[0][0]).any())
+    assert model.coarse_sa_idx(pa).shape == (1, 32, 8)
+    assert torch.isfinite(out.pose[0]).all()
