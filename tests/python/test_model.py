@@ -168,6 +168,6 @@ def test_ball_query_grouping_config():
     gidx, c = pa.group_idx[0][0], pa.xyz[0][0]
     d2 = ((a[0][gidx] - c[:, None]) ** 2).sum(-1)
     assert bool((d2 <= 4.0 + 1e-5).all())          # members only (short groups repeat the first)
-    assert bool((gidx[:, 0] == pa.fps_idx[0][0]).any())
+    assert gidx[0, 0] == 0     # centroid 0 is point 0, the lowest index inside its own ball
     assert model.coarse_sa_idx(pa).shape == (1, 32, 8)
     assert torch.isfinite(out.pose[0]).all()
