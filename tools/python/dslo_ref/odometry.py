@@ -39,10 +39,10 @@ class StreamResult:
 def pose_matrix64(q: torch.Tensor, t: torch.Tensor) -> np.ndarray:
     """4x4 float64 of a (1, 4), (1, 3) float32 pose: q and t are widened to float64 and the
     rotation is the layer graph's formula evaluated in float64 (decision 10)."""
-    q64 = q.detach().reshape(1, 4).double()
+    q64 = q.detach().cpu().reshape(1, 4).double()
     T = np.eye(4)
     T[:3, :3] = quat_to_matrix(q64)[0].numpy()
-    T[:3, 3] = t.detach().reshape(3).double().numpy()
+    T[:3, 3] = t.detach().cpu().reshape(3).double().numpy()
     return T
 
 
