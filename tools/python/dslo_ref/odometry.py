@@ -72,7 +72,8 @@ class ReferenceOdometry:
             points_cam, kept = preprocess(scan, self.Tr, cfg, self.frame_index)
         except ValueError:
             return StreamResult("empty_frame")  # the stream's state is left as it was
-        points = torch.from_numpy(points_cam).unsqueeze(0)                  # (1, N, 3)
+        device = next(self.model.parameters()).device
+        points = torch.from_numpy(points_cam).unsqueeze(0).to(device)      # (1, N, 3)
         if trace is not None:
             trace["preprocessed"] = points[0]
         src = self.model.build_pyramid(points, trace)
