@@ -23,9 +23,10 @@ namespace {
 // loop is what lets the compiler keep the running maxima in vector registers.
 constexpr int kLanes = 16;
 
-// Below this many points per thread a pick is cheaper than the barrier it would cost: on the
-// 2-core AVX-512 development machine one pick over 8192 points takes well under a microsecond
-// serially, comparable to one OpenMP barrier (bench/dslo_kernel_bench, "fps").
+// Below this many points per thread a pick is cheaper than the barrier it would cost: one
+// AVX-512 pick over 8192 points is ~1.5 us of work. Measured on the shared 2-core development
+// machine (bench "fps 8192 -> 2048"): the serial kernel 3 ms of CPU; the same split over two
+// threads with one barrier per pick (threshold lowered for the experiment) 84-98 ms wall.
 constexpr int kMinPointsPerThread = 32768;
 
 struct Candidate {

@@ -19,10 +19,13 @@ constexpr std::size_t fps_workspace_floats(int n) { return 4u * static_cast<std:
 /// d2 = (dx*dx + dy*dy) + dz*dz in float32 with dx = point - pick (the pick is the query), no FMA,
 /// so the picks equal the PyTorch reference bit for bit. When m > n, or with duplicate points,
 /// the rule is applied literally (picks may repeat once every min_d2 is 0).
-/// Requires 1 <= n, 0 <= m. Complexity O(n * m), memory-bound on the workspace.
-/// Threads: one OpenMP region; each thread owns a fixed contiguous chunk of points, updates it
-/// and finds its own (max, lowest index); chunks are combined in index order with the same rule,
-/// so the picks are the unique rule-defined ones for every thread count. Allocates nothing.
+/// Requires 1 <= n, 0 <= m. Complexity O(n * m): one pass of 16-wide AVX-512 updates per pick
+/// (portable loop without AVX-512), the workspace staying in L2 for the engine's sizes.
+/// Threads: only for n >= 2 * 32768 points (below that a pick is cheaper than the barrier it
+/// would need); then one OpenMP region, each thread owning a fixed contiguous chunk of points
+/// that it updates and searches for its own (max, lowest index), combined in index order with
+/// the same rule, so the picks are the unique rule-defined ones for every thread count.
+/// Allocates nothing. Throws std::invalid_argument on bad sizes.
 /// Thread-safe for concurrent calls with distinct outputs and workspaces.
 void fps(Index* out_idx, const float* xyz, int n, int m, float* workspace, int num_threads);
 

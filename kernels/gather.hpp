@@ -32,12 +32,14 @@ void gather_rows(float* out, const float* src, int C, const Index* idx, int coun
 
 /// Relative coordinates of every pair: out (m, k, 3) = xyz[idx[i, j]] - centres[i] (x_j - x_c).
 /// xyz (n, 3) the searched set, centres (m, 3), idx (m, k). Exact float32 subtraction.
+/// Serial (memory-bound and cheap next to the MLP it feeds). Allocates nothing.
 void relative_xyz(float* out, const float* xyz, const Index* idx, const float* centres, int m,
                   int k);
 
 /// Pair geometry of the cost volume (docs/layer_graph.md, G_ij), out (m, k, 10) =
 /// [p_i (3), q_j (3), q_j - p_i (3), |q_j - p_i| (1)], |v| = sqrt((vx*vx + vy*vy) + vz*vz)
 /// in float32 without FMA (no epsilon). p (m, 3) queries, q (n, 3) searched set, idx (m, k).
+/// Serial. Allocates nothing.
 void pair_geometry(float* out, const float* p, const float* q, const Index* idx, int m, int k);
 
 /// Materialises a concatenated pair input: out (m * k, out_width), row i*k + j holds each part's

@@ -40,8 +40,9 @@ constexpr int kKnnMaxK = 256;
 /// kBruteForce, kKdTree or kAuto and ball_query() never allocate. Only the FLANN backend
 /// allocates (its build, and inside each of its searches).
 ///
-/// Thread safety: search()/ball_query() are const and safe to call concurrently; set_points()
-/// and reserve() must not overlap with anything else on the same object.
+/// Thread safety: search()/ball_query() are const and safe to call concurrently; set_points(),
+/// build_flann_tree() and reserve() must not overlap with anything else on the same object.
+/// A moved-from index holds nothing: assign a new one before using it again.
 class KnnIndex {
  public:
   KnnIndex();
