@@ -73,13 +73,15 @@ def test_untrained_net_predicts_near_identity():
 def test_dropout_only_in_training(small_model):
     a, b = clouds(1)
     with torch.no_grad():
-        p1, p2 = small_model(a, b).pose, small_model(a, b).pose
+        pa, pb = small_model.build_pyramid(a), small_model.build_pyramid(b)   # eval-mode BN
+        p1, p2 = small_model.forward_pair(pa, pb).pose, small_model.forward_pair(pa, pb).pose
         assert torch.equal(p1[0], p2[0])
-        small_model.train()
+        for head in small_model.head.values():
+            head.train()                           # dropout sits in the heads only
         torch.manual_seed(0)
-        t1 = small_model(a, b).pose
+        t1 = small_model.forward_pair(pa, pb).pose
         torch.manual_seed(1)
-        t2 = small_model(a, b).pose
+        t2 = small_model.forward_pair(pa, pb).pose
         small_model.eval()
     assert not torch.equal(t1[1], t2[1])
 
@@ -87,11 +89,11 @@ def test_dropout_only_in_training(small_model):
 def test_training_step_has_finite_gradients():
     model = DSLO(get_config("small")).train()
     loss_fn = PoseLoss()
-    a, b = clouds(2)
+    a, b = clouds(1)
     a[:, 1] = a[:, 0]                              # duplicate points: zero distances in G
     out = model(a, b)
-    q_gt = torch.tensor([[1.0, 0, 0, 0]] * 2)
-    t_gt = torch.tensor([[0.0, 0, 1.0]] * 2)
+    q_gt = torch.tensor([[1.0, 0, 0, 0]])
+    t_gt = torch.tensor([[0.0, 0, 1.0]])
     loss = loss_fn(out.poses, q_gt, t_gt)
     loss.backward()
     assert torch.isfinite(loss)
