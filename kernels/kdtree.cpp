@@ -2,11 +2,14 @@
 // the exact float32 formula (see kdtree.hpp for why the pruning is exact).
 #include "kernels/kdtree.hpp"
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <limits>
 #include <numeric>
 
-#include "kernels/distance.hpp"
 
 namespace dslo::kernels::detail {
 
@@ -15,7 +18,9 @@ void KdTree::reserve(int max_n) {
   // A tree over n points with leaves of >= kLeafSize/2 points has < 4n / kLeafSize + 1 nodes.
   nodes_.reserve(4 * cap / kLeafSize + 2);
   order_.reserve(cap);
-  txyz_.reserve(3 * cap);
+  tx_.reserve(cap);
+  ty_.reserve(cap);
+  tz_.reserve(cap);
 }
 
 void KdTree::build(const float* xyz, int n) {
@@ -25,10 +30,14 @@ void KdTree::build(const float* xyz, int n) {
   std::iota(order_.begin(), order_.end(), 0);
   nodes_.clear();
   build_node(0, n, xyz);
-  txyz_.resize(3 * un);
+  tx_.resize(un);
+  ty_.resize(un);
+  tz_.resize(un);
   for (std::size_t t = 0; t < un; ++t) {
     const float* p = xyz + 3 * static_cast<std::size_t>(order_[t]);
-    std::copy(p, p + 3, &txyz_[3 * t]);
+    tx_[t] = p[0];
+    ty_[t] = p[1];
+    tz_[t] = p[2];
   }
 }
 
@@ -69,13 +78,53 @@ int KdTree::build_node(int begin, int end, const float* xyz) {
   return id;
 }
 
-float KdTree::box_bound(const Node& node, const float* q) const {
+namespace {
+
+// Float32 lower bound of d2 from q to any point of the box [lo, hi] (see kdtree.hpp).
+inline float box_bound(const float* lo, const float* hi, const float* q) {
   float e[3];
-  for (int a = 0; a < 3; ++a) {
-    e[a] = q[a] < node.lo[a] ? node.lo[a] - q[a] : (q[a] > node.hi[a] ? q[a] - node.hi[a] : 0.f);
-  }
+  for (int a = 0; a < 3; ++a) e[a] = q[a] < lo[a] ? lo[a] - q[a] : (q[a] > hi[a] ? q[a] - hi[a] : 0.f);
   return (e[0] * e[0] + e[1] * e[1]) + e[2] * e[2];
 }
+
+}  // namespace
+
+#if defined(__AVX512F__)
+// A leaf holds at most kLeafSize == 16 points: one masked AVX-512 step computes all their
+// distances (separate multiply and add instructions: the scalar rounding, d = q - p), then the
+// few candidates not beyond the k-th distance are inserted in lane order.
+static_assert(KdTree::kLeafSize <= 16, "a leaf must fit one AVX-512 vector");
+void KdTree::scan_leaf(const Node& leaf, const float* q, SortedBuffer& buf) const {
+  const int len = leaf.end - leaf.begin;
+  const auto valid = static_cast<__mmask16>((1u << len) - 1u);
+  const auto b = static_cast<std::size_t>(leaf.begin);
+  const __m512 dx = _mm512_sub_ps(_mm512_set1_ps(q[0]), _mm512_maskz_loadu_ps(valid, &tx_[b]));
+  const __m512 dy = _mm512_sub_ps(_mm512_set1_ps(q[1]), _mm512_maskz_loadu_ps(valid, &ty_[b]));
+  const __m512 dz = _mm512_sub_ps(_mm512_set1_ps(q[2]), _mm512_maskz_loadu_ps(valid, &tz_[b]));
+  const __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+                                  _mm512_mul_ps(dz, dz));
+  unsigned hits = _mm512_mask_cmp_ps_mask(valid, d2, _mm512_set1_ps(buf.worst()), _CMP_LE_OQ);
+  if (hits == 0) return;
+  alignas(64) float d[16];
+  _mm512_store_ps(d, d2);
+  while (hits != 0) {
+    const int l = __builtin_ctz(hits);
+    hits &= hits - 1;
+    if (d[l] <= buf.worst()) buf.insert(d[l], order_[b + static_cast<std::size_t>(l)]);
+  }
+}
+#else
+void KdTree::scan_leaf(const Node& leaf, const float* q, SortedBuffer& buf) const {
+  for (int t = leaf.begin; t < leaf.end; ++t) {
+    const auto u = static_cast<std::size_t>(t);
+    const float dx = q[0] - tx_[u];
+    const float dy = q[1] - ty_[u];
+    const float dz = q[2] - tz_[u];
+    const float d2 = (dx * dx + dy * dy) + dz * dz;
+    if (d2 <= buf.worst()) buf.insert(d2, order_[u]);
+  }
+}
+#endif
 
 void KdTree::search(const float* q, SortedBuffer& buf) const {
   // Depth-first, nearer child first, with an explicit stack of (node, bound); the depth of a
@@ -86,20 +135,19 @@ void KdTree::search(const float* q, SortedBuffer& buf) const {
   };
   Entry stack[64];
   int top = 0;
-  stack[top++] = {0, box_bound(nodes_[0], q)};
+  stack[top++] = {0, box_bound(nodes_[0].lo, nodes_[0].hi, q)};
   while (top > 0) {
     const Entry e = stack[--top];
     if (e.bound > buf.worst()) continue;
     const Node& node = nodes_[static_cast<std::size_t>(e.node)];
     if (node.left < 0) {
-      for (int t = node.begin; t < node.end; ++t) {
-        const float d2 = squared_distance(q, &txyz_[3 * static_cast<std::size_t>(t)]);
-        if (d2 <= buf.worst()) buf.insert(d2, order_[static_cast<std::size_t>(t)]);
-      }
+      scan_leaf(node, q, buf);
       continue;
     }
-    const float bl = box_bound(nodes_[static_cast<std::size_t>(node.left)], q);
-    const float br = box_bound(nodes_[static_cast<std::size_t>(node.right)], q);
+    const Node& left = nodes_[static_cast<std::size_t>(node.left)];
+    const Node& right = nodes_[static_cast<std::size_t>(node.right)];
+    const float bl = box_bound(left.lo, left.hi, q);
+    const float br = box_bound(right.lo, right.hi, q);
     // Push the farther child first so the nearer one is searched first.
     if (bl <= br) {
       stack[top++] = {node.right, br};

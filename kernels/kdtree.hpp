@@ -9,6 +9,8 @@
 // bound equals the k-th distance are still visited (they may hold a lower-index tie). Candidates
 // are ranked by (d2, index), so the result equals the brute-force one for any visiting order.
 #include <cstddef>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <vector>
 
@@ -16,32 +18,56 @@
 
 namespace dslo::kernels::detail {
 
-/// A (d2, index) buffer of at most k entries, sorted by the tie rule (nearer, then lower index).
+/// The k best (d2, index) candidates so far, sorted by the tie rule (nearer, then lower index).
+/// Each candidate is one 64-bit key, d2's bits above the index: d2 >= 0 is never NaN or -0
+/// here, and the bit patterns of non-negative floats order like their values, so one integer
+/// comparison ranks (d2, index) exactly and an insertion shifts one array.
 struct SortedBuffer {
-  float* d2;
-  Index* idx;
+  std::uint64_t* keys;  ///< (k) storage, caller-owned
   int k;
   int count = 0;
+  float worst_d2 = std::numeric_limits<float>::infinity();  ///< k-th distance once full
+
+  static std::uint64_t key(float d2, Index i) {
+    std::uint32_t bits;
+    std::memcpy(&bits, &d2, sizeof bits);
+    return (static_cast<std::uint64_t>(bits) << 32) | static_cast<std::uint32_t>(i);
+  }
+  static float d2_of(std::uint64_t key) {
+    const auto bits = static_cast<std::uint32_t>(key >> 32);
+    float d2;
+    std::memcpy(&d2, &bits, sizeof d2);
+    return d2;
+  }
+  static Index index_of(std::uint64_t key) { return static_cast<Index>(key & 0xFFFFFFFFu); }
 
   /// k-th distance, +inf until k entries are held.
-  float worst() const { return count < k ? std::numeric_limits<float>::infinity() : d2[k - 1]; }
-  bool before(float d, Index i, int p) const { return d < d2[p] || (d == d2[p] && i < idx[p]); }
+  float worst() const { return worst_d2; }
+
   /// Inserts (d, i) if it ranks before the current k-th (any arrival order).
   void insert(float d, Index i) {
+    const std::uint64_t c = key(d, i);
     int p;
     if (count < k) {
       p = count++;
     } else {
-      if (!before(d, i, k - 1)) return;
+      if (c >= keys[k - 1]) return;
       p = k - 1;
     }
-    while (p > 0 && before(d, i, p - 1)) {
-      d2[p] = d2[p - 1];
-      idx[p] = idx[p - 1];
+    while (p > 0 && keys[p - 1] > c) {
+      keys[p] = keys[p - 1];
       --p;
     }
-    d2[p] = d;
-    idx[p] = i;
+    keys[p] = c;
+    if (count == k) worst_d2 = d2_of(keys[k - 1]);
+  }
+
+  /// Writes the held entries, best first: idx (count), d2 (count) or nullptr.
+  void unpack(Index* idx, float* d2) const {
+    for (int j = 0; j < count; ++j) {
+      idx[j] = index_of(keys[j]);
+      if (d2 != nullptr) d2[j] = d2_of(keys[j]);
+    }
   }
 };
 
@@ -69,9 +95,9 @@ class KdTree {
   int n_ = 0;
   std::vector<Node> nodes_;
   std::vector<Index> order_;   // tree order -> original index
-  std::vector<float> txyz_;    // (n, 3) points in tree order
+  std::vector<float> tx_, ty_, tz_;  // (n) coordinates in tree order, a leaf's points contiguous
   int build_node(int begin, int end, const float* xyz);
-  float box_bound(const Node& node, const float* q) const;
+  void scan_leaf(const Node& leaf, const float* q, SortedBuffer& buf) const;
 };
 
 }  // namespace dslo::kernels::detail

@@ -220,9 +220,9 @@ void KnnIndex::search(Index* out_idx, float* out_d2, const float* queries, int m
   const int kk = std::min(k, s.n);
 #pragma omp parallel for schedule(static) num_threads(resolve_threads(num_threads))
   for (int i = 0; i < m; ++i) {
-    float d2[kKnnMaxK];
+    std::uint64_t keys[kKnnMaxK];
     Index* row_idx = out_idx + static_cast<std::size_t>(i) * k;
-    SortedBuffer buf{d2, row_idx, kk};
+    SortedBuffer buf{keys, kk};
     const float* q = queries + 3 * static_cast<std::size_t>(i);
     switch (backend) {
       case KnnBackend::kKdTree: s.kd.search(q, buf); break;
@@ -230,7 +230,7 @@ void KnnIndex::search(Index* out_idx, float* out_d2, const float* queries, int m
       default: s.brute_one(q, buf); break;
     }
     float* row_d2 = out_d2 != nullptr ? out_d2 + static_cast<std::size_t>(i) * k : nullptr;
-    if (row_d2 != nullptr) std::copy(d2, d2 + kk, row_d2);
+    buf.unpack(row_idx, row_d2);
     pad_row(row_idx, row_d2, kk, k);
   }
 }
@@ -255,9 +255,10 @@ void KnnIndex::ball_query(Index* out_idx, const float* queries, int m, float rad
       if ((dx * dx + dy * dy) + dz * dz <= r2) row[found++] = j;
     }
     if (found == 0) {  // empty ball: the nearest point everywhere (decision 4)
-      float d2;
-      SortedBuffer buf{&d2, row, 1};
+      std::uint64_t key;
+      SortedBuffer buf{&key, 1};
       s.brute_one(q, buf);
+      buf.unpack(row, nullptr);
       found = 1;
     }
     pad_row(row, nullptr, found, k);
