@@ -8,7 +8,7 @@
 namespace dslo::layers {
 
 /// Target pair rows per block: big enough for the matrix products, small enough to stay in L2.
-constexpr int kPairRowsPerBlock = 256;
+constexpr int kPairRowsPerBlock = 512;
 
 /// Queries per block for groups of k neighbours.
 constexpr int queries_per_block(int k) { return std::max(1, kPairRowsPerBlock / std::max(1, k)); }

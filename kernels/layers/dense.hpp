@@ -41,7 +41,7 @@ struct Mlp {
 };
 
 /// Rows per block in every parallel layer kernel (fixed: results do not depend on thread count).
-constexpr int kRowBlock = 64;
+constexpr int kRowBlock = 128;
 
 /// Serial. y (rows, ld_y) [= or +=] x (rows, ld_x)[:, 0:W.in] * W^T + b (b if W.bias != nullptr).
 ///   y  (rows, ld_y), columns [0, W.out) written

@@ -1,7 +1,10 @@
 // dslo_engine_bench: per-stage latency of dslo::Odometry on a synthetic scene, for the full
 // schedule (pyramid reuse + sequential init) and with both off, side by side, at each thread count.
 //   dslo_engine_bench WEIGHTS [--frames 30] [--warmup 3] [--points 40000] [--threads 1,2]
-// Prints the environment, then p50 / p90 / max per stage [ms] over the measured frames.
+// Prints the environment, then p50 / p90 / max per stage [ms] over the measured frames (wall
+// time), and the process CPU time of a whole push() (see cpu_ms()).
+#include <time.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -21,7 +24,16 @@ namespace {
 
 struct Series {
   std::vector<double> preprocess, pyramid, coarse, level3, level2, level1, level0, total;
+  std::vector<double> cpu;  ///< process CPU time of the push() [ms], all threads together
 };
+
+// Process CPU time [ms]: on a busy machine the wall time includes waiting for a core, the CPU
+// time does not (with one thread it is the latency an idle machine would see, caches aside).
+double cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+}
 
 double percentile(std::vector<double> v, double p) {
   if (v.empty()) return 0;
@@ -43,7 +55,9 @@ Series run(const std::shared_ptr<const dslo::Model>& model, const std::vector<st
   dslo::Odometry odom(model, dslo::bench::kitti_tr_00(), options);
   Series s;
   for (std::size_t t = 0; t < scans.size(); ++t) {
+    const double cpu_before = cpu_ms();
     const dslo::FrameResult r = odom.push(scans[t].data(), scans[t].size() / 4, 4, 0.1 * static_cast<double>(t));
+    const double cpu = cpu_ms() - cpu_before;
     if (!r.ok()) {
       if (t == 0) continue;
       std::fprintf(stderr, "frame %zu: status %s\n", t, dslo::to_string(r.status));
@@ -58,6 +72,7 @@ Series run(const std::shared_ptr<const dslo::Model>& model, const std::vector<st
     s.level1.push_back(r.timings.level1);
     s.level0.push_back(r.timings.level0);
     s.total.push_back(r.timings.total);
+    s.cpu.push_back(cpu);
   }
   return s;
 }
@@ -89,6 +104,8 @@ int main(int argc, char** argv) {
   std::printf("dslo_engine_bench  libdslo %s  native=%d\n", DSLO_VERSION_STRING, DSLO_NATIVE_BUILD);
   std::printf("cpu: %s, %u hardware threads, omp_get_max_threads %d\n", cpu_model().c_str(),
               std::thread::hardware_concurrency(), omp_get_max_threads());
+  double load[3] = {0, 0, 0};
+  if (getloadavg(load, 3) == 3) std::printf("load average at start: %.2f %.2f %.2f (other work on this machine)\n", load[0], load[1], load[2]);
   std::printf("weights: %s\nN = %d, scan %d points, frames: 1 cache + %d warm-up + %d measured\n", weights.c_str(),
               model->config().num_points, points, warmup, frames);
   for (int nt : threads) {
@@ -112,6 +129,7 @@ int main(int argc, char** argv) {
     row("level1", a.level1, b.level1);
     row("level0", a.level0, b.level0);
     row("total", a.total, b.total);
+    row("cpu time", a.cpu, b.cpu);
     const double saving = percentile(b.total, 0.5) - percentile(a.total, 0.5);
     std::printf("saving of the full schedule (median total): %.2f ms (%.1f %%)\n", saving,
                 100.0 * saving / percentile(b.total, 0.5));

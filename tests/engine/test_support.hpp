@@ -92,10 +92,11 @@ struct WeightsWriter {
   /// Whole file bytes from a header text and data (pads the header to 64-byte alignment).
   static std::vector<unsigned char> assemble(std::string header_text, const std::vector<unsigned char>& data) {
     while ((8 + header_text.size()) % 64 != 0) header_text.push_back(' ');
-    std::vector<unsigned char> file(8);
-    std::uint64_t n = header_text.size();
-    for (int i = 0; i < 8; ++i) file[static_cast<std::size_t>(i)] = static_cast<unsigned char>(n >> (8 * i));
-    file.insert(file.end(), header_text.begin(), header_text.end());
+    std::vector<unsigned char> file;
+    file.reserve(8 + header_text.size() + data.size());
+    const std::uint64_t n = header_text.size();
+    for (int i = 0; i < 8; ++i) file.push_back(static_cast<unsigned char>(n >> (8 * i)));  // little-endian N
+    for (const char c : header_text) file.push_back(static_cast<unsigned char>(c));
     file.insert(file.end(), data.begin(), data.end());
     return file;
   }
