@@ -36,7 +36,7 @@ TEST_CASE("KITTI and TUM trajectories round-trip", "[tools][io]") {
     const Trajectory back = read_trajectory(path);
     REQUIRE(back.poses.size() == poses.size());
     for (std::size_t i = 0; i < poses.size(); ++i) {
-      CHECK((back.poses[i] - poses[i]).cwiseAbs().maxCoeff() < 1e-8);
+      CHECK(dslo::test::max_abs_diff(back.poses[i], poses[i]) < 1e-8);
     }
     if (format == PoseFormat::kTum) {
       REQUIRE(back.timestamps.size() == 3);
@@ -83,7 +83,7 @@ TEST_CASE("calib.txt Tr: parse, round trip and errors", "[tools][io]") {
   Tr.linear() << 0, -1, 0, 0, 0, -1, 1, 0, 0;  // Velodyne (x fwd, y left, z up) -> camera
   Tr.translation() = Eigen::Vector3d(-0.004, -0.076, -0.27);
   write_calib(dir / "calib.txt", Tr);
-  CHECK((read_calib_tr(dir / "calib.txt").matrix() - Tr.matrix()).cwiseAbs().maxCoeff() < 1e-12);
+  CHECK(dslo::test::max_abs_diff(read_calib_tr(dir / "calib.txt").matrix(), Tr.matrix()) < 1e-12);
 
   write_text(dir / "none.txt", "P0: 1 0 0 0 0 1 0 0 0 0 1 0\n");
   CHECK_THROWS_WITH(read_calib_tr(dir / "none.txt"), Catch::Contains("none.txt: no 'Tr:' line"));

@@ -1,5 +1,6 @@
 // The synthetic sequence generator: deterministic, geometrically consistent with its own
 // ground truth, and readable by the KITTI readers.
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <vector>
@@ -33,13 +34,16 @@ TEST_CASE("synthetic scans are deterministic and plausible", "[tools][synth]") {
   CHECK(n > 64 * 360 / 2);
   CHECK(n <= 64 * 360);
   std::size_t above_ground = 0;
+  double min_range = 1e9, max_range = 0;
   for (std::size_t i = 0; i < n; ++i) {
     const double range = std::sqrt(pa[4 * i] * pa[4 * i] + pa[4 * i + 1] * pa[4 * i + 1] +
                                    pa[4 * i + 2] * pa[4 * i + 2]);
-    REQUIRE(range <= 80.5);
-    REQUIRE(range > 0.5);
+    min_range = std::min(min_range, range);
+    max_range = std::max(max_range, range);
     if (pa[4 * i + 2] > -1.2f) ++above_ground;  // sensor is 1.73 m above the road
   }
+  CHECK(min_range > 0.5);
+  CHECK(max_range <= 80.1);  // 80 m maximum range plus noise
   CHECK(above_ground > n / 10);  // walls, cars, poles, not only ground
 
   SynthOptions other = small_options();
@@ -72,7 +76,7 @@ TEST_CASE("synthetic ground points lie on the world ground plane", "[tools][synt
 
 TEST_CASE("synthetic ground truth is in the KITTI camera-0 convention", "[tools][synth]") {
   const SyntheticSequence seq(small_options());
-  CHECK((seq.ground_truth(0) - Pose::Identity()).cwiseAbs().maxCoeff() < 1e-12);
+  CHECK(dslo::test::max_abs_diff(seq.ground_truth(0), Pose::Identity()) < 1e-12);
   // 10 m/s at 10 Hz: about 1 m forward (camera +z) a frame, little sideways or vertical motion.
   const Pose P5 = seq.ground_truth(5);
   CHECK(P5(2, 3) == Approx(5.0).epsilon(0.02));
@@ -90,7 +94,7 @@ TEST_CASE("a written synthetic sequence opens as a KITTI sequence", "[tools][syn
   CHECK(seq.scan_paths.size() == 6);
   CHECK(seq.timestamps.size() == 6);
   CHECK(seq.timestamps[1] == Approx(0.1));
-  CHECK((seq.T_cam_lidar.matrix() - synthetic_T_cam_lidar().matrix()).cwiseAbs().maxCoeff() < 1e-11);
+  CHECK(dslo::test::max_abs_diff(seq.T_cam_lidar.matrix(), synthetic_T_cam_lidar().matrix()) < 1e-11);
   std::vector<float> from_file, direct;
   read_velodyne_bin(seq.scan_paths[2], from_file);
   SyntheticSequence(small_options()).scan(2, direct);

@@ -1,10 +1,14 @@
 #pragma once
-// A fresh temporary folder per test, removed at the end of the scope.
+// Test helpers: a fresh temporary folder per test (removed at the end of the scope), and
+// a matrix comparison.
+#include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <string>
 
+#include <Eigen/Core>
 #include <unistd.h>
 
 namespace dslo::test {
@@ -34,6 +38,15 @@ class TempDir {
  private:
   std::filesystem::path path_;
 };
+
+/// Largest absolute element difference of two 4x4 matrices. A plain loop: GCC 12 reports a
+/// false -Wmaybe-uninitialized inside the AVX-512 reduction of cwiseAbs().maxCoeff() on 4x4.
+inline double max_abs_diff(const Eigen::Matrix4d& a, const Eigen::Matrix4d& b) {
+  double worst = 0;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) worst = std::max(worst, std::abs(a(r, c) - b(r, c)));
+  return worst;
+}
 
 inline void write_text(const std::string& path, const std::string& text) {
   std::ofstream(path) << text;
