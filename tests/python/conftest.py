@@ -1,4 +1,5 @@
-"""pytest setup: two threads at most, and dslo_ref importable from a plain checkout too."""
+"""pytest setup: one torch thread (on a shared 2-core machine two threads were up to 10x slower
+than one, measured with dslo_ref.bench), and dslo_ref importable from a plain checkout too."""
 import os
 import sys
 
@@ -8,4 +9,4 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 sys.path.insert(0, os.path.join(ROOT, "tools", "python"))
 DATA = os.path.join(ROOT, "tests", "data")
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)
