@@ -8,8 +8,6 @@
 
 #include <algorithm>
 #include <limits>
-#include <numeric>
-
 
 namespace dslo::kernels::detail {
 
@@ -17,6 +15,7 @@ void KdTree::reserve(int max_n) {
   const auto cap = static_cast<std::size_t>(std::max(1, max_n));
   // A tree over n points with leaves of >= kLeafSize/2 points has < 4n / kLeafSize + 1 nodes.
   nodes_.reserve(4 * cap / kLeafSize + 2);
+  work_.reserve(cap);
   order_.reserve(cap);
   tx_.reserve(cap);
   ty_.reserve(cap);
@@ -26,22 +25,27 @@ void KdTree::reserve(int max_n) {
 void KdTree::build(const float* xyz, int n) {
   n_ = n;
   const auto un = static_cast<std::size_t>(n);
-  order_.resize(un);
-  std::iota(order_.begin(), order_.end(), 0);
+  // The build permutes self-contained records, not indices into xyz: the selection's
+  // comparisons then read contiguous memory instead of chasing an index per comparison.
+  work_.resize(un);
+  for (std::size_t i = 0; i < un; ++i) {
+    work_[i] = Record{{xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2]}, static_cast<Index>(i)};
+  }
   nodes_.clear();
-  build_node(0, n, xyz);
+  build_node(0, n);
+  order_.resize(un);
   tx_.resize(un);
   ty_.resize(un);
   tz_.resize(un);
   for (std::size_t t = 0; t < un; ++t) {
-    const float* p = xyz + 3 * static_cast<std::size_t>(order_[t]);
-    tx_[t] = p[0];
-    ty_[t] = p[1];
-    tz_[t] = p[2];
+    order_[t] = work_[t].idx;
+    tx_[t] = work_[t].c[0];
+    ty_[t] = work_[t].c[1];
+    tz_[t] = work_[t].c[2];
   }
 }
 
-int KdTree::build_node(int begin, int end, const float* xyz) {
+int KdTree::build_node(int begin, int end) {
   const int id = static_cast<int>(nodes_.size());
   nodes_.push_back(Node{});  // within the reserved capacity when reserve() saw n
   Node node{};
@@ -50,7 +54,7 @@ int KdTree::build_node(int begin, int end, const float* xyz) {
     node.hi[a] = -std::numeric_limits<float>::infinity();
   }
   for (int t = begin; t < end; ++t) {
-    const float* p = xyz + 3 * static_cast<std::size_t>(order_[static_cast<std::size_t>(t)]);
+    const float* p = work_[static_cast<std::size_t>(t)].c;
     for (int a = 0; a < 3; ++a) {
       node.lo[a] = std::min(node.lo[a], p[a]);
       node.hi[a] = std::max(node.hi[a], p[a]);
@@ -65,14 +69,13 @@ int KdTree::build_node(int begin, int end, const float* xyz) {
       if (node.hi[a] - node.lo[a] > node.hi[axis] - node.lo[axis]) axis = a;
     }
     const int mid = begin + (end - begin) / 2;
-    Index* first = order_.data();
-    std::nth_element(first + begin, first + mid, first + end, [&](Index i, Index j) {
-      const float ci = xyz[3 * static_cast<std::size_t>(i) + axis];
-      const float cj = xyz[3 * static_cast<std::size_t>(j) + axis];
-      return ci < cj || (ci == cj && i < j);
+    Record* first = work_.data();
+    // Ties in the coordinate go by index, so the tree is a pure function of the input.
+    std::nth_element(first + begin, first + mid, first + end, [axis](const Record& p, const Record& q) {
+      return p.c[axis] < q.c[axis] || (p.c[axis] == q.c[axis] && p.idx < q.idx);
     });
-    node.left = build_node(begin, mid, xyz);
-    node.right = build_node(mid, end, xyz);
+    node.left = build_node(begin, mid);
+    node.right = build_node(mid, end);
   }
   nodes_[static_cast<std::size_t>(id)] = node;
   return id;

@@ -92,11 +92,16 @@ class KdTree {
     int begin, end;      // range in tree order
     int left, right;     // children, -1 for a leaf
   };
+  struct Record {
+    float c[3];
+    Index idx;
+  };
   int n_ = 0;
   std::vector<Node> nodes_;
+  std::vector<Record> work_;   // build scratch: the points being partitioned
   std::vector<Index> order_;   // tree order -> original index
   std::vector<float> tx_, ty_, tz_;  // (n) coordinates in tree order, a leaf's points contiguous
-  int build_node(int begin, int end, const float* xyz);
+  int build_node(int begin, int end);
   void scan_leaf(const Node& leaf, const float* q, SortedBuffer& buf) const;
 };
 

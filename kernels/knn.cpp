@@ -147,13 +147,14 @@ struct KnnIndex::Impl {
 
 KnnBackend choose_knn_backend(int m, int n, int k) {
   // Cost model fitted to bench/dslo_kernel_bench ("kNN crossover", 1 thread, 2-core AVX-512
-  // development machine, uniform points in the 60 m crop box): building our KD tree costs
-  // about 0.15 us per point; per query, the brute-force scan costs about 0.35 ns per point plus
-  // 0.08 us per neighbour (its insertions) more than a tree search. The tree pays when the m
-  // queries save more than its build. This counts a build for every search; a set searched
-  // several times amortises it, which the caller may exploit by building the tree anyway.
-  const double build_us = 0.15 * n;
-  const double saving_us = static_cast<double>(m) * (0.35e-3 * n + 0.08 * k);
+  // development machine, uniform points in the 60 m crop box). Building our KD tree measured
+  // ~0.05 us per point up to 2048 points and ~0.12 us per point above; per query, the
+  // brute-force scan costs ~0.35 ns per point plus ~0.03 us per neighbour more than a tree
+  // search. The tree pays when the m queries save more than its build (on that sweep this
+  // choice is never more than 0.01 ms off the faster backend). Counting a build for every
+  // search is conservative: a set searched several times amortises it.
+  const double build_us = (n <= 2048 ? 0.05 : 0.12) * n;
+  const double saving_us = static_cast<double>(m) * (0.35e-3 * n + 0.03 * k);
   return saving_us > build_us ? KnnBackend::kKdTree : KnnBackend::kBruteForce;
 }
 
