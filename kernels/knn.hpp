@@ -24,8 +24,9 @@ enum class KnnBackend {
 
 /// The backend KnnBackend::kAuto picks for m queries into n points with k neighbours: the KD
 /// tree when the queries' saving over brute force exceeds the tree's build cost, by a cost model
-/// fitted to bench/dslo_kernel_bench ("kNN crossover" section); e.g. 2048 queries: the tree
-/// for every n >= 256; 64 queries: brute force for k = 6, and for k = 32 once n >= 4096.
+/// fitted to bench/dslo_kernel_bench ("kNN crossover" section); e.g. 2048 queries: the tree for
+/// every n of the sweep (128 to 16384); 64 queries: brute force for k = 6, and for k = 32 once
+/// n >= 4096.
 KnnBackend choose_knn_backend(int m, int n, int k);
 
 /// Largest k the optimised kernels accept (their per-thread buffers live on the stack).

@@ -1,6 +1,8 @@
 // MLP chains and the split-first-layer pair MLP against a naive reference on the concatenation.
 #include <catch2/catch.hpp>
 
+#include <omp.h>
+
 #include <algorithm>
 #include <cmath>
 #include <vector>
@@ -148,4 +150,16 @@ TEST_CASE("mlp kernels reject layers that do not chain") {
   std::vector<float> ws(1000), in(40), out(40);
   CHECK_THROWS_AS(k::mlp_forward(out.data(), in.data(), 0, 10, bad, 2, k::LastActivation::kRelu, ws.data(), 1),
                   std::invalid_argument);
+}
+
+TEST_CASE("mlp kernels leave the caller's OpenMP thread count alone") {
+  // They pin Eigen to one thread through the workers' own nthreads ICV, which must not leak
+  // back into the calling thread.
+  const Mlp mlp({8, 16}, 3u);
+  const auto in = k::test::random_values(8 * 600, 4u);
+  const int before = omp_get_max_threads();
+  for (const int threads : {1, 2}) {
+    forward(mlp, in, 600, k::LastActivation::kRelu, threads);
+    CHECK(omp_get_max_threads() == before);
+  }
 }
