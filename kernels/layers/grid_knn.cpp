@@ -10,8 +10,8 @@
 namespace dslo::layers {
 namespace {
 
-constexpr int kPointsPerCell = 8;  // target occupancy: a few rings hold k = 32 neighbours
-constexpr int kMaxCellsPerAxis = 256;
+constexpr double kPointsPerCell = 6;  // target occupancy of an occupied cell
+constexpr int kSizingPasses = 3;
 
 }  // namespace
 
@@ -21,52 +21,81 @@ void GridKnn::reserve(int max_n) {
   sorted_xyz_.reserve(3 * n);
   sorted_idx_.reserve(n);
   cell_of_.reserve(n);
-  cell_start_.reserve(static_cast<std::size_t>(kMaxCellsPerAxis) * kMaxCellsPerAxis + 1);
+  cell_start_.reserve(static_cast<std::size_t>(kMaxCells) + 1);
+}
+
+int GridKnn::bin(const float* p, int axis) const {
+  return std::clamp(static_cast<int>(std::floor((p[axis] - min_[axis]) / cell_)), 0, g_[axis] - 1);
+}
+
+void GridKnn::layout(float cell, const float* max) {
+  // Grow the cell until the grid fits kMaxCells.
+  for (;;) {
+    cell_ = cell;
+    long long total = 1;
+    for (int a = 0; a < 3; ++a) {
+      const double extent = static_cast<double>(max[a]) - static_cast<double>(min_[a]);
+      g_[a] = std::max(1, static_cast<int>(std::floor(extent / static_cast<double>(cell))) + 1);
+      total *= g_[a];
+    }
+    if (total <= kMaxCells) return;
+    cell *= 1.25f;
+  }
+}
+
+int GridKnn::occupied_cells(const float* xyz) {
+  const auto cells = static_cast<std::size_t>(g_[0]) * static_cast<std::size_t>(g_[1]) * static_cast<std::size_t>(g_[2]);
+  cell_start_.assign(cells + 1, 0);  // within the reserved capacity
+  int occupied = 0;
+  for (std::size_t i = 0; i < static_cast<std::size_t>(n_); ++i) {
+    const float* p = xyz + 3 * i;
+    const int c = (bin(p, 2) * g_[1] + bin(p, 1)) * g_[0] + bin(p, 0);
+    cell_of_[i] = c;
+    occupied += cell_start_[static_cast<std::size_t>(c) + 1]++ == 0;
+  }
+  return occupied;
 }
 
 void GridKnn::set_points(const float* xyz, int n) {
   n_ = n;
   const auto un = static_cast<std::size_t>(n);
   xyz_.assign(xyz, xyz + 3 * un);  // within the reserved capacity: no allocation
-  float max_x = -std::numeric_limits<float>::infinity(), max_z = max_x;
-  min_x_ = std::numeric_limits<float>::infinity();
-  min_z_ = min_x_;
-  for (std::size_t i = 0; i < un; ++i) {
-    min_x_ = std::min(min_x_, xyz[3 * i]);
-    max_x = std::max(max_x, xyz[3 * i]);
-    min_z_ = std::min(min_z_, xyz[3 * i + 2]);
-    max_z = std::max(max_z, xyz[3 * i + 2]);
-  }
-  // Square-ish cells holding kPointsPerCell points on average (extents floored at 1 mm).
-  const double ext_x = std::max(1e-3, static_cast<double>(max_x) - static_cast<double>(min_x_));
-  const double ext_z = std::max(1e-3, static_cast<double>(max_z) - static_cast<double>(min_z_));
-  const double cell = std::sqrt(ext_x * ext_z * kPointsPerCell / std::max(1, n));
-  gx_ = std::clamp(static_cast<int>(std::ceil(ext_x / cell)), 1, kMaxCellsPerAxis);
-  gz_ = std::clamp(static_cast<int>(std::ceil(ext_z / cell)), 1, kMaxCellsPerAxis);
-  // Slightly larger cells so max_x and max_z fall inside the last cell.
-  cell_x_ = static_cast<float>(ext_x / gx_ * (1.0 + 1e-6));
-  cell_z_ = static_cast<float>(ext_z / gz_ * (1.0 + 1e-6));
-
-  // Counting sort by cell (stable: index order inside a cell).
-  const auto cells = static_cast<std::size_t>(gx_) * static_cast<std::size_t>(gz_);
-  cell_start_.assign(cells + 1, 0);
   cell_of_.resize(un);
-  for (std::size_t i = 0; i < un; ++i) {
-    const int cx = std::clamp(static_cast<int>((xyz[3 * i] - min_x_) / cell_x_), 0, gx_ - 1);
-    const int cz = std::clamp(static_cast<int>((xyz[3 * i + 2] - min_z_) / cell_z_), 0, gz_ - 1);
-    cell_of_[i] = cz * gx_ + cx;
-    ++cell_start_[static_cast<std::size_t>(cell_of_[i]) + 1];
+  float max[3];
+  for (int a = 0; a < 3; ++a) {
+    min_[a] = std::numeric_limits<float>::infinity();
+    max[a] = -min_[a];
   }
+  for (std::size_t i = 0; i < un; ++i)
+    for (int a = 0; a < 3; ++a) {
+      min_[a] = std::min(min_[a], xyz[3 * i + static_cast<std::size_t>(a)]);
+      max[a] = std::max(max[a], xyz[3 * i + static_cast<std::size_t>(a)]);
+    }
+  // First guess: points spread over the bounding box's largest face; then rescale from the
+  // measured occupancy (points on surfaces: occupancy scales with the cell's area).
+  double ext[3];
+  for (int a = 0; a < 3; ++a) ext[a] = std::max(1e-3, static_cast<double>(max[a]) - static_cast<double>(min_[a]));
+  std::sort(ext, ext + 3);
+  float cell = static_cast<float>(std::sqrt(ext[1] * ext[2] * kPointsPerCell / std::max(1, n)));
+  for (int pass = 0;; ++pass) {
+    layout(std::max(cell, 1e-4f), max);
+    const int occupied = occupied_cells(xyz);
+    const double mean = static_cast<double>(n) / occupied;
+    if (pass + 1 == kSizingPasses || std::fabs(mean / kPointsPerCell - 1.0) < 0.3) break;
+    cell = static_cast<float>(static_cast<double>(cell_) * std::sqrt(kPointsPerCell / mean));
+  }
+
+  // Counting sort by cell (stable: index order inside a cell). cell_start_ holds the counts.
+  const auto cells = static_cast<std::size_t>(g_[0]) * static_cast<std::size_t>(g_[1]) * static_cast<std::size_t>(g_[2]);
   for (std::size_t c = 0; c < cells; ++c) cell_start_[c + 1] += cell_start_[c];
   sorted_xyz_.resize(3 * un);
   sorted_idx_.resize(un);
-  // cell_of_ becomes the write cursor of each point's cell, walked in index order.
+  // cell_start_[c] is advanced as the write cursor of cell c, then shifted back.
   for (std::size_t i = 0; i < un; ++i) {
     const auto slot = static_cast<std::size_t>(cell_start_[static_cast<std::size_t>(cell_of_[i])]++);
     sorted_idx_[slot] = static_cast<std::int32_t>(i);
     std::copy(xyz + 3 * i, xyz + 3 * i + 3, sorted_xyz_.data() + 3 * slot);
   }
-  // Undo the cursor advance: start of cell c is now the end of cell c - 1.
   for (std::size_t c = cells; c > 0; --c) cell_start_[c] = cell_start_[c - 1];
   cell_start_[0] = 0;
 }
@@ -86,38 +115,45 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k, float* d2
     d2[p] = d;
     out_idx[p] = i;
   };
-  const int cx = std::clamp(static_cast<int>(std::floor((q[0] - min_x_) / cell_x_)), 0, gx_ - 1);
-  const int cz = std::clamp(static_cast<int>(std::floor((q[2] - min_z_) / cell_z_)), 0, gz_ - 1);
-  auto scan_cell = [&](int x, int z) {
-    const auto c = static_cast<std::size_t>(z) * static_cast<std::size_t>(gx_) + static_cast<std::size_t>(x);
+  auto scan_cell = [&](int x, int y, int z) {
+    const auto c = (static_cast<std::size_t>(z) * static_cast<std::size_t>(g_[1]) + static_cast<std::size_t>(y)) *
+                       static_cast<std::size_t>(g_[0]) + static_cast<std::size_t>(x);
     for (std::int32_t s = cell_start_[c]; s < cell_start_[c + 1]; ++s)
       insert(kernels::squared_distance(q, sorted_xyz_.data() + 3 * static_cast<std::size_t>(s)),
              sorted_idx_[static_cast<std::size_t>(s)]);
   };
+  const int c[3] = {bin(q, 0), bin(q, 1), bin(q, 2)};
   const double inf = std::numeric_limits<double>::infinity();
   for (int r = 0;; ++r) {
-    // Ring r: the cells at Chebyshev distance r from (cx, cz), clipped to the grid.
-    const int x0 = cx - r, x1 = cx + r, z0 = cz - r, z1 = cz + r;
-    for (int x = std::max(x0, 0); x <= std::min(x1, gx_ - 1); ++x) {
-      if (z0 >= 0) scan_cell(x, z0);
-      if (z1 < gz_ && r > 0) scan_cell(x, z1);
+    // Shell r: the cells at Chebyshev distance exactly r from c, clipped to the grid.
+    int lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::max(c[a] - r, 0);
+      hi[a] = std::min(c[a] + r, g_[a] - 1);
     }
-    for (int z = std::max(z0 + 1, 0); z <= std::min(z1 - 1, gz_ - 1); ++z) {
-      if (x0 >= 0) scan_cell(x0, z);
-      if (x1 < gx_ && r > 0) scan_cell(x1, z);
+    for (int z = lo[2]; z <= hi[2]; ++z) {
+      const bool z_face = z == c[2] - r || z == c[2] + r;
+      for (int y = lo[1]; y <= hi[1]; ++y) {
+        const bool yz_face = z_face || y == c[1] - r || y == c[1] + r;
+        if (yz_face) {
+          for (int x = lo[0]; x <= hi[0]; ++x) scan_cell(x, y, z);
+        } else {  // interior row: only its two ends lie on the shell
+          if (c[0] - r >= 0) scan_cell(c[0] - r, y, z);
+          if (r > 0 && c[0] + r < g_[0]) scan_cell(c[0] + r, y, z);
+        }
+      }
     }
-    // Lower bound on the distance of every point outside the visited box (in x-z only).
-    const double qx = q[0], qz = q[2], mx = min_x_, mz = min_z_, sx = cell_x_, sz = cell_z_;
-    const double left = x0 <= 0 ? inf : qx - (mx + x0 * sx);
-    const double right = x1 >= gx_ - 1 ? inf : (mx + (x1 + 1) * sx) - qx;
-    const double near = z0 <= 0 ? inf : qz - (mz + z0 * sz);
-    const double far = z1 >= gz_ - 1 ? inf : (mz + (z1 + 1) * sz) - qz;
-    const double bound = std::min(std::min(left, right), std::min(near, far));
+    // Lower bound on the distance of every point outside the visited cube of cells.
+    double bound = inf;
+    for (int a = 0; a < 3; ++a) {
+      const double qa = q[a], origin = min_[a], size = cell_;
+      if (c[a] - r > 0) bound = std::min(bound, qa - (origin + (c[a] - r) * size));
+      if (c[a] + r < g_[a] - 1) bound = std::min(bound, (origin + (c[a] + r + 1) * size) - qa);
+    }
     if (bound == inf) break;  // every cell visited
-    // Done when the k-th best is strictly closer than anything outside, with a margin for the
-    // float rounding of d2 (relative 1e-5 >> a few ulp) so equal-distance ties cannot hide outside.
-    // Points are binned in float arithmetic, so a cell boundary is only known to ~1e-5 m: shrink
-    // the bound by 1e-4 m first.
+    // Done when the k-th best is strictly closer than anything outside. Points are binned in
+    // float arithmetic, so a cell boundary is known to ~1e-5 m only: shrink the bound by 1e-4 m,
+    // and keep a relative margin on d2 (>> a few ulp) so equal-distance ties cannot hide outside.
     const double safe = bound - 1e-4;
     if (count == kk && safe > 0 && static_cast<double>(d2[kk - 1]) < safe * safe * (1.0 - 1e-5)) break;
   }
