@@ -1,4 +1,8 @@
 # Tests of the tools: the metric and I/O libraries (Catch2) and the command lines (ctest).
+if(NOT TARGET dslo_metrics)  # configured with DSLO_BUILD_TOOLS=OFF
+  return()
+endif()
+
 # The real KITTI ground truth lives in ../shared beside the repository (CI: <repo>/../shared).
 get_filename_component(DSLO_SHARED_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../../../shared ABSOLUTE)
 
