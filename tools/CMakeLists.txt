@@ -3,15 +3,16 @@
 #   dslo_metrics  the KITTI devkit metric, ATE, RPE, the SVG trajectory plot
 #   dslo_cli      argument parsing and the exit-code policy (0 ok, 1 runtime, 2 usage)
 #   dslo_tool_util latency statistics, the progress bar, the analytic FLOP count
-#   dslo_synth    the synthetic KITTI-format sequence generator
+#   dslo_synth_lib the synthetic KITTI-format sequence generator (CLI: dslo_synth)
 # dslo_run, dslo_bench and the PCL adapter need the engine (target dslo) and are skipped
 # until it exists, so the project always configures and builds.
 
 add_library(dslo_io STATIC common/pose_io.cpp common/kitti_io.cpp common/model_path.cpp)
 target_include_directories(dslo_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/../include)
 # dslo_arch is PUBLIC on purpose: fixed-size Eigen types (Matrix4d in PoseList, Isometry3d in
-# FrameResult) cross every target boundary here, and code compiled for AVX assumes 32-byte
-# alignment where SSE code allocated 16. All tool code shares the engine's instruction set.
+# FrameResult) cross every target boundary here, and their alignment follows the instruction
+# set (16 bytes for SSE, 32 for AVX, 64 for AVX-512): code built for one and memory laid out
+# by the other crash. All tool code shares the engine's instruction set.
 target_link_libraries(dslo_io PUBLIC Eigen3::Eigen dslo_arch PRIVATE dslo_warnings)
 
 add_library(dslo_metrics STATIC common/metrics.cpp common/svg_plot.cpp)
@@ -61,7 +62,8 @@ if(TARGET dslo)
     if(PCL_FOUND)
       add_library(dslo_pcl INTERFACE)
       target_include_directories(dslo_pcl SYSTEM INTERFACE ${PCL_INCLUDE_DIRS})
-      target_link_libraries(dslo_pcl INTERFACE dslo ${PCL_COMMON_LIBRARIES})
+      # dslo_arch: FrameResult (Eigen members) must be laid out as the engine lays it out.
+      target_link_libraries(dslo_pcl INTERFACE dslo dslo_arch ${PCL_COMMON_LIBRARIES})
     else()
       message(STATUS "tools: PCL (common) not found; dslo_pcl skipped")
     endif()
