@@ -58,6 +58,8 @@ dslo_cli_test(dslo_eval.missing 1 "nope.txt: cannot open pose file"
 if(EXISTS ${DSLO_SHARED_DIR}/kitti/poses/00.txt)
   dslo_cli_test(dslo_eval.kitti 0 "RTE +0.0000 %.*800 +375"
                 "$<TARGET_FILE:dslo_eval>|${DSLO_SHARED_DIR}/kitti/poses/00.txt|${DSLO_SHARED_DIR}/kitti/poses/00.txt|--plot|${cli}/00.svg")
+  dslo_cli_test(dslo_eval.json 0 "\"ate_rmse_m\".*\"per_length\".*\"rre_deg_per_100m\".*\"rte_pct\".*\"segments\": 3283"
+                "$<TARGET_FILE:dslo_eval>|${DSLO_SHARED_DIR}/kitti/poses/00.txt|${DSLO_SHARED_DIR}/kitti/poses/00.txt|--json")
   dslo_cli_test(dslo_eval.lengths 1 "different lengths: .*01.txt has 1101 poses"
                 "$<TARGET_FILE:dslo_eval>|${DSLO_SHARED_DIR}/kitti/poses/01.txt|${DSLO_SHARED_DIR}/kitti/poses/00.txt")
 else()
