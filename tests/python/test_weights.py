@@ -199,3 +199,21 @@ def test_format_doc_lists_every_tensor():
     shapes = [json.loads(line.split(" ", 1)[1]) for line in listing.strip().splitlines()]
     assert names == list(weights.expected_shapes())
     assert [tuple(s) for s in shapes] == list(weights.expected_shapes().values())
+
+
+def test_command_lines(tmp_path):
+    """The documented commands run as modules and report their result."""
+    import subprocess
+    import sys
+    out = tmp_path / "r.safetensors"
+    env = dict(os.environ, PYTHONPATH=os.path.join(os.path.dirname(__file__), "..", "..",
+                                                   "tools", "python"))
+    run = lambda *a: subprocess.run([sys.executable, "-m", *a], capture_output=True, text=True,
+                                    env=env, check=False)
+    r = run("dslo_ref.export", "--random", "--seed", "9", "--config", "small", str(out))
+    assert r.returncode == 0, r.stderr
+    r = run("dslo_ref.weights", str(out))
+    assert r.returncode == 0 and "240 tensors, 1062979 values: ok" in r.stdout
+    assert '"untrained: dslo_ref.export --random --seed 9 --config small"' in r.stdout
+    r = run("dslo_ref.export", "--random", str(out), str(out))
+    assert r.returncode != 0 and "exactly one path" in r.stderr
