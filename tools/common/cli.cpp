@@ -71,6 +71,16 @@ long parse_long(const std::string& option, const std::string& value, long lo, lo
   return v;
 }
 
+double parse_double(const std::string& option, const std::string& value, double lo, double hi) {
+  char* end = nullptr;
+  const double v = std::strtod(value.c_str(), &end);
+  if (value.empty() || *end != '\0' || !(v >= lo && v <= hi)) {
+    throw UsageError(option + " expects a number in [" + std::to_string(lo) + ", " +
+                     std::to_string(hi) + "], got '" + value + "'");
+  }
+  return v;
+}
+
 int run_tool(const std::string& program, const std::function<int()>& body) {
   try {
     return body();

@@ -43,6 +43,9 @@ class ArgParser {
 /// Integer option value in [lo, hi]; throws UsageError naming the option otherwise.
 long parse_long(const std::string& option, const std::string& value, long lo, long hi);
 
+/// Finite number option value in [lo, hi]; throws UsageError naming the option otherwise.
+double parse_double(const std::string& option, const std::string& value, double lo, double hi);
+
 /// Runs a tool's body with the exit-code policy: UsageError -> message + hint, 2;
 /// any other std::exception -> message, 1.
 int run_tool(const std::string& program, const std::function<int()>& body);

@@ -40,7 +40,7 @@ int synth_main(int argc, char** argv) {
   SynthOptions options;
   options.frames = static_cast<int>(parse_long("--frames", frames, 1, 100000));
   options.columns = static_cast<int>(parse_long("--columns", columns, 8, 100000));
-  options.speed_mps = static_cast<double>(parse_long("--speed", speed, 0, 100));
+  options.speed_mps = parse_double("--speed", speed, 0, 100);
   options.seed = static_cast<std::uint64_t>(parse_long("--seed", seed, 0, 1L << 40));
   const auto start = std::chrono::steady_clock::now();
   write_synthetic_sequence(args[0], options);
