@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import torch
 
-from .geometry import pairwise_squared_distance, squared_distance
+from .geometry import pairwise_squared_distance
 
 # Upper bound on B * queries * points per distance block. On the CPU a block of d2 that stays in
 # cache (1 MB) is about twice as fast as one big block; on a GPU large blocks (128 MB) keep the
