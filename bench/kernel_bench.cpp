@@ -186,6 +186,47 @@ void bench_grouping_mlp(const Options& o, int threads) {
          }, o.budget_s));
 }
 
+// Level-0 set abstraction of the pyramid end to end (network.md "Point feature pyramid"): FPS
+// 8192 -> 2048, kNN k = 32 of the centroids in the 8192 points (auto backend, tree built),
+// pair input [x_j - x_c (3, per pair), x_j (3, per neighbour point)], MLP [8, 8, 16], max over j.
+void bench_pyramid_l0(const Options& o, int threads) {
+  const int n = 8192, m = 2048, kk = 32;
+  const auto xyz = uniform_points(n, 50u);
+  std::vector<float> fps_ws(k::fps_workspace_floats(n)), centres(3 * static_cast<std::size_t>(m));
+  std::vector<k::Index> picks(static_cast<std::size_t>(m)), idx(static_cast<std::size_t>(m) * kk);
+  std::vector<float> rel(idx.size() * 3), pairs(idx.size() * 16), features(static_cast<std::size_t>(m) * 16);
+  const std::vector<int> widths = {6, 8, 8, 16};
+  std::vector<std::vector<float>> w, b;
+  std::vector<k::DenseLayer> layers;
+  for (std::size_t l = 1; l < widths.size(); ++l) {
+    w.push_back(normal_values(static_cast<std::size_t>(widths[l]) * widths[l - 1], 60u + static_cast<unsigned>(l), 0.3f));
+    b.push_back(normal_values(static_cast<std::size_t>(widths[l]), 70u + static_cast<unsigned>(l), 0.1f));
+  }
+  for (std::size_t l = 0; l + 1 < widths.size(); ++l) layers.push_back({w[l].data(), b[l].data(), widths[l + 1], widths[l]});
+  const k::InputPart parts[] = {{k::PartSource::kPerPair, rel.data(), 3, 0, 0},
+                                {k::PartSource::kPerNeighbour, xyz.data(), 3, 3, 0}};
+  std::vector<float> ws(k::pair_mlp_workspace_floats(parts, 2, m, n, layers.data(), 3, threads));
+  k::KnnIndex index;
+  index.reserve(n);
+  const bool tree = k::choose_knn_backend(m, n, kk) == k::KnnBackend::kKdTree;
+  report("pyramid L0: FPS + kNN(32) + [8,8,16] split MLP + max", threads, measure([&] {
+           k::fps(picks.data(), xyz.data(), n, m, fps_ws.data(), threads);
+           for (int i = 0; i < m; ++i)
+             for (int c = 0; c < 3; ++c) centres[3 * i + c] = xyz[3 * static_cast<std::size_t>(picks[i]) + c];
+           index.set_points(xyz.data(), n, tree);
+           index.search(idx.data(), nullptr, centres.data(), m, kk, threads);
+           k::relative_xyz(rel.data(), xyz.data(), idx.data(), centres.data(), m, kk);
+           k::pair_mlp_forward(pairs.data(), parts, 2, idx.data(), m, kk, n, layers.data(), 3,
+                               k::LastActivation::kRelu, ws.data(), threads);
+           k::max_over_neighbours(features.data(), pairs.data(), m, kk, 16, threads);
+         }, o.budget_s));
+  report("pyramid L0: of which [8,8,16] split MLP + max", threads, measure([&] {
+           k::pair_mlp_forward(pairs.data(), parts, 2, idx.data(), m, kk, n, layers.data(), 3,
+                               k::LastActivation::kRelu, ws.data(), threads);
+           k::max_over_neighbours(features.data(), pairs.data(), m, kk, 16, threads);
+         }, o.budget_s));
+}
+
 // Brute force vs the KD trees (build included: the cost of a set searched once) over a sweep.
 void bench_crossover(const Options& o, int threads) {
   const std::vector<int> sizes = o.quick ? std::vector<int>{256, 1024, 4096, 8192}
@@ -262,6 +303,7 @@ int main(int argc, char** argv) {
     bench_knn_shape(o, t, 2048, 1024, 8, "2048 in 1024, k=8");
     bench_knn_shape(o, t, 2048, 8192, 32, "2048 in 8192, k=32");
     bench_grouping_mlp(o, t);
+    bench_pyramid_l0(o, t);
     std::printf("  kNN crossover (medians, %d thread%s):\n", t, t == 1 ? "" : "s");
     bench_crossover(o, t);
     std::printf("\n");
