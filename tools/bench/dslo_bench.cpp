@@ -47,8 +47,10 @@ options:
   --json             print the results as JSON
   -h, --help         this help
 
-FLOPs are the analytic count of the graph's MLP/Linear layers (rows x in x out x 2) for a
-steady-state frame of the schedule; GFLOP/s divides it by the median latency.
+"cpu" is the process CPU time during a push (all threads): on a busy machine the wall clock
+grows while the CPU time does not. FLOPs are the analytic count of the graph's MLP/Linear
+layers (rows x in x out x 2) for a steady-state frame of the schedule; GFLOP/s divides it by
+the median latency.
 exit codes: 0 ok, 1 runtime error, 2 usage error
 )";
 
@@ -89,6 +91,23 @@ std::string cpu_model() {
   return "unknown";
 }
 
+/// The 1-minute load average: on a shared machine, a high load explains inflated latencies.
+double load_average() {
+  std::ifstream in("/proc/loadavg");
+  double load = -1;
+  in >> load;
+  return load;
+}
+
+/// CPU time of the whole process, all threads [ms]. Under contention the wall clock of a
+/// frame grows while its CPU time does not, so the two together tell work from waiting.
+double process_cpu_ms() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  auto ms = [](const timeval& t) { return 1e3 * static_cast<double>(t.tv_sec) + 1e-3 * static_cast<double>(t.tv_usec); };
+  return ms(usage.ru_utime) + ms(usage.ru_stime);
+}
+
 double peak_rss_mb() {
   rusage usage{};
   getrusage(RUSAGE_SELF, &usage);
@@ -122,6 +141,7 @@ struct CaseResult {
   std::string schedule;
   int threads = 0;
   dslo::tools::LatencyStats wall_ms;  ///< wall clock around push() [ms]
+  dslo::tools::LatencyStats cpu_ms;   ///< process CPU time during push(), all threads [ms]
   StageSamples stages;                ///< FrameResult timings [ms]
   std::size_t not_ok = 0;             ///< timed frames whose status was not kOk
   double flops = 0;                   ///< analytic FLOPs of a steady-state frame
@@ -140,18 +160,22 @@ CaseResult run_case(const std::shared_ptr<const dslo::Model>& model,
   r.schedule = schedule.name;
   r.threads = threads;
   r.flops = dslo::tools::frame_flops(model->config(), options, dslo::tools::FrameKind::kSteady).total();
-  std::vector<double> wall;
+  std::vector<double> wall, cpu;
   for (std::size_t i = 0; i < scans.size(); ++i) {
     const Scan& s = scans[i];
+    const double cpu0 = process_cpu_ms();
     const auto t0 = Clock::now();
     const dslo::FrameResult result = odometry.push(s.points.data(), s.points.size() / 4, 4, s.timestamp);
     const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+    const double cpu_ms = process_cpu_ms() - cpu0;
     if (i < warmup) continue;
     wall.push_back(ms);
+    cpu.push_back(cpu_ms);
     r.stages.add(result.timings);
     if (!result.ok()) ++r.not_ok;
   }
   r.wall_ms = dslo::tools::latency_stats(wall);
+  r.cpu_ms = dslo::tools::latency_stats(cpu);
   return r;
 }
 
@@ -232,7 +256,9 @@ int bench_main(int argc, char** argv) {
   const std::string weights_path = weights.empty() ? find_default_model(DSLO_SOURCE_MODELS_DIR) : weights;
   const auto model = dslo::Model::load(weights_path);
 
+  const double load_before = load_average();
   nlohmann::json env = {{"cpu", cpu_model()},
+                        {"load_average_1min_before", load_before},
                         {"hardware_threads", std::thread::hardware_concurrency()},
                         {"omp_max_threads", omp_get_max_threads()},
                         {"native_build", static_cast<bool>(DSLO_NATIVE_BUILD)},
@@ -252,7 +278,8 @@ int bench_main(int argc, char** argv) {
     std::printf("model            %s\n", model->path().c_str());
     std::printf("description      %s\n", model->description().empty() ? "(none)" : model->description().c_str());
     std::printf("input            %s, %.0f points a scan\n", input.c_str(), points_mean);
-    std::printf("frames           %zu warm-up + %zu timed per schedule\n\n", warmup, frames);
+    std::printf("frames           %zu warm-up + %zu timed per schedule\n", warmup, frames);
+    std::printf("load average     %.2f (1 min, before the runs)\n\n", load_before);
     std::fflush(stdout);
   }
 
@@ -262,9 +289,10 @@ int bench_main(int argc, char** argv) {
       results.push_back(run_case(model, T_cam_lidar, scans, warmup, schedule, threads));
       if (!json) {
         const auto& r = results.back();
-        std::printf("threads %d  %-13s  p50 %7.1f  p90 %7.1f  p99 %7.1f  max %7.1f ms  %6.2f GFLOP/s%s\n",
+        std::printf("threads %d  %-13s  p50 %7.1f  p90 %7.1f  p99 %7.1f  max %7.1f ms  "
+                    "cpu p50 %7.1f ms  %6.2f GFLOP/s%s\n",
                     threads, r.schedule.c_str(), r.wall_ms.p50, r.wall_ms.p90, r.wall_ms.p99,
-                    r.wall_ms.max, r.flops / (r.wall_ms.p50 * 1e6),
+                    r.wall_ms.max, r.cpu_ms.p50, r.flops / (r.wall_ms.p50 * 1e6),
                     r.not_ok ? ("  (" + std::to_string(r.not_ok) + " frames not ok)").c_str() : "");
         std::fflush(stdout);
       }
@@ -288,12 +316,14 @@ int bench_main(int argc, char** argv) {
       cases.push_back({{"schedule", r.schedule},
                        {"threads", r.threads},
                        {"latency_ms", stats_json(r.wall_ms)},
+                       {"cpu_ms", stats_json(r.cpu_ms)},
                        {"stages_ms", stages},
                        {"frames_not_ok", r.not_ok},
                        {"flops_per_frame", r.flops},
                        {"gflop_per_s", r.flops / (r.wall_ms.p50 * 1e6)},
                        {"p50_over_full", base > 0 ? nlohmann::json(r.wall_ms.p50 / base) : nlohmann::json()}});
     }
+    env["load_average_1min_after"] = load_average();
     const nlohmann::json out = {{"environment", env}, {"cases", cases},
                                 {"peak_rss_mb", rss}, {"scan_cache_mb", cache_mb}};
     std::printf("%s\n", out.dump(2).c_str());
@@ -323,6 +353,7 @@ int bench_main(int argc, char** argv) {
     }
   }
   std::printf("\npeak RSS         %.1f MB (of which scans in memory %.1f MB)\n", rss, cache_mb);
+  std::printf("load average     %.2f (1 min, after the runs)\n", load_average());
   return 0;
 }
 
