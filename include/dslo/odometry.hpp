@@ -13,6 +13,11 @@
 
 namespace dslo {
 
+/// A rigid transform [m] whose memory layout does not depend on SIMD flags: libdslo is usually
+/// built with -march=native and its users may not be, and Eigen's aligned types would then differ
+/// in layout across the library boundary. Converts implicitly to and from Eigen::Isometry3d.
+using Isometry3 = Eigen::Transform<double, 3, Eigen::Isometry, Eigen::DontAlign>;
+
 /// Why a frame produced (or did not produce) a pose. The per-frame path never throws for bad
 /// input: it returns a status and leaves the stream's state as it was before the call.
 enum class FrameStatus {
@@ -35,8 +40,8 @@ struct StageTimings {
 struct FrameResult {
   FrameStatus status = FrameStatus::kInvalidInput;
   InitSource init = InitSource::kNone;
-  Eigen::Isometry3d T_prev_cur = Eigen::Isometry3d::Identity();  ///< frame t in frame t-1 (camera-0) [m]
-  Eigen::Isometry3d T_world_cur = Eigen::Isometry3d::Identity(); ///< frame t in the first frame [m]
+  Isometry3 T_prev_cur = Isometry3::Identity();   ///< frame t in frame t-1 (camera-0) [m]
+  Isometry3 T_world_cur = Isometry3::Identity();  ///< frame t in the first frame after reset (camera-0) [m]
   double timestamp = 0;        ///< as given to push() [s]
   std::size_t points_in = 0;   ///< points given
   std::size_t points_kept = 0; ///< points surviving the filters (before sampling to N)
@@ -49,8 +54,8 @@ class OdometryImpl;
 class Odometry {
  public:
   /// `T_cam_lidar` maps sensor points into the camera-0 frame (KITTI `Tr`).
-  Odometry(std::shared_ptr<const Model> model, const Eigen::Isometry3d& T_cam_lidar,
-           const OdometryOptions& options = {});
+  /// Throws dslo::Error for a null model or a non-finite T_cam_lidar.
+  Odometry(std::shared_ptr<const Model> model, const Isometry3& T_cam_lidar, const OdometryOptions& options = {});
   ~Odometry();
   Odometry(Odometry&&) noexcept;
   Odometry& operator=(Odometry&&) noexcept;

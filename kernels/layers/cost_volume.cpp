@@ -80,10 +80,10 @@ void cost_volume(float* out, float* out_e, const float* p, const float* f, int n
 
   // Step 1, per pair: e_ij, a_ij, then e_i = sum_j softmax_j(a_ij) * e_ij.
   {
-    const int per_block = queries_per_block(k_query);
+    const int per_block = queries_per_block(k_query), blocks = block_count(n, per_block);
     const Dense geo_cols = e0.columns(0, kGeo);
-#pragma omp parallel for num_threads(num_threads) schedule(static)
-    for (int b = 0; b < block_count(n, per_block); ++b) {
+#pragma omp parallel for num_threads(num_threads) schedule(static) if (blocks > 1)
+    for (int b = 0; b < blocks; ++b) {
       float* geo = thread_scratch + per_thread * sz(omp_get_thread_num());
       const int rows_max = per_block * k_query;
       float* h1 = geo + sz(rows_max) * kGeo;
@@ -127,10 +127,10 @@ void cost_volume(float* out, float* out_e, const float* p, const float* f, int n
 
   // Step 2, per pair: b_ik, then CV_i = sum_k softmax_k(b_ik) * e_k.
   {
-    const int per_block = queries_per_block(k_self);
+    const int per_block = queries_per_block(k_self), blocks = block_count(n, per_block);
     const Dense geo_cols = s0.columns(0, kWidth);
-#pragma omp parallel for num_threads(num_threads) schedule(static)
-    for (int b = 0; b < block_count(n, per_block); ++b) {
+#pragma omp parallel for num_threads(num_threads) schedule(static) if (blocks > 1)
+    for (int b = 0; b < blocks; ++b) {
       float* geo = thread_scratch + per_thread * sz(omp_get_thread_num());
       const int rows_max = per_block * k_self;
       float* sg = geo + sz(rows_max) * kGeo;

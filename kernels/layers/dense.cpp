@@ -88,7 +88,7 @@ void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, A
 void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, Activation act,
                     bool accumulate, int num_threads) {
   const int blocks = (rows + kRowBlock - 1) / kRowBlock;
-#pragma omp parallel for num_threads(thread_count(num_threads)) schedule(static)
+#pragma omp parallel for num_threads(thread_count(num_threads)) schedule(static) if (blocks > 1)
   for (int b = 0; b < blocks; ++b) {
     const int r0 = b * kRowBlock, n = std::min(kRowBlock, rows - r0);
     float* yb = y + static_cast<std::ptrdiff_t>(r0) * ld_y;
@@ -105,7 +105,7 @@ void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const 
                   float* scratch, int num_threads) {
   const int blocks = (rows + kRowBlock - 1) / kRowBlock;
   const std::size_t per_thread = mlp_scratch_floats(m, kRowBlock);
-#pragma omp parallel for num_threads(thread_count(num_threads)) schedule(static)
+#pragma omp parallel for num_threads(thread_count(num_threads)) schedule(static) if (blocks > 1)
   for (int b = 0; b < blocks; ++b) {
     const int r0 = b * kRowBlock, n = std::min(kRowBlock, rows - r0);
     mlp(y + static_cast<std::ptrdiff_t>(r0) * ld_y, ld_y, x + static_cast<std::ptrdiff_t>(r0) * ld_x, ld_x, n, m, act,

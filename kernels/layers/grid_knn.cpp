@@ -161,7 +161,8 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k, float* d2
 }
 
 void GridKnn::search(std::int32_t* out_idx, const float* queries, int m, int k, int num_threads) const {
-#pragma omp parallel for num_threads(num_threads) schedule(static)
+  // Small searches stay on the calling thread: a parallel region costs more than they do.
+#pragma omp parallel for num_threads(num_threads) schedule(static) if (m * k >= 2048)
   for (int i = 0; i < m; ++i) {
     float d2[kMaxK];
     search_one(out_idx + static_cast<std::size_t>(i) * static_cast<std::size_t>(k), queries + 3 * static_cast<std::size_t>(i), k, d2);

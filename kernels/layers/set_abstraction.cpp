@@ -26,8 +26,9 @@ void set_abstraction(float* out, const float* xyz_c, int m, const float* xyz, co
   const int per_block = queries_per_block(k);
   const int in_width = 3 + c_in, out_width = net.out();
   const std::size_t per_thread = per_thread_floats(net, k);
-#pragma omp parallel for num_threads(num_threads) schedule(static)
-  for (int b = 0; b < block_count(m, per_block); ++b) {
+  const int blocks = block_count(m, per_block);
+#pragma omp parallel for num_threads(num_threads) schedule(static) if (blocks > 1)
+  for (int b = 0; b < blocks; ++b) {
     float* pair_in = workspace + per_thread * sz(omp_get_thread_num());
     float* pair_out = pair_in + sz(per_block * k) * sz(in_width);
     float* mlp_scratch = pair_out + sz(per_block * k) * sz(out_width);

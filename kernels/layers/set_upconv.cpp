@@ -37,8 +37,9 @@ void set_upconv(float* out, const float* xyz_fine, const float* feat_fine, int c
 
   const int per_block = queries_per_block(k);
   const int point_width = kWidth + c_fine;
-#pragma omp parallel for num_threads(num_threads) schedule(static)
-  for (int b = 0; b < block_count(n, per_block); ++b) {
+  const int blocks = block_count(n, per_block);
+#pragma omp parallel for num_threads(num_threads) schedule(static) if (blocks > 1)
+  for (int b = 0; b < blocks; ++b) {
     float* dxyz = thread_scratch + per_thread * sz(omp_get_thread_num());
     const int rows_max = per_block * k;
     float* h = dxyz + sz(rows_max) * 3;

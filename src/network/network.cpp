@@ -159,7 +159,9 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
     const int n_in = l == 0 ? f.num_points : f.n[L - 1];
     const float* feat_in = l == 0 ? xyz_in : f.feat[L - 1].data();  // level 0 groups [x_j - x_c, x_j]
     const int c_in = l == 0 ? 3 : feature_width(l - 1);
-    kernels::fps(f.fps_idx[L].data(), xyz_in, n_in, f.n[L], ws.arena.data(), nt);
+    // FPS synchronises its threads once per pick: below ~4k points a pick costs less than a
+    // barrier, so the small levels run on the calling thread (same picks for any thread count).
+    kernels::fps(f.fps_idx[L].data(), xyz_in, n_in, f.n[L], ws.arena.data(), n_in >= 4096 ? nt : 1);
     gather_xyz(f.xyz[L].data(), xyz_in, f.fps_idx[L].data(), f.n[L]);
     if (level.grouping == Grouping::kKnn) {
       f.knn(l - 1).search(f.groups[L].data(), f.xyz[L].data(), f.n[L], level.k, nt);

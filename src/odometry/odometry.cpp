@@ -17,7 +17,7 @@ double ms_since(std::chrono::steady_clock::time_point since) {
 }
 
 // Decision 10: the 4x4 of (q, t), widened to double, rotation by the layer graph's formula.
-Eigen::Isometry3d to_isometry(const kernels::Pose& pose) {
+Isometry3 to_isometry(const kernels::Pose& pose) {
   const double w = pose.q.w, x = pose.q.x, y = pose.q.y, z = pose.q.z;
   const double xx = x * x, yy = y * y, zz = z * z, xy = x * y, xz = x * z, yz = y * z, wx = w * x, wy = w * y,
                wz = w * z;
@@ -25,7 +25,7 @@ Eigen::Isometry3d to_isometry(const kernels::Pose& pose) {
   R << 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
        2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
        2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy);
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  Isometry3 T = Isometry3::Identity();
   T.linear() = R;
   T.translation() = Eigen::Vector3d(pose.t[0], pose.t[1], pose.t[2]);
   return T;
@@ -43,7 +43,7 @@ const char* to_string(FrameStatus s) noexcept {
   return "unknown";
 }
 
-OdometryImpl::OdometryImpl(std::shared_ptr<const Model> model, const Eigen::Isometry3d& T_cam_lidar,
+OdometryImpl::OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& T_cam_lidar,
                            const OdometryOptions& options)
     : model_(std::move(model)), options_(options) {
   if (!model_) throw Error("Odometry: null model");
@@ -66,7 +66,7 @@ void OdometryImpl::reset() {
   frames_since_reset_ = 0;
   have_prev_pose_ = false;
   prev_pose_ = kernels::Pose{};
-  T_world_prev_ = Eigen::Isometry3d::Identity();
+  T_world_prev_ = Isometry3::Identity();
   for (auto& f : frames_) f.valid = false;
   for (auto& s : states_) s.valid = false;
 }
@@ -141,7 +141,7 @@ FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size
 
 // --- public class: forwards to the implementation ---------------------------------------------
 
-Odometry::Odometry(std::shared_ptr<const Model> model, const Eigen::Isometry3d& T_cam_lidar,
+Odometry::Odometry(std::shared_ptr<const Model> model, const Isometry3& T_cam_lidar,
                    const OdometryOptions& options)
     : impl_(std::make_unique<OdometryImpl>(std::move(model), T_cam_lidar, options)) {}
 Odometry::~Odometry() = default;

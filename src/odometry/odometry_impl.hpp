@@ -15,7 +15,7 @@ namespace dslo {
 
 class OdometryImpl {
  public:
-  OdometryImpl(std::shared_ptr<const Model> model, const Eigen::Isometry3d& T_cam_lidar, const OdometryOptions& options);
+  OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& T_cam_lidar, const OdometryOptions& options);
 
   FrameResult push(const float* points, std::size_t count, std::size_t stride, double timestamp);
   void reset();
@@ -45,7 +45,7 @@ class OdometryImpl {
   std::size_t frames_since_reset_ = 0;  ///< frames accepted since reset (seeds the sampling)
   bool have_prev_pose_ = false;
   kernels::Pose prev_pose_;             ///< the previous pair's level-0 pose (sequential init)
-  Eigen::Isometry3d T_world_prev_ = Eigen::Isometry3d::Identity();
+  Isometry3 T_world_prev_ = Isometry3::Identity();
 };
 
 }  // namespace dslo
