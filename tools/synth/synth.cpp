@@ -171,11 +171,19 @@ void SyntheticSequence::scan(int frame, std::vector<float>& points) const {
   const Eigen::Matrix3d R = T.linear();
   const double max_t = o.max_range_m;
 
-  // Only primitives that can be within range of this sensor position.
-  std::vector<const Box*> boxes;
+  // Only primitives that can be within range of this sensor position; for boxes, the sensor
+  // origin in the box frame (yaw about z) once a frame, not once a ray.
+  struct BoxInView {
+    const Box* box;
+    double cos_yaw, sin_yaw, ox, oy;
+  };
+  std::vector<BoxInView> boxes;
   for (const auto& b : boxes_) {
     const double reach = max_t + std::hypot(b.half_length, b.half_width);
-    if ((b.center - origin.head<2>()).squaredNorm() < reach * reach) boxes.push_back(&b);
+    const Eigen::Vector2d rel = origin.head<2>() - b.center;
+    if (rel.squaredNorm() >= reach * reach) continue;
+    const double cy = std::cos(b.yaw), sy = std::sin(b.yaw);
+    boxes.push_back({&b, cy, sy, cy * rel.x() + sy * rel.y(), -sy * rel.x() + cy * rel.y()});
   }
   std::vector<const Pole*> poles;
   for (const auto& p : poles_) {
@@ -205,11 +213,10 @@ void SyntheticSequence::scan(int frame, std::vector<float>& points) const {
           intensity = 0.2f;
         }
       }
-      for (const Box* box : boxes) {
+      for (const BoxInView& view : boxes) {
         // Ray in the box frame (yaw about z): slabs in x, y, z.
-        const double cy = std::cos(box->yaw), sy = std::sin(box->yaw);
-        const Eigen::Vector2d rel = origin.head<2>() - box->center;
-        const double ox = cy * rel.x() + sy * rel.y(), oy = -sy * rel.x() + cy * rel.y();
+        const Box* box = view.box;
+        const double cy = view.cos_yaw, sy = view.sin_yaw, ox = view.ox, oy = view.oy;
         const double dx = cy * d.x() + sy * d.y(), dy = -sy * d.x() + cy * d.y();
         double t0 = 0, t1 = t_hit;
         auto slab = [&](double o0, double dd, double lo, double hi) {
