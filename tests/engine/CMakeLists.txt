@@ -16,3 +16,11 @@ endfunction()
 dslo_engine_test(test_engine_weights test_weights.cpp)
 dslo_engine_test(test_engine_parity test_parity.cpp)
 dslo_engine_test(test_engine_stream test_stream.cpp)
+
+# find_package(dslo) from an installed tree, in a project built without -march=native.
+add_test(NAME engine.install_consumer
+  COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${PROJECT_BINARY_DIR} -DSCRATCH=${DSLO_ENGINE_SCRATCH}/install
+          -DSOURCE=${CMAKE_CURRENT_SOURCE_DIR}/consumer
+          -DWEIGHTS=${PROJECT_SOURCE_DIR}/tests/data/golden_small_weights.safetensors
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.cmake)
+set_tests_properties(engine.install_consumer PROPERTIES TIMEOUT 300)
