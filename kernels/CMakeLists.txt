@@ -21,6 +21,11 @@ set_source_files_properties(fps.cpp kdtree.cpp gather.cpp quaternion.cpp
 set_source_files_properties(mlp.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
 set_source_files_properties(knn.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-Wno-null-dereference")
 
+# Eigen never threads by itself: the kernels parallelise over fixed row blocks (results
+# independent of the thread count). PUBLIC, as dslo_layers does, so that every translation unit
+# of a program instantiates Eigen's products the same way (one definition of each template).
+target_compile_definitions(dslo_kernels PUBLIC EIGEN_DONT_PARALLELIZE)
+
 # `#include "kernels/fps.hpp"` from the repository root.
 target_include_directories(dslo_kernels PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(dslo_kernels

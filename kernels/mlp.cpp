@@ -112,9 +112,6 @@ void mlp_forward(float* out, const float* in, int in_stride, int rows, const Den
   const std::size_t per_buffer = block_buffer_floats(layers, num_layers);
 #pragma omp parallel num_threads(resolve_threads(num_threads))
   {
-    // This task's nthreads ICV only: Eigen's GEMM inside stays single-threaded (it reads
-    // omp_get_max_threads()), so a block's arithmetic never depends on the thread count.
-    omp_set_num_threads(1);
     float* a = workspace + 2 * per_buffer * static_cast<std::size_t>(omp_get_thread_num());
     float* b = a + per_buffer;
 #pragma omp for schedule(static)
@@ -160,7 +157,6 @@ void pair_mlp_forward(float* out, const InputPart* parts, int num_parts, const I
   const bool relu0 = num_layers > 1 || last == LastActivation::kRelu;
 #pragma omp parallel num_threads(resolve_threads(num_threads))
   {
-    omp_set_num_threads(1);  // single-threaded Eigen inside, see mlp_forward()
     float* a = blocks + 2 * per_buffer * static_cast<std::size_t>(omp_get_thread_num());
     float* b = a + per_buffer;
     // Stage 1: the per-query and per-neighbour partials, one GEMM per fixed block of their rows.

@@ -4,9 +4,10 @@
 //
 // Threading and determinism (both entry points): the rows are cut into fixed blocks of
 // kMlpRowBlock rows, independent of the thread count; OpenMP distributes whole blocks and each
-// block runs the whole chain with single-threaded Eigen GEMMs (Eigen does not nest inside an
-// OpenMP region). A row's result therefore depends only on its block, never on the thread
-// count: results are bitwise identical for any num_threads. Matrix products may use FMA.
+// block runs the whole chain with serial Eigen GEMMs (dslo_kernels builds and exports
+// EIGEN_DONT_PARALLELIZE, so Eigen never opens its own OpenMP regions). A row's result
+// therefore depends only on its block, never on the thread count: results are bitwise
+// identical for any num_threads. Matrix products may use FMA.
 #include <cstddef>
 
 #include "kernels/gather.hpp"

@@ -153,8 +153,7 @@ TEST_CASE("mlp kernels reject layers that do not chain") {
 }
 
 TEST_CASE("mlp kernels leave the caller's OpenMP thread count alone") {
-  // They pin Eigen to one thread through the workers' own nthreads ICV, which must not leak
-  // back into the calling thread.
+  // Their parallel regions take num_threads per call; nothing may change the caller's setting.
   const Mlp mlp({8, 16}, 3u);
   const auto in = k::test::random_values(8 * 600, 4u);
   const int before = omp_get_max_threads();
