@@ -7,6 +7,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <map>
 #include <sstream>
@@ -68,6 +69,19 @@ StreamRun run_stream(const std::shared_ptr<const dslo::Model>& model, const Gold
   return run;
 }
 
+// Worst error seen per tolerance class, printed at the end of the run (the figures the parity
+// claim rests on).
+std::map<std::string, double>& worst_errors() {
+  static std::map<std::string, double> worst;
+  return worst;
+}
+struct PrintWorst {
+  PrintWorst() { (void)worst_errors(); }  // the map is built first, so it is destroyed after this
+  ~PrintWorst() {
+    for (const auto& [what, err] : worst_errors()) std::printf("parity: worst %-34s %.3g\n", what.c_str(), err);
+  }
+} print_worst_at_exit;
+
 // |got - want| <= tol * max(1, |want|) for every element; reports the worst element.
 void check_close(const std::string& name, const std::vector<float>& got, const std::vector<float>& want, double tol) {
   INFO(name);
@@ -85,6 +99,10 @@ void check_close(const std::string& name, const std::vector<float>& got, const s
   INFO("worst element " << worst_i << ": engine " << got[worst_i] << ", reference " << want[worst_i] << ", error "
                         << worst);
   CHECK(worst <= tol);
+  const std::string what = name.find(".pose.") != std::string::npos
+                               ? (name.back() == 'q' ? "pose quaternion (tol 1e-5)" : "pose translation [m] (tol 1e-4)")
+                           : name.find("T_") != std::string::npos ? "T matrices (tol 1e-4)" : "stage activation (tol 1e-4)";
+  worst_errors()[what] = std::max(worst_errors()[what], worst);
 }
 
 void check_indices(const std::string& name, const std::vector<std::int32_t>& got, const std::vector<std::int32_t>& want) {
