@@ -188,3 +188,43 @@ def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
     tensors, cfg, _meta = read_weights(str(out))
     assert cfg == TINY_CONFIG
     assert "head.l0.translation.weight" in tensors
+
+
+def _live_tensor_bytes() -> int:
+    import gc
+    gc.collect()
+    total = 0
+    for o in gc.get_objects():
+        try:
+            if torch.is_tensor(o):
+                total += o.numel() * o.element_size()
+        except Exception:   # objects that fail isinstance probes
+            pass
+    return total
+
+
+def _train_steps(net, opt, steps: int, seed: int) -> None:
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(steps):
+        pts = torch.randn(2, 3, TINY_CONFIG["num_points"], 3, generator=g) * 10
+        q = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(2, 3, 4).clone()
+        loss, _, _ = net(pts, q, torch.zeros(2, 3, 3))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+
+def test_training_steps_do_not_accumulate_memory():
+    """Nothing may survive a step: the live tensor bytes after 6 steps equal those after 2
+    (a retained autograd graph, e.g. of the kNN distances, grows them every step)."""
+    from dslo_ref.loss import PoseLoss
+    from dslo_ref.model import DSLO
+    from dslo_train.train import TripletForward, selection_without_autograd
+    selection_without_autograd()
+    torch.manual_seed(0)
+    net = TripletForward(DSLO(TINY_CONFIG), PoseLoss())
+    opt = torch.optim.Adam(net.parameters())
+    _train_steps(net, opt, 2, seed=1)
+    before = _live_tensor_bytes()
+    _train_steps(net, opt, 4, seed=2)
+    assert _live_tensor_bytes() - before < 4096

@@ -34,6 +34,28 @@ from dslo_ref.model import DSLO
 from .data import Augmentation, CachedSequence, KittiSequence, LiveSequence, TripletDataset
 
 
+def selection_without_autograd() -> None:
+    """Run dslo_ref's kNN outside autograd during training (a workaround, idempotent).
+
+    dslo_ref.selection.knn computes distances with in-place ops; on queries that require grad
+    (warped points: the pose is learned) the autograd graph of those ops is never freed, about
+    45 MB a batch at sim2048 / batch 4 (measured: live tensor bytes and RSS grow every step,
+    and stop growing with this wrapper). Selections are integer indices, so no gradient is lost
+    and the result is bit for bit the same. To be removed once dslo_ref does this itself."""
+    import dslo_ref.layers as ref_layers
+    import dslo_ref.model as ref_model
+    for mod in (ref_model, ref_layers):
+        fn = mod.knn
+        if getattr(fn, "_no_autograd", False):
+            continue
+
+        def knn_no_grad(query, points, k, _fn=fn):
+            with torch.no_grad():
+                return _fn(query, points, k)
+        knn_no_grad._no_autograd = True
+        mod.knn = knn_no_grad
+
+
 def named_config(name: str) -> dict:
     """ "full" and "small" are dslo_ref's; "sim2048" is the reduced config the CPU-trained
     default model uses: 2048 input points, levels 512/256/64/32, every other value the default."""
@@ -75,6 +97,15 @@ class TripletForward(nn.Module):
         losses = torch.stack([self.loss(out.poses, q_gt[:, j], t_gt[:, j])
                               for j, out in enumerate((first, second, skip))])
         return losses.sum(), losses.detach(), [out.pose for out in (first, second, skip)]
+
+
+def rss_mb() -> float:
+    """Resident set size of this process [MB] (Linux /proc; 0 elsewhere)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return 0.0
 
 
 def lr_at_epoch(epoch: int, base: float, decay: float, every: int, floor: float) -> float:
@@ -184,6 +215,11 @@ def parse_args(argv=None):
     ap.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
     ap.add_argument("--backend", default=None, help="torch.distributed backend (default gloo on CPU, nccl on CUDA)")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    ap.add_argument("--max-rss-mb", type=float, default=0.0,
+                    help="stop with a checkpoint when the resident set exceeds this (0: no limit)")
+    ap.add_argument("--max-vm-gb", type=float, default=0.0,
+                    help="hard address-space limit of the process (RLIMIT_AS; 0: none)")
+    ap.add_argument("--log-every", type=int, default=10, help="steps between log lines")
     ap.add_argument("--skip-missing", action="store_true",
                     help="leave out sequences whose cache is not (yet) built, with a warning")
     ap.add_argument("--max-steps", type=int, default=0, help="stop after this many optimizer steps (0: none)")
@@ -193,6 +229,11 @@ def parse_args(argv=None):
 def main(argv=None) -> int:
     args = parse_args(argv)
     t_start = time.perf_counter()
+    if args.max_vm_gb:   # hard backstop: allocations beyond this fail instead of starving the machine
+        import resource
+        cap = int(args.max_vm_gb * 2**30)
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+    selection_without_autograd()
     torch.set_num_threads(args.threads)
     rank, world, device = setup_distributed(args.backend)
     if args.device:
@@ -293,14 +334,17 @@ def main(argv=None) -> int:
             state["batch_in_epoch"] += 1
             state["samples"] += len(pts) * world
             dt = time.perf_counter() - t0
-            if state["step"] % 10 == 0 or state["step"] <= 3:
+            if state["step"] % args.log_every == 0 or state["step"] <= 3:
                 log({"event": "step", "step": state["step"], "epoch": epoch, "lr": lr, "loss": loss.item(),
                      "pair_losses": [round(float(x), 4) for x in pair_losses], "s_t": loss_fn.s_t.item(),
-                     "s_q": loss_fn.s_q.item(), "sec": round(dt, 3)})
+                     "s_q": loss_fn.s_q.item(), "sec": round(dt, 3), "rss_mb": round(rss_mb())})
             elapsed = time.perf_counter() - t_start
             out_of_time = args.time_budget and elapsed + 2 * dt > args.time_budget
             out_of_steps = args.max_steps and state["step"] >= args.max_steps
-            stop_here = bool(out_of_time or out_of_steps)
+            over_memory = args.max_rss_mb and rss_mb() > args.max_rss_mb
+            if over_memory:
+                log({"event": "warning", "message": f"RSS {rss_mb():.0f} MB > --max-rss-mb {args.max_rss_mb}: stopping"})
+            stop_here = bool(out_of_time or out_of_steps or over_memory)
             if is_distributed():   # every process must leave the loop at the same step
                 flag = torch.tensor([int(stop_here)], device=device)
                 dist.all_reduce(flag, op=dist.ReduceOp.MAX)
