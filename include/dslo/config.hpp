@@ -37,7 +37,10 @@ struct OdometryOptions {
   bool sequential_init = true;  ///< off: coarse estimate every pair
   bool temporal = true;         ///< off: no relay, zero LSTM state every pair
   RelayMode relay = RelayMode::kLearned;
-  int num_threads = 0;          ///< OpenMP threads inside push(); 0 = OpenMP's default
+  /// OpenMP threads inside push(); 0 = omp_get_max_threads() read once at construction. Passed to
+  /// every parallel region as a num_threads clause: no process-wide OpenMP setting is changed.
+  /// Results are bit-identical for any value.
+  int num_threads = 0;
 };
 
 }  // namespace dslo
