@@ -7,9 +7,10 @@
 //   dslo_kernel_bench --budget S      seconds of timed runs per case (default 0.3)
 //
 // Each case: two warm-up runs (not timed), then repeated timed runs until the budget is spent
-// (at least 5, at most 40); prints the wall-clock median and p90 and the median process CPU
-// time (all threads) in milliseconds. On a shared machine a CPU time well below the wall time
-// means the kernel was waiting for a core, not computing.
+// (at least 5, at most 40); prints the wall-clock median, p90 and minimum and the median
+// process CPU time (all threads) in milliseconds. On a shared machine a CPU time well below the
+// wall time means the kernel was waiting for a core, not computing; the minimum is then the
+// better estimate of the uncontended time.
 #include <omp.h>
 
 #include <Eigen/Core>
@@ -30,6 +31,9 @@
 #include "kernels/knn.hpp"
 #include "kernels/mlp.hpp"
 #include "kernels/reduce.hpp"
+#if defined(DSLO_BENCH_HAVE_GRID_KNN)
+#include "kernels/layers/grid_knn.hpp"
+#endif
 
 namespace k = dslo::kernels;
 
@@ -42,7 +46,7 @@ struct Options {
 };
 
 struct Timing {
-  double median_ms = 0.0, p90_ms = 0.0;  // wall clock
+  double min_ms = 0.0, median_ms = 0.0, p90_ms = 0.0;  // wall clock
   double cpu_median_ms = 0.0;            // process CPU time (all threads): shows a loaded machine
   int reps = 0;
 };
@@ -71,6 +75,7 @@ Timing measure(const std::function<void()>& run, double budget_s) {
   std::sort(cpu.begin(), cpu.end());
   Timing t;
   t.reps = static_cast<int>(ms.size());
+  t.min_ms = ms.front();
   t.median_ms = ms[ms.size() / 2];
   t.cpu_median_ms = cpu[cpu.size() / 2];
   t.p90_ms = ms[std::min(ms.size() - 1, static_cast<std::size_t>(0.9 * static_cast<double>(ms.size())))];
@@ -78,8 +83,8 @@ Timing measure(const std::function<void()>& run, double budget_s) {
 }
 
 void report(const std::string& name, int threads, const Timing& t) {
-  std::printf("  %-62s %2d %9.3f %9.3f %9.3f %4d\n", name.c_str(), threads, t.median_ms, t.p90_ms,
-              t.cpu_median_ms, t.reps);
+  std::printf("  %-62s %2d %9.3f %9.3f %9.3f %9.3f %4d\n", name.c_str(), threads, t.median_ms,
+              t.p90_ms, t.min_ms, t.cpu_median_ms, t.reps);
   std::fflush(stdout);
 }
 
@@ -140,6 +145,14 @@ void bench_knn_shape(const Options& o, int threads, int m, int n, int kk, const 
     fresh.build_flann_tree();
     fresh.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kFlann);
   });
+#if defined(DSLO_BENCH_HAVE_GRID_KNN)
+  dslo::layers::GridKnn grid;  // the engine's exact grid kNN (kernels/layers), as a competitor
+  grid.reserve(n);
+  line("layers::GridKnn (build + search)", [&] {
+    grid.set_points(pts.data(), n);
+    grid.search(idx.data(), q.data(), m, kk, threads);
+  });
+#endif
   const bool use_tree = k::choose_knn_backend(m, n, kk) == k::KnnBackend::kKdTree;
   line(use_tree ? "auto = KD tree (build + search)" : "auto = brute force", [&] {
     fresh.set_points(pts.data(), n, use_tree);
@@ -297,7 +310,8 @@ int main(int argc, char** argv) {
   std::printf("  timing: 2 warm-up runs, then >= 5 runs for %.2f s per case; milliseconds\n\n", o.budget_s);
   for (const int t : o.threads) {
     std::printf("== %d thread%s ==\n", t, t == 1 ? "" : "s");
-    std::printf("  %-62s %2s %9s %9s %9s %4s\n", "case", "th", "median", "p90", "cpu med", "reps");
+    std::printf("  %-62s %2s %9s %9s %9s %9s %4s\n", "case", "th", "median", "p90", "min", "cpu med",
+                "reps");
     bench_fps(o, t);
     bench_knn_shape(o, t, 2048, 2048, 6, "2048 in 2048, k=6");
     bench_knn_shape(o, t, 2048, 1024, 8, "2048 in 1024, k=8");
