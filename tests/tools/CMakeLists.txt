@@ -105,3 +105,14 @@ if(TARGET dslo_bench AND EXISTS ${small_model})
                 "$<TARGET_FILE:dslo_bench>|${cli}/seq/00|--weights|${small_model}|--warmup|2")
   set_tests_properties(tools.cli.dslo_bench.short_sequence PROPERTIES FIXTURES_REQUIRED cli_seq)
 endif()
+
+# dslo_run end to end against the library on the same files (needs the engine and the model).
+if(TARGET dslo_run AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/../data/golden_small_weights.safetensors)
+  add_executable(test_tools_run test_run_tool.cpp)
+  target_link_libraries(test_tools_run PRIVATE dslo dslo_synth_lib dslo_catch_main dslo_warnings)
+  get_filename_component(DSLO_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../data ABSOLUTE)
+  target_compile_definitions(test_tools_run PRIVATE DSLO_TEST_DATA_DIR="${DSLO_TEST_DATA_DIR}"
+                                                    DSLO_RUN_EXE="$<TARGET_FILE:dslo_run>")
+  add_dependencies(test_tools_run dslo_run)
+  catch_discover_tests(test_tools_run TEST_PREFIX "tools.")
+endif()
