@@ -8,6 +8,8 @@
 #endif
 
 #include <algorithm>
+#include <cmath>
+#include <cstring>
 #include <limits>
 #include <stdexcept>
 #include <vector>
@@ -131,11 +133,169 @@ Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const fl
 }
 #endif
 
+// Spatially blocked serial FPS. The points are counting-sorted into a G x G grid of blocks
+// over the two widest axes (stable, so inside a block positions follow the original index),
+// each block keeps its bounding box and its current best (largest min_d2, first position). A
+// pick can only lower min_d2 inside a block when the float32 lower bound of its distance to
+// the block's box is below the block's largest min_d2; since float subtraction, squaring and
+// addition are monotone, that bound never exceeds any computed d2 to a point in the box, so a
+// skipped block is one whose every min_d2 would stay exactly as it is. Later picks lower
+// min_d2 only near themselves, so most blocks are skipped and a pick costs a few blocks plus
+// one pass over the block table, instead of all n points.
+//
+// Workspace (floats): xs, ys, zs, min_d2 (n each, block order); the original index of each
+// position (n, int32 bits stored with memcpy); per block lo[3], hi[3], best_d2, bound, begin
+// (int32 bits) and the original index of the block's best (an exact float: n < 2^24).
+constexpr int kPointsPerBlock = 64;
+
+inline void put_int(float* slot, int v) { std::memcpy(slot, &v, sizeof v); }
+inline int get_int(const float* slot) {
+  int v;
+  std::memcpy(&v, slot, sizeof v);
+  return v;
+}
+
+void fps_blocked(Index* out_idx, const float* xyz, int n, int m, float* workspace) {
+  // Grid: G x G blocks, G = ceil(sqrt(n / 64)); G * G <= n / 32 + 2 = fps_max_blocks(n).
+  const int G = std::max(1, static_cast<int>(std::ceil(std::sqrt(static_cast<double>(n) / kPointsPerBlock))));
+  const int B = G * G;
+  const auto un = static_cast<std::size_t>(n);
+  const auto ub = static_cast<std::size_t>(fps_max_blocks(n));
+  float* xs = workspace;
+  float* ys = xs + un;
+  float* zs = ys + un;
+  float* min_d2 = zs + un;
+  float* orig = min_d2 + un;         // int32 bits
+  float* lo[3] = {orig + un, orig + un + ub, orig + un + 2 * ub};
+  float* hi[3] = {lo[2] + ub, lo[2] + 2 * ub, lo[2] + 3 * ub};
+  float* best_d2 = hi[2] + ub;
+  float* bound = best_d2 + ub;
+  float* begin = bound + ub;         // int32 bits, B + 1 entries
+  float* best_idx = begin + ub + 1;  // original index of each block's best, as an exact float;
+                                     // int32 bits while it serves as the fill cursor below
+
+  // The two widest axes of the set's bounding box span the grid.
+  float box_lo[3], box_hi[3];
+  for (int a = 0; a < 3; ++a) box_lo[a] = box_hi[a] = xyz[a];
+  for (std::size_t i = 1; i < un; ++i) {
+    for (int a = 0; a < 3; ++a) {
+      box_lo[a] = std::min(box_lo[a], xyz[3 * i + a]);
+      box_hi[a] = std::max(box_hi[a], xyz[3 * i + a]);
+    }
+  }
+  int narrow = 0;
+  for (int a = 1; a < 3; ++a) {
+    if (box_hi[a] - box_lo[a] < box_hi[narrow] - box_lo[narrow]) narrow = a;
+  }
+  const int a0 = narrow == 0 ? 1 : 0, a1 = narrow == 2 ? 1 : 2;
+  const float ext0 = box_hi[a0] - box_lo[a0], ext1 = box_hi[a1] - box_lo[a1];
+  const float inv0 = ext0 > 0.f ? static_cast<float>(G) / ext0 : 0.f;
+  const float inv1 = ext1 > 0.f ? static_cast<float>(G) / ext1 : 0.f;
+  auto cell_of = [&](std::size_t i) {
+    const int c0 = std::min(G - 1, std::max(0, static_cast<int>((xyz[3 * i + a0] - box_lo[a0]) * inv0)));
+    const int c1 = std::min(G - 1, std::max(0, static_cast<int>((xyz[3 * i + a1] - box_lo[a1]) * inv1)));
+    return c0 * G + c1;
+  };
+
+  // Stable counting sort of the points into their blocks.
+  for (int b = 0; b <= B; ++b) put_int(begin + b, 0);
+  for (std::size_t i = 0; i < un; ++i) {
+    const int c = cell_of(i);
+    put_int(begin + c + 1, get_int(begin + c + 1) + 1);
+  }
+  for (int b = 0; b < B; ++b) {
+    put_int(begin + b + 1, get_int(begin + b + 1) + get_int(begin + b));
+    put_int(best_idx + b, get_int(begin + b));
+  }
+  for (std::size_t i = 0; i < un; ++i) {
+    const int c = cell_of(i);
+    const int pos = get_int(best_idx + c);
+    put_int(best_idx + c, pos + 1);
+    xs[pos] = xyz[3 * i];
+    ys[pos] = xyz[3 * i + 1];
+    zs[pos] = xyz[3 * i + 2];
+    min_d2[pos] = std::numeric_limits<float>::infinity();
+    put_int(orig + pos, static_cast<int>(i));
+  }
+  for (int b = 0; b < B; ++b) {
+    const int b0 = get_int(begin + b), b1 = get_int(begin + b + 1);
+    for (int a = 0; a < 3; ++a) {
+      lo[a][b] = std::numeric_limits<float>::infinity();
+      hi[a][b] = -std::numeric_limits<float>::infinity();
+    }
+    for (int j = b0; j < b1; ++j) {
+      const float p[3] = {xs[j], ys[j], zs[j]};
+      for (int a = 0; a < 3; ++a) {
+        lo[a][b] = std::min(lo[a][b], p[a]);
+        hi[a][b] = std::max(hi[a][b], p[a]);
+      }
+    }
+    // An empty block's best is below every distance: never picked, always skipped.
+    best_d2[b] = b1 > b0 ? std::numeric_limits<float>::infinity() : -1.f;
+    best_idx[b] = b1 > b0 ? static_cast<float>(get_int(orig + b0)) : 0.f;
+  }
+
+  Index last = 0;
+  for (int s = 1; s < m; ++s) {
+    const float px = xyz[3 * static_cast<std::size_t>(last)];
+    const float py = xyz[3 * static_cast<std::size_t>(last) + 1];
+    const float pz = xyz[3 * static_cast<std::size_t>(last) + 2];
+    // Box bounds of every block (a vectorisable pass): e = max(lo - p, p - hi, 0) per axis.
+    for (int b = 0; b < B; ++b) {
+      const float ex = std::max(std::max(lo[0][b] - px, px - hi[0][b]), 0.f);
+      const float ey = std::max(std::max(lo[1][b] - py, py - hi[1][b]), 0.f);
+      const float ez = std::max(std::max(lo[2][b] - pz, pz - hi[2][b]), 0.f);
+      bound[b] = (ex * ex + ey * ey) + ez * ez;
+    }
+    for (int b = 0; b < B; ++b) {
+      if (bound[b] < best_d2[b]) {  // else no min_d2 of the block can change
+        const Candidate c = update_chunk(min_d2, xs, ys, zs, get_int(begin + b), get_int(begin + b + 1), px, py, pz);
+        best_d2[b] = c.d2;
+        best_idx[b] = static_cast<float>(get_int(orig + c.idx));  // exact: n < 2^24
+      }
+    }
+    // The global pick over the block bests, by (largest d2, lowest original index), in lanes
+    // the compiler keeps in vector registers (blocks are not in index order: compare both).
+    float lane_d2[kLanes], lane_idx[kLanes];
+    for (int l = 0; l < kLanes; ++l) {
+      lane_d2[l] = -2.f;
+      lane_idx[l] = 0.f;
+    }
+    int b0 = 0;
+    for (; b0 + kLanes <= B; b0 += kLanes) {
+      for (int l = 0; l < kLanes; ++l) {
+        const float d = best_d2[b0 + l], i = best_idx[b0 + l];
+        const bool gt = d > lane_d2[l] || (d == lane_d2[l] && i < lane_idx[l]);
+        lane_d2[l] = gt ? d : lane_d2[l];
+        lane_idx[l] = gt ? i : lane_idx[l];
+      }
+    }
+    Candidate best{-2.f, 0};
+    for (int l = 0; l < kLanes; ++l) {
+      const Candidate c{lane_d2[l], static_cast<Index>(lane_idx[l])};
+      if (better(c, best)) best = c;
+    }
+    for (; b0 < B; ++b0) {
+      const Candidate c{best_d2[b0], static_cast<Index>(best_idx[b0])};
+      if (better(c, best)) best = c;
+    }
+    last = best.idx;
+    out_idx[s] = last;
+  }
+}
+
 }  // namespace
 
 void fps(Index* out_idx, const float* xyz, int n, int m, float* workspace, int num_threads) {
   if (n < 1 || m < 0) throw std::invalid_argument("dslo::kernels::fps: need n >= 1 and m >= 0");
   if (m == 0) return;
+  out_idx[0] = 0;
+  const int threads = std::max(1, std::min(resolve_threads(num_threads), n / kMinPointsPerThread));
+  if (threads == 1 && n < (1 << 24)) {  // the blocked path stores indices as exact floats
+    fps_blocked(out_idx, xyz, n, m, workspace);
+    return;
+  }
+  // Very large sets on several threads: every pick updates all points, split in fixed chunks.
   float* xs = workspace;
   float* ys = xs + n;
   float* zs = ys + n;
@@ -145,16 +305,6 @@ void fps(Index* out_idx, const float* xyz, int n, int m, float* workspace, int n
     ys[i] = xyz[3 * i + 1];
     zs[i] = xyz[3 * i + 2];
     min_d2[i] = std::numeric_limits<float>::infinity();
-  }
-  out_idx[0] = 0;
-  const int threads = std::max(1, std::min(resolve_threads(num_threads), n / kMinPointsPerThread));
-  if (threads == 1) {
-    Index last = 0;
-    for (int s = 1; s < m; ++s) {
-      last = update_chunk(min_d2, xs, ys, zs, 0, n, xs[last], ys[last], zs[last]).idx;
-      out_idx[s] = last;
-    }
-    return;
   }
   // One region for all picks. partial[parity][t]: thread t's chunk winner for pick s, double
   // buffered by s % 2 so a single barrier per pick suffices (a thread can run at most one pick

@@ -6,9 +6,15 @@
 
 namespace dslo::kernels {
 
-/// Floats of workspace fps() needs for a set of n points: 4 * n (a structure-of-arrays copy of
-/// the points and the running minimum squared distance).
-constexpr std::size_t fps_workspace_floats(int n) { return 4u * static_cast<std::size_t>(n < 0 ? 0 : n); }
+/// Blocks of the spatial grid fps() sorts n points into (at most n / 32 + 2).
+constexpr int fps_max_blocks(int n) { return (n < 0 ? 0 : n) / 32 + 2; }
+
+/// Floats of workspace fps() needs for a set of n points: 5 * n (a structure-of-arrays copy of
+/// the points in block order, the running minimum squared distance, the original indices) plus
+/// 10 per block and one.
+constexpr std::size_t fps_workspace_floats(int n) {
+  return 5u * static_cast<std::size_t>(n < 0 ? 0 : n) + 10u * static_cast<std::size_t>(fps_max_blocks(n)) + 1u;
+}
 
 /// Farthest point sampling of m indices out of n points.
 ///   out_idx   (m)      picked indices, in pick order; out_idx[0] == 0
@@ -19,8 +25,11 @@ constexpr std::size_t fps_workspace_floats(int n) { return 4u * static_cast<std:
 /// d2 = (dx*dx + dy*dy) + dz*dz in float32 with dx = point - pick (the pick is the query), no FMA,
 /// so the picks equal the PyTorch reference bit for bit. When m > n, or with duplicate points,
 /// the rule is applied literally (picks may repeat once every min_d2 is 0).
-/// Requires 1 <= n, 0 <= m. Complexity O(n * m): one pass of 16-wide AVX-512 updates per pick
-/// (portable loop without AVX-512), the workspace staying in L2 for the engine's sizes.
+/// Requires 1 <= n, 0 <= m. Serial algorithm: the points are sorted into a grid of ~64-point
+/// blocks with bounding boxes; a pick updates only the blocks whose exact float32 box bound is
+/// below their largest min_d2 (any other block's min_d2 provably cannot change), 16-wide
+/// AVX-512 (portable loop without AVX-512). Worst case O(n * m), typically far less once the
+/// picks are dense. The result is exactly the plain rule's (fps_reference).
 /// Threads: only for n >= 2 * 32768 points (below that a pick is cheaper than the barrier it
 /// would need); then one OpenMP region, each thread owning a fixed contiguous chunk of points
 /// that it updates and searches for its own (max, lowest index), combined in index order with
