@@ -87,3 +87,22 @@ TEST_CASE("fps rejects an empty set") {
   k::Index out = 0;
   CHECK_THROWS_AS(k::fps(&out, nullptr, 0, 1, ws.data(), 1), std::invalid_argument);
 }
+
+TEST_CASE("fps on degenerate and unbalanced layouts (block grid edge cases)") {
+  std::vector<float> line, plane, clustered;
+  for (int i = 0; i < 3000; ++i) {
+    line.insert(line.end(), {0.f, 0.01f * static_cast<float>(i % 701), 0.f});  // two axes flat
+    plane.insert(plane.end(), {static_cast<float>(i % 50), 2.f, static_cast<float>(i / 50)});
+  }
+  // A dense cluster (most blocks empty) plus a few far outliers, like a LiDAR scan's near field.
+  clustered = k::test::random_points(4000, 12u, 0.5f);
+  const auto far = k::test::random_points(40, 13u, 30.f);
+  clustered.insert(clustered.end(), far.begin(), far.end());
+  for (const auto* xyz : {&line, &plane, &clustered}) {
+    const auto ref = run_reference(*xyz, 700);
+    CHECK(run_fps(*xyz, 700, 1) == ref);
+    CHECK(run_fps(*xyz, 700, 2) == ref);
+  }
+  const auto big = k::test::random_points(20000, 14u);  // an 18 x 18 grid
+  CHECK(run_fps(big, 3000, 1) == run_reference(big, 3000));
+}
