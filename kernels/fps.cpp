@@ -1,8 +1,6 @@
 // Farthest point sampling. Compiled with -ffp-contract=off (see CMakeLists.txt).
 #include "kernels/fps.hpp"
 
-#include <omp.h>
-
 #if defined(__AVX512F__)
 #include <immintrin.h>
 #endif
@@ -12,6 +10,7 @@
 #include <cstring>
 #include <limits>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "kernels/distance.hpp"
@@ -25,11 +24,8 @@ namespace {
 // loop is what lets the compiler keep the running maxima in vector registers.
 constexpr int kLanes = 16;
 
-// Below this many points per thread a pick is cheaper than the barrier it would cost: one
-// AVX-512 pick over 8192 points is ~1.5 us of work. Measured on the shared 2-core development
-// machine (bench "fps 8192 -> 2048"): the serial kernel 3 ms of CPU; the same split over two
-// threads with one barrier per pick (threshold lowered for the experiment) 84-98 ms wall.
-constexpr int kMinPointsPerThread = 32768;
+// The blocked path stores original indices as exact floats.
+constexpr int kMaxPoints = 1 << 24;
 
 struct Candidate {
   float d2;
@@ -287,53 +283,14 @@ void fps_blocked(Index* out_idx, const float* xyz, int n, int m, float* workspac
 }  // namespace
 
 void fps(Index* out_idx, const float* xyz, int n, int m, float* workspace, int num_threads) {
+  (void)num_threads;  // serial by design, see fps.hpp
   if (n < 1 || m < 0) throw std::invalid_argument("dslo::kernels::fps: need n >= 1 and m >= 0");
+  if (n >= kMaxPoints) {
+    throw std::invalid_argument("dslo::kernels::fps: n = " + std::to_string(n) + " >= 2^24 points");
+  }
   if (m == 0) return;
   out_idx[0] = 0;
-  const int threads = std::max(1, std::min(resolve_threads(num_threads), n / kMinPointsPerThread));
-  if (threads == 1 && n < (1 << 24)) {  // the blocked path stores indices as exact floats
-    fps_blocked(out_idx, xyz, n, m, workspace);
-    return;
-  }
-  // Very large sets on several threads: every pick updates all points, split in fixed chunks.
-  float* xs = workspace;
-  float* ys = xs + n;
-  float* zs = ys + n;
-  float* min_d2 = zs + n;
-  for (int i = 0; i < n; ++i) {
-    xs[i] = xyz[3 * i];
-    ys[i] = xyz[3 * i + 1];
-    zs[i] = xyz[3 * i + 2];
-    min_d2[i] = std::numeric_limits<float>::infinity();
-  }
-  // One region for all picks. partial[parity][t]: thread t's chunk winner for pick s, double
-  // buffered by s % 2 so a single barrier per pick suffices (a thread can run at most one pick
-  // ahead of the slowest reader). Every thread combines the partials itself, in thread order.
-  constexpr int kMaxThreads = 256;
-  struct alignas(64) Slot {
-    Candidate c;
-  };
-  static_assert(sizeof(Slot) == 64, "one cache line per slot");
-  Slot partial[2][kMaxThreads];
-  const int used = std::min(threads, kMaxThreads);
-#pragma omp parallel num_threads(used)
-  {
-    const int t = omp_get_thread_num();
-    const int nt = omp_get_num_threads();  // may be fewer than requested
-    const int lo = static_cast<int>(static_cast<long long>(n) * t / nt);
-    const int hi = static_cast<int>(static_cast<long long>(n) * (t + 1) / nt);
-    Index last = 0;
-    for (int s = 1; s < m; ++s) {
-      partial[s & 1][t].c = update_chunk(min_d2, xs, ys, zs, lo, hi, xs[last], ys[last], zs[last]);
-#pragma omp barrier
-      Candidate best = partial[s & 1][0].c;
-      for (int u = 1; u < nt; ++u) {
-        if (better(partial[s & 1][u].c, best)) best = partial[s & 1][u].c;
-      }
-      last = best.idx;
-      if (t == 0) out_idx[s] = last;
-    }
-  }
+  fps_blocked(out_idx, xyz, n, m, workspace);
 }
 
 void fps_reference(Index* out_idx, const float* xyz, int n, int m) {

@@ -25,17 +25,17 @@ constexpr std::size_t fps_workspace_floats(int n) {
 /// d2 = (dx*dx + dy*dy) + dz*dz in float32 with dx = point - pick (the pick is the query), no FMA,
 /// so the picks equal the PyTorch reference bit for bit. When m > n, or with duplicate points,
 /// the rule is applied literally (picks may repeat once every min_d2 is 0).
-/// Requires 1 <= n, 0 <= m. Serial algorithm: the points are sorted into a grid of ~64-point
-/// blocks with bounding boxes; a pick updates only the blocks whose exact float32 box bound is
-/// below their largest min_d2 (any other block's min_d2 provably cannot change), 16-wide
-/// AVX-512 (portable loop without AVX-512). Worst case O(n * m), typically far less once the
-/// picks are dense. The result is exactly the plain rule's (fps_reference).
-/// Threads: only for n >= 2 * 32768 points (below that a pick is cheaper than the barrier it
-/// would need); then one OpenMP region, each thread owning a fixed contiguous chunk of points
-/// that it updates and searches for its own (max, lowest index), combined in index order with
-/// the same rule, so the picks are the unique rule-defined ones for every thread count.
-/// Allocates nothing. Throws std::invalid_argument on bad sizes.
-/// Thread-safe for concurrent calls with distinct outputs and workspaces.
+/// Requires 1 <= n < 2^24, 0 <= m. The points are sorted into a grid of ~64-point blocks with
+/// bounding boxes; a pick updates only the blocks whose exact float32 box bound is below their
+/// largest min_d2 (any other block's min_d2 provably cannot change), 16 lanes at a time with
+/// AVX-512 (a portable loop without). Worst case O(n * m), typically far less once the picks
+/// are dense; the result is exactly the plain rule's (fps_reference).
+/// Threads: serial by design. num_threads is accepted and ignored: a pick is ~0.6 us of work
+/// for the engine's 8192 points, less than the barrier a parallel pick would need (measured
+/// with the earlier all-points kernel: 2 threads with one barrier per pick took 84-98 ms on
+/// the shared 2-core machine against 8 ms serial). Call it from several threads at once for
+/// several sets instead (distinct outputs and workspaces). Allocates nothing.
+/// Throws std::invalid_argument on bad sizes.
 void fps(Index* out_idx, const float* xyz, int n, int m, float* workspace, int num_threads);
 
 /// Plain serial reference of fps(), written for obviousness (tests compare the two).

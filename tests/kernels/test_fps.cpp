@@ -73,8 +73,7 @@ TEST_CASE("fps with m > n keeps applying the rule") {
   CHECK(ref[5] == 0);  // all min_d2 are 0 after five picks
 }
 
-TEST_CASE("fps parallel path (large sets) is identical for 1, 2 and 3 threads") {
-  // Large enough that the kernel really splits the points between threads.
+TEST_CASE("fps on a large set with duplicates is identical for 1, 2 and 3 threads") {
   const auto xyz = k::test::points_with_duplicates(70000, 40000, 5u);
   const auto ref = run_reference(xyz, 48);
   CHECK(run_fps(xyz, 48, 1) == ref);
@@ -105,4 +104,11 @@ TEST_CASE("fps on degenerate and unbalanced layouts (block grid edge cases)") {
   }
   const auto big = k::test::random_points(20000, 14u);  // an 18 x 18 grid
   CHECK(run_fps(big, 3000, 1) == run_reference(big, 3000));
+}
+
+TEST_CASE("fps rejects sets of 2^24 points or more") {
+  std::vector<float> ws(4);
+  k::Index out = 0;
+  const float p[3] = {0.f, 0.f, 0.f};
+  CHECK_THROWS_AS(k::fps(&out, p, 1 << 24, 1, ws.data(), 1), std::invalid_argument);
 }
