@@ -20,3 +20,6 @@ target_compile_options(dslo_layers PRIVATE -O3)
 set_source_files_properties(dense.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
 # The grid kNN selects neighbours: its distances must round like the reference (no FMA).
 set_source_files_properties(grid_knn.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+# The softmax loops call exp_nonpositive(), whose float -> int conversion GCC keeps scalar while
+# FP traps are honoured; values are unchanged by this flag, only trap semantics.
+set_source_files_properties(cost_volume.cpp PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")

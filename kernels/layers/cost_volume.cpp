@@ -6,6 +6,7 @@
 #include <omp.h>
 
 #include "kernels/layers/blocks.hpp"
+#include "kernels/layers/fast_exp.hpp"
 
 namespace dslo::layers {
 namespace {
@@ -36,7 +37,7 @@ void softmax_weighted_sum(float* dst, const float* a, int lda, const float* cons
     const float* aj = a + sz(j) * sz(lda);
     const float* vj = v_rows[j];
     for (int c = 0; c < kWidth; ++c) {
-      const float e = std::exp(aj[c] - max_a[c]);
+      const float e = exp_nonpositive(aj[c] - max_a[c]);
       sum_e[c] += e;
       acc[c] += e * vj[c];
     }

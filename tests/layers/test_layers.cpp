@@ -10,6 +10,7 @@
 #include "kernels/knn.hpp"
 #include "kernels/layers/cost_volume.hpp"
 #include "kernels/layers/dense.hpp"
+#include "kernels/layers/fast_exp.hpp"
 #include "kernels/layers/grid_knn.hpp"
 #include "kernels/layers/set_upconv.hpp"
 
@@ -179,4 +180,19 @@ TEST_CASE("set upconv with its split first layer equals the concatenated form", 
   for (std::size_t i = 0; i < want.size(); ++i) worst = std::max(worst, std::fabs(static_cast<double>(got[i] - want[i])));
   INFO("max abs error " << worst);
   CHECK(worst < 1e-3);
+}
+
+TEST_CASE("exp_nonpositive matches std::exp on x <= 0", "[layers][exp]") {
+  double worst = 0;
+  for (int i = 0; i <= 2000000; ++i) {
+    const float x = -90.f * static_cast<float>(i) / 2000000.f;
+    const double want = std::exp(static_cast<double>(x));
+    const double got = dslo::layers::exp_nonpositive(x);
+    if (x >= -87.f) worst = std::max(worst, std::fabs(got - want) / want);
+    else REQUIRE(got <= 2e-38);  // clamped at e^-87
+  }
+  INFO("worst relative error " << worst);
+  CHECK(worst < 3e-7);
+  CHECK(dslo::layers::exp_nonpositive(0.f) == 1.f);
+  CHECK(dslo::layers::exp_nonpositive(-1000.f) <= 2e-38f);
 }
