@@ -9,10 +9,10 @@
 
 add_library(dslo_io STATIC common/pose_io.cpp common/kitti_io.cpp common/model_path.cpp)
 target_include_directories(dslo_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/../include)
-# dslo_arch is PUBLIC on purpose: fixed-size Eigen types (Matrix4d in PoseList, Isometry3d in
-# FrameResult) cross every target boundary here, and their alignment follows the instruction
-# set (16 bytes for SSE, 32 for AVX, 64 for AVX-512): code built for one and memory laid out
-# by the other crash. All tool code shares the engine's instruction set.
+# dslo_arch is PUBLIC on purpose: fixed-size Eigen types (Matrix4d in PoseList) cross every
+# target boundary here, and their alignment follows the instruction set (16 bytes for SSE, 32
+# for AVX, 64 for AVX-512): code built for one and memory laid out by the other crash. All tool
+# code is built for one instruction set, the engine's.
 target_link_libraries(dslo_io PUBLIC Eigen3::Eigen dslo_arch PRIVATE dslo_warnings)
 
 add_library(dslo_metrics STATIC common/metrics.cpp common/svg_plot.cpp)
@@ -41,8 +41,6 @@ target_link_libraries(dslo_synth PRIVATE dslo_synth_lib dslo_cli dslo_warnings)
 # ---- Tools on the engine -------------------------------------------------------------------
 if(TARGET dslo)
   add_executable(dslo_run run/dslo_run.cpp)
-  # dslo_arch: Eigen types cross the API (FrameResult), so the tools must be compiled for the
-  # same instruction set as the engine, or the structs' alignment and layout differ.
   target_link_libraries(dslo_run PRIVATE dslo dslo_metrics dslo_tool_util dslo_cli dslo_arch
                                          dslo_warnings)
   # The default model of this source tree (see dslo_run --help).
@@ -62,8 +60,7 @@ if(TARGET dslo)
     if(PCL_FOUND)
       add_library(dslo_pcl INTERFACE)
       target_include_directories(dslo_pcl SYSTEM INTERFACE ${PCL_INCLUDE_DIRS})
-      # dslo_arch: FrameResult (Eigen members) must be laid out as the engine lays it out.
-      target_link_libraries(dslo_pcl INTERFACE dslo dslo_arch ${PCL_COMMON_LIBRARIES})
+      target_link_libraries(dslo_pcl INTERFACE dslo ${PCL_COMMON_LIBRARIES})
     else()
       message(STATUS "tools: PCL (common) not found; dslo_pcl skipped")
     endif()
