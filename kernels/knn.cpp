@@ -139,6 +139,41 @@ struct KnnIndex::Impl {
   }
 #endif
 
+  // Ball query scan: the first k points in index order with d2 <= r2 into row; returns how many.
+#if defined(__AVX512F__)
+  int ball_one(const float* q, float r2, int k, Index* row) const {
+    const __m512 qx = _mm512_set1_ps(q[0]), qy = _mm512_set1_ps(q[1]), qz = _mm512_set1_ps(q[2]);
+    const __m512 vr2 = _mm512_set1_ps(r2);
+    int found = 0;
+    for (int b = 0; b < n && found < k; b += 16) {
+      const int len = std::min(16, n - b);
+      const __mmask16 valid = static_cast<__mmask16>(len == 16 ? 0xFFFFu : (1u << len) - 1u);
+      const __m512 dx = _mm512_sub_ps(qx, _mm512_maskz_loadu_ps(valid, &xs[static_cast<std::size_t>(b)]));
+      const __m512 dy = _mm512_sub_ps(qy, _mm512_maskz_loadu_ps(valid, &ys[static_cast<std::size_t>(b)]));
+      const __m512 dz = _mm512_sub_ps(qz, _mm512_maskz_loadu_ps(valid, &zs[static_cast<std::size_t>(b)]));
+      const __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+                                      _mm512_mul_ps(dz, dz));
+      unsigned hits = _mm512_mask_cmp_ps_mask(valid, d2, vr2, _CMP_LE_OQ);
+      while (hits != 0 && found < k) {  // members in increasing index order
+        row[found++] = b + __builtin_ctz(hits);
+        hits &= hits - 1;
+      }
+    }
+    return found;
+  }
+#else
+  int ball_one(const float* q, float r2, int k, Index* row) const {
+    int found = 0;
+    for (int j = 0; j < n && found < k; ++j) {
+      const float dx = q[0] - xs[static_cast<std::size_t>(j)];
+      const float dy = q[1] - ys[static_cast<std::size_t>(j)];
+      const float dz = q[2] - zs[static_cast<std::size_t>(j)];
+      if ((dx * dx + dy * dy) + dz * dz <= r2) row[found++] = j;
+    }
+    return found;
+  }
+#endif
+
   void flann_one(const float* q, SortedBuffer& buf) const {
     ExactKnnResultSet result(&buf, q, xyz.data());
     flann->findNeighbors(result, q, flann::SearchParams(flann::FLANN_CHECKS_UNLIMITED, 0.f, false));
@@ -248,13 +283,7 @@ void KnnIndex::ball_query(Index* out_idx, const float* queries, int m, float rad
   for (int i = 0; i < m; ++i) {
     Index* row = out_idx + static_cast<std::size_t>(i) * k;
     const float* q = queries + 3 * static_cast<std::size_t>(i);
-    int found = 0;
-    for (int j = 0; j < s.n && found < k; ++j) {
-      const float dx = q[0] - s.xs[static_cast<std::size_t>(j)];
-      const float dy = q[1] - s.ys[static_cast<std::size_t>(j)];
-      const float dz = q[2] - s.zs[static_cast<std::size_t>(j)];
-      if ((dx * dx + dy * dy) + dz * dz <= r2) row[found++] = j;
-    }
+    int found = s.ball_one(q, r2, k, row);
     if (found == 0) {  // empty ball: the nearest point everywhere (decision 4)
       std::uint64_t key;
       SortedBuffer buf{&key, 1};
