@@ -153,7 +153,7 @@ void bench_knn_shape(const Options& o, int threads, int m, int n, int kk, const 
     grid.search(idx.data(), q.data(), m, kk, threads);
   });
 #endif
-  line("ball query r = 2 m (first k in index order)", [&] { built.ball_query(idx.data(), q.data(), m, 2.f, kk, threads); });
+  line("ball query (r = 2 m)", [&] { built.ball_query(idx.data(), q.data(), m, 2.f, kk, threads); });
   const bool use_tree = k::choose_knn_backend(m, n, kk) == k::KnnBackend::kKdTree;
   line(use_tree ? "auto = KD tree (build + search)" : "auto = brute force", [&] {
     fresh.set_points(pts.data(), n, use_tree);
