@@ -1,8 +1,36 @@
 #!/usr/bin/env bash
-# Sets everything up, builds, and runs the main job.
-# (Until dslo_run lands this runs the kernel micro-benchmark.)
+# Sets everything up, builds, and runs the main job: dslo_run with the default model on a sample
+# sequence (the first frames of KITTI 07's real trajectory, simulated; see tools/python/dslo_sim).
+#   scripts/run_main.sh [FRAMES]      (default 150 frames)
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+frames=${1:-150}
 bash "$root/scripts/install_deps.sh"
 bash "$root/scripts/build.sh"
-"$root/build/bench/dslo_kernel_bench"
+py="$root/.venv/bin/python"
+kitti="$root/../shared/kitti"
+
+# The sample sequence, generated once (deterministic for a seed).
+seq="$root/data/sample/07_f$frames"
+if [[ ! -f "$seq/.complete" ]]; then
+  rm -rf "$seq"
+  if [[ -f "$kitti/poses/07.txt" ]]; then
+    echo "[main] simulating $frames frames along KITTI 07's real trajectory into $seq"
+    "$py" -m dslo_sim "$kitti/poses/07.txt" "$kitti/sequences/07/calib.txt" "$seq" --frames "0:$frames" --seed 0
+  else
+    echo "[main] no KITTI trajectories beside the checkout: a synthetic sequence instead"
+    "$root/build/tools/dslo_synth" "$seq" --frames "$frames"
+  fi
+  touch "$seq/.complete"
+fi
+
+# The shipped default model, or (until one is shipped) a seeded untrained one, said loudly.
+weights=(--weights "$root/models/dslo_default.safetensors")
+if [[ ! -f "$root/models/dslo_default.safetensors" ]]; then
+  untrained="$root/data/untrained_seed7.safetensors"
+  [[ -f "$untrained" ]] || "$py" -m dslo_ref.export --random --seed 7 --config full "$untrained" >/dev/null
+  echo "[main] NOTE: no trained model is shipped yet: using an UNTRAINED seeded model ($untrained);"
+  echo "[main]       its poses are noise, this run only shows the pipeline end to end."
+  weights=(--weights "$untrained")
+fi
+"$root/build/tools/dslo_run" "$seq" "${weights[@]}" --out "$root/data/sample/07_f${frames}_est.txt"
