@@ -61,8 +61,21 @@ void activate(float* y, int ld_y, int rows, int cols, Activation act) {
 }
 
 void dense(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, Activation act) {
-  linear(y, ld_y, x, ld_x, rows, w, false);
-  activate(y, ld_y, rows, w.out, act);
+  if (act != Activation::kRelu || w.bias == nullptr) {
+    linear(y, ld_y, x, ld_x, rows, w, false);
+    activate(y, ld_y, rows, w.out, act);
+    return;
+  }
+  // The common case (an MLP layer): one pass over the output for bias and ReLU together.
+  if (rows <= 0) return;
+  MapY Y(y, rows, w.out, Stride(ld_y));
+  const MapX X(x, rows, w.in, Stride(ld_x));
+  const MapX W(w.weight, w.out, w.in, Stride(w.stride()));
+  Y.noalias() = X * W.transpose();
+  for (int r = 0; r < rows; ++r) {
+    float* row = y + static_cast<std::ptrdiff_t>(r) * ld_y;
+    for (int c = 0; c < w.out; ++c) row[c] = std::max(row[c] + w.bias[c], 0.f);
+  }
 }
 
 std::size_t mlp_scratch_floats(const Mlp& m, int rows) {

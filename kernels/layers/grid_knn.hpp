@@ -18,7 +18,7 @@ class GridKnn {
   /// Largest k search() accepts (its per-query buffer lives on the stack).
   static constexpr int kMaxK = 256;
   /// Most cells a grid may have (bounds the memory of cell_start_).
-  static constexpr int kMaxCells = 1 << 18;
+  static constexpr int kMaxCells = 1 << 16;
 
   /// Allocates for sets of up to max_n points; set_points() then allocates nothing.
   void reserve(int max_n);
