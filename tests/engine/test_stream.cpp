@@ -28,6 +28,7 @@ void* __libc_malloc(std::size_t);
 void* __libc_calloc(std::size_t, std::size_t);
 void* __libc_realloc(void*, std::size_t);
 void* __libc_memalign(std::size_t, std::size_t);
+void __libc_free(void*);
 // Interposed for the whole process (libdslo.so and libgomp included): glibc routes through these.
 void* malloc(std::size_t n) {
   note_allocation();
@@ -57,10 +58,10 @@ void* operator new(std::size_t n) {
   throw std::bad_alloc();
 }
 void* operator new[](std::size_t n) { return operator new(n); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+void operator delete(void* p) noexcept { __libc_free(p); }
+void operator delete[](void* p) noexcept { __libc_free(p); }
+void operator delete(void* p, std::size_t) noexcept { __libc_free(p); }
+void operator delete[](void* p, std::size_t) noexcept { __libc_free(p); }
 
 namespace {
 
@@ -219,4 +220,35 @@ TEST_CASE("reset() starts a new sequence", "[stream]") {
     CHECK(r.T_world_cur.matrix().isApprox(world.matrix(), 1e-12));
     CHECK(r.timestamp == 1.0);
   }
+}
+
+TEST_CASE("ball-query grouping (a config alternative) runs allocation-free and thread-independent", "[stream]") {
+  // The small golden weights with every level grouped by ball query instead of kNN.
+  dslo::test::WeightsWriter w;
+  w.tensors = dslo::test::read_tensors(dslo::test::golden_dir() + "/golden_small_weights.safetensors", &w.metadata);
+  auto config = nlohmann::json::parse(w.metadata.at("dslo_config"));
+  const double radii[4] = {1.0, 2.0, 4.0, 8.0};
+  for (int l = 0; l < 4; ++l) {
+    config["levels"][static_cast<std::size_t>(l)]["grouping"] = "ball";
+    config["levels"][static_cast<std::size_t>(l)]["radius"] = radii[l];
+  }
+  w.metadata["dslo_config"] = config.dump();
+  const std::string path = std::string(DSLO_TEST_SCRATCH_DIR) + "/ball.safetensors";
+  dslo::test::write_file(path, w.bytes());
+  const auto m = dslo::Model::load(path);
+  REQUIRE(m->config().levels[2].grouping == dslo::Grouping::kBall);
+  const auto in = scans(6);
+  const auto one = run(m, in, threads(1));
+  const auto two = run(m, in, threads(2));
+  for (std::size_t t = 0; t < in.size(); ++t) {
+    CHECK(one[t] == two[t]);
+    CHECK(one[t].allFinite());
+  }
+  dslo::Odometry odom(m, dslo::bench::kitti_tr_00(), threads(2));
+  for (std::size_t t = 0; t < 3; ++t) (void)odom.push(in[t].data(), in[t].size() / 4, 4, 0.0);
+  g_allocations = 0;
+  g_counting = true;
+  for (std::size_t t = 3; t < in.size(); ++t) CHECK(odom.push(in[t].data(), in[t].size() / 4, 4, 0.0).ok());
+  g_counting = false;
+  CHECK(g_allocations.load() == 0);
 }
