@@ -90,8 +90,6 @@ void Workspace::allocate(const ModelConfig& c, int threads) {
   std::size_t arena_floats = kernels::fps_workspace_floats(c.num_points);
   for (int l = 0; l < 4; ++l) {
     const int nl = c.levels[static_cast<std::size_t>(l)].points, cl = feature_width(l);
-    const int n_below = l == 0 ? c.num_points : c.levels[static_cast<std::size_t>(l - 1)].points;
-    (void)n_below;
     max_query = std::max(max_query, sz(nl) * sz(c.refine_k_query));
     max_x = std::max(max_x, sz(nl) * sz(kW + cl));
     max_mask_in = std::max(max_mask_in, sz(nl) * sz(192 + cl));
@@ -205,7 +203,7 @@ kernels::Pose run_pair(const FramePyramid& S, const FramePyramid& R, const kerne
                        const PairState* state_in, RelayMode relay, const NetworkWeights& w, const ModelConfig& config,
                        PairState& state_out, Workspace& ws, PairTimings& timings, const Tap* tap) {
   const int nt = ws.num_threads;
-  const int n2 = S.n[2], n3 = S.n[3];
+  const int n3 = S.n[3];
   kernels::Pose pose;  // the pose that warps the current level's source; identity to start
   auto clock = std::chrono::steady_clock::now();
 
@@ -228,7 +226,6 @@ kernels::Pose run_pair(const FramePyramid& S, const FramePyramid& R, const kerne
       tap_indices(tap, "coarse.sa_idx", S.coarse_sa_groups.data(), n3, config.coarse_sa_k);
       tap_pose(tap, "coarse", pose);
     }
-    (void)n2;
   } else {
     pose = *init;
   }
