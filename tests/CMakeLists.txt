@@ -3,7 +3,11 @@ add_library(dslo_catch_main STATIC catch_main.cpp)
 target_link_libraries(dslo_catch_main PUBLIC Catch2::Catch2)
 include(Catch)
 
-foreach(part kernels layers engine tools)
+set(parts kernels layers engine)
+if(DSLO_BUILD_TOOLS)
+  list(APPEND parts tools)  # the tool tests drive the tool binaries
+endif()
+foreach(part ${parts})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
     add_subdirectory(${part})
   endif()

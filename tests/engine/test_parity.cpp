@@ -233,7 +233,7 @@ TEST_CASE("both configs: poses of every switch variant match the reference", "[p
   }
 }
 
-TEST_CASE("reuse_pyramid off gives identical poses; sequential_init off runs the coarse estimate", "[parity]") {
+TEST_CASE("reuse_pyramid off gives identical poses, sequential_init off runs the coarse estimate", "[parity]") {
   const Golden g = load_scans();
   const auto model = load_golden_model("small");
   const StreamRun full = run_stream(model, g, variant_options("default"), false);
