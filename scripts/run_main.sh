@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Sets everything up, builds, and runs the main job: dslo_run with the default model on a sample
 # sequence (the first frames of KITTI 07's real trajectory, simulated; see tools/python/dslo_sim).
-#   scripts/run_main.sh [FRAMES]      (default 150 frames)
+#   scripts/run_main.sh [FRAMES]      (default 250 frames, about 160 m: enough for the 100 m segments)
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-frames=${1:-150}
+frames=${1:-250}
 bash "$root/scripts/install_deps.sh"
 bash "$root/scripts/build.sh"
 py="$root/.venv/bin/python"
