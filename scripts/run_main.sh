@@ -33,4 +33,7 @@ if [[ ! -f "$root/models/dslo_default.safetensors" ]]; then
   echo "[main]       its poses are noise, this run only shows the pipeline end to end."
   weights=(--weights "$untrained")
 fi
+# OpenMP threads that spin at barriers lose badly when another process holds a core (measured on
+# this 2-core machine with one core busy: 458 ms -> 97 ms a frame); sleeping costs little here.
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 "$root/build/tools/dslo_run" "$seq" "${weights[@]}" --out "$root/data/sample/07_f${frames}_est.txt"
