@@ -255,7 +255,7 @@ def main(argv=None) -> int:
     loss_fn = PoseLoss().to(device)
     opt = torch.optim.Adam(list(model.parameters()) + list(loss_fn.parameters()), lr=args.lr, betas=(0.9, 0.999))
     state = {"epoch": 0, "batch_in_epoch": 0, "step": 0, "samples": 0, "train_seconds": 0.0,
-             "best_val_t_err_m": math.inf}
+             "best_val_loss": math.inf}
     if args.resume and (out / "last.pt").exists():
         ckpt = torch.load(out / "last.pt", map_location=device, weights_only=False)
         if ckpt["config"] != cfg:
@@ -300,9 +300,14 @@ def main(argv=None) -> int:
         if rank == 0:
             desc = description + f", {state['step']} steps, {state['samples']} samples"
             save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc)
-            if val and val["val_t_err_m"] < state["best_val_t_err_m"]:
-                state["best_val_t_err_m"] = val["val_t_err_m"]
-                save_checkpoint(out / "best.pt", model, loss_fn, opt, state, desc + f", val t err {val['val_t_err_m']:.4f} m")
+            # "Best" is the lowest validation loss (the training objective of network.md, which
+            # weighs rotation and translation): a translation-only criterion preferred early
+            # checkpoints with several times the rotation error.
+            if val and val["val_loss"] < state.get("best_val_loss", math.inf):
+                state["best_val_loss"] = val["val_loss"]
+                save_checkpoint(out / "best.pt", model, loss_fn, opt, state,
+                                desc + f", val loss {val['val_loss']:.3f}, t err {val['val_t_err_m']:.4f} m, "
+                                f"r err {val['val_r_err_deg']:.3f} deg")
                 save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc)
             log({"event": "checkpoint", "final": final, **state, **val})
         last_ckpt = time.perf_counter()
