@@ -15,7 +15,8 @@ from dslo_sim.sensor import RayCaster, SensorModel, scan  # noqa: E402
 from dslo_sim.simulate import Simulator  # noqa: E402
 from dslo_sim.world import TileMesh  # noqa: E402
 
-CALIB = Path("/work/shared/kitti/sequences/07/calib.txt")
+# ../shared beside the checkout, as CI lays it out
+CALIB = Path(__file__).resolve().parents[2].parent / "shared" / "kitti" / "sequences" / "07" / "calib.txt"
 REPO_CALIB_FALLBACK = (
     "Tr: 4.276802385584e-04 -9.999672484946e-01 -8.084491683471e-03 -1.198459927713e-02 "
     "-7.210626507497e-03 8.081198471645e-03 -9.999413164504e-01 -5.403984729748e-02 "

@@ -20,13 +20,16 @@ from dslo_sim.simulate import iter_scans, parse_frames
 
 from .data import KittiSequence, build_cache
 
+# The real KITTI trajectories and calibrations, laid out as ../shared/kitti beside the checkout.
+_DEFAULT_KITTI = Path(__file__).resolve().parents[3].parent / "shared" / "kitti"
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dslo_train.cache", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("outdir")
     ap.add_argument("--seqs", required=True, help="comma-separated sequence names, e.g. 00,01")
-    ap.add_argument("--kitti", default="/work/shared/kitti", help="root with poses/NN.txt and sequences/NN/calib.txt")
+    ap.add_argument("--kitti", default=str(_DEFAULT_KITTI), help="root with poses/NN.txt and sequences/NN/calib.txt (default: ../shared/kitti beside the checkout)")
     ap.add_argument("--sim-root", default=None, help="folder of KITTI-layout sequences with scans (NN/velodyne)")
     ap.add_argument("--frames", default=None, help="a:b, frame range to cache (default: all)")
     ap.add_argument("--seed", type=int, default=0, help="simulator world seed")
