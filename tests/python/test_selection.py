@@ -80,3 +80,13 @@ def test_gather_points():
     idx = torch.tensor([[[3, 0], [1, 1]]])
     assert gather_points(x, idx)[0, 0, 0].tolist() == [9, 10, 11]
     assert gather_points(x, idx).shape == (1, 2, 2, 3)
+
+
+def test_selections_keep_no_autograd_graph():
+    # Queries that require grad (the trainer's warped points) must not make the selections hold
+    # a graph: the indices carry none, and a kept distance graph leaked ~45 MB a batch.
+    gen = torch.Generator().manual_seed(3)
+    pts = torch.randn(1, 64, 3, generator=gen, requires_grad=True)
+    query = pts[:, :16] * 1.0
+    for idx in (farthest_point_sample(pts, 8), knn(query, pts, 4), ball_query(query, pts, 0.5, 4)):
+        assert idx.grad_fn is None and not idx.requires_grad

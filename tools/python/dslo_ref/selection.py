@@ -25,6 +25,7 @@ def gather_points(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     return out.reshape(idx.shape + (C,))
 
 
+@torch.no_grad()  # indices only: no autograd graph (it kept the distance graph alive)
 def farthest_point_sample(xyz: torch.Tensor, m: int) -> torch.Tensor:
     """Decision 2: min_d2 starts at +inf; the first pick is index 0; each later pick is the index
     with the largest min_d2 after the update by the last pick, lowest index on ties (torch.argmax
@@ -54,6 +55,7 @@ def _query_blocks(B: int, m: int, n: int, device: torch.device):
         yield start, min(m, start + step)
 
 
+@torch.no_grad()  # indices only: no autograd graph (it kept the distance graph alive)
 def knn(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tensor:
     """Decision 3: the k nearest `points` of every query, ordered by squared distance, then by
     index (a stable sort of d2 in index order). query (B, m, 3), points (B, n, 3) -> (B, m, k).
@@ -95,6 +97,7 @@ def _k_smallest_stable(d2: torch.Tensor, k: int) -> torch.Tensor:
     return idx
 
 
+@torch.no_grad()  # indices only: no autograd graph (it kept the distance graph alive)
 def ball_query(query: torch.Tensor, points: torch.Tensor, radius: float, k: int) -> torch.Tensor:
     """Decision 4 (PointNet++ semantics): the first k points in index order with d2 <= r*r
     (r and r*r in float32); a short group is padded with its first member; a group with no member
