@@ -91,6 +91,15 @@ struct KnnIndex::Impl {
   // Brute force: the min(k, n) nearest of q into buf, in tie-rule order. Points are scanned in
   // increasing index, so a candidate equal to the current k-th never displaces it.
 #if defined(__AVX512F__)
+  // Squared distances of the query to points b..b+15 (lanes outside `valid` are 0), in the
+  // engine's one rounding order (dx*dx + dy*dy) + dz*dz: shared by every vector scan.
+  __m512 d2_block16(__m512 qx, __m512 qy, __m512 qz, int b, __mmask16 valid) const {
+    const __m512 dx = _mm512_sub_ps(qx, _mm512_maskz_loadu_ps(valid, &xs[static_cast<std::size_t>(b)]));
+    const __m512 dy = _mm512_sub_ps(qy, _mm512_maskz_loadu_ps(valid, &ys[static_cast<std::size_t>(b)]));
+    const __m512 dz = _mm512_sub_ps(qz, _mm512_maskz_loadu_ps(valid, &zs[static_cast<std::size_t>(b)]));
+    return _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)), _mm512_mul_ps(dz, dz));
+  }
+
   // Sixteen distances per step (separate multiply/add instructions: the scalar rounding), a
   // compare mask against the current k-th distance, and scalar insertion of the few hits only.
   void brute_one(const float* q, SortedBuffer& buf) const {
@@ -100,11 +109,7 @@ struct KnnIndex::Impl {
     for (int b = 0; b < n; b += 16) {
       const int len = std::min(16, n - b);
       const __mmask16 valid = static_cast<__mmask16>(len == 16 ? 0xFFFFu : (1u << len) - 1u);
-      const __m512 dx = _mm512_sub_ps(qx, _mm512_maskz_loadu_ps(valid, &xs[static_cast<std::size_t>(b)]));
-      const __m512 dy = _mm512_sub_ps(qy, _mm512_maskz_loadu_ps(valid, &ys[static_cast<std::size_t>(b)]));
-      const __m512 dz = _mm512_sub_ps(qz, _mm512_maskz_loadu_ps(valid, &zs[static_cast<std::size_t>(b)]));
-      const __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
-                                      _mm512_mul_ps(dz, dz));
+      const __m512 d2 = d2_block16(qx, qy, qz, b, valid);
       unsigned hits = _mm512_mask_cmp_ps_mask(valid, d2, worst, _CMP_LT_OQ);
       if (hits == 0) continue;
       _mm512_store_ps(d, d2);
@@ -147,11 +152,7 @@ struct KnnIndex::Impl {
     for (int b = 0; b < n && found < k; b += 16) {
       const int len = std::min(16, n - b);
       const __mmask16 valid = static_cast<__mmask16>(len == 16 ? 0xFFFFu : (1u << len) - 1u);
-      const __m512 dx = _mm512_sub_ps(qx, _mm512_maskz_loadu_ps(valid, &xs[static_cast<std::size_t>(b)]));
-      const __m512 dy = _mm512_sub_ps(qy, _mm512_maskz_loadu_ps(valid, &ys[static_cast<std::size_t>(b)]));
-      const __m512 dz = _mm512_sub_ps(qz, _mm512_maskz_loadu_ps(valid, &zs[static_cast<std::size_t>(b)]));
-      const __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
-                                      _mm512_mul_ps(dz, dz));
+      const __m512 d2 = d2_block16(qx, qy, qz, b, valid);
       unsigned hits = _mm512_mask_cmp_ps_mask(valid, d2, vr2, _CMP_LE_OQ);
       while (hits != 0 && found < k) {  // members in increasing index order
         row[found++] = b + __builtin_ctz(hits);
