@@ -36,3 +36,21 @@ def test_kiss_icp_and_floor_on_a_simulated_drive(tmp_path):
     assert rows["kiss_icp"]["rte_pct"] < 1.0 and rows["kiss_icp"]["rre_deg_per_100m"] < 1.0
     est = np.loadtxt(tmp_path / "eval" / "00" / "kiss_icp.txt")
     assert est.shape == (110, 12) and abs(est[-1, 11] - 109.0) < 1.5   # forward along camera z
+
+    # --reuse scores the poses and timing an earlier run left instead of rerunning the method.
+    again_path = tmp_path / "again.json"
+    assert eval_main(["--root", str(root), "--seqs", "00", "--methods", "kiss_icp,lagged_gt",
+                      "--out", str(tmp_path / "eval"), "--json", str(again_path), "--reuse", "kiss_icp"]) == 0
+    again = {r["method"]: r for r in json.loads(again_path.read_text())}
+    assert again["kiss_icp"]["engine"].endswith("(reused run)")
+    for key in ("rte_pct", "rre_deg_per_100m", "ms_per_frame", "segments"):
+        assert again["kiss_icp"][key] == rows["kiss_icp"][key]
+    # A reused method whose sidecar is missing is an error, not a silent rerun.
+    (tmp_path / "eval" / "00" / "kiss_icp.json").unlink()
+    try:
+        eval_main(["--root", str(root), "--seqs", "00", "--methods", "kiss_icp", "--out", str(tmp_path / "eval"),
+                   "--reuse", "kiss_icp"])
+    except SystemExit as e:
+        assert "kiss_icp.json" in str(e)
+    else:
+        raise AssertionError("--reuse without a sidecar must fail")

@@ -155,8 +155,13 @@ def main(argv=None) -> int:
     ap.add_argument("--engine", default="auto", choices=["auto", "cpp", "python"],
                     help="dslo through dslo_run (cpp), the PyTorch reference (python), or cpp when built")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
+    ap.add_argument("--reuse", default="",
+                    help="comma-separated methods whose poses and timing an earlier run left in OUT "
+                         "(NN/METHOD.txt and NN/METHOD.json) are scored again instead of rerun, "
+                         "e.g. kiss_icp after a retraining")
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
+    reuse = {m for m in args.reuse.split(",") if m}
     dslo_run = None
     if "dslo" in methods and args.engine != "python":
         first_seq = Path(args.root) / args.seqs.split(",")[0]
@@ -181,7 +186,15 @@ def main(argv=None) -> int:
         for method in methods:
             est_path = gt_path.with_name(f"{method}.txt")
             engine = ""
-            if method == "dslo":
+            sidecar = est_path.with_suffix(".json")
+            if method in reuse:
+                if not (est_path.exists() and sidecar.exists()):
+                    raise SystemExit(f"--reuse {method}: {est_path} or {sidecar} missing (run it once without --reuse)")
+                meta = json.loads(sidecar.read_text())
+                est, ms, engine = read_poses(est_path), meta["ms_per_frame"], meta["engine"] + " (reused run)"
+                if len(est) != len(seq):
+                    raise SystemExit(f"--reuse {method}: {est_path} has {len(est)} poses for {len(seq)} frames")
+            elif method == "dslo":
                 est, ms = None, None
                 if dslo_run:
                     try:
@@ -203,6 +216,8 @@ def main(argv=None) -> int:
                 engine = "oracle"
             else:
                 raise SystemExit(f"unknown method {method!r}")
+            if method not in reuse:
+                sidecar.write_text(json.dumps({"engine": engine, "ms_per_frame": ms, "frames": len(seq)}))
             m = score(est_path, gt_path, est, gt, dslo_eval)
             row = {"seq": name, "method": method, "engine": engine, "frames": len(seq), "path_m": path_m,
                    "ms_per_frame": ms, **m}

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# The accuracy table of README.md and models/MODEL_CARD.md: DSLO (the C++ engine, after a parity
+# gate against the PyTorch reference), KISS-ICP and the lagged-ground-truth floor on simulated
+# KITTI 07-10, every frame of each sequence (7 964 frames, ~15 GB of scans in data/sim_full).
+#   scripts/evaluate_default_model.sh                  simulate (once), run all three methods
+#   WEIGHTS=x.safetensors scripts/evaluate_default_model.sh
+#   REUSE=kiss_icp scripts/evaluate_default_model.sh   score KISS-ICP's earlier poses and timing again
+# Needs the build (scripts/build.sh) and ../shared/kitti. Takes ~20 min on 2 quiet cores, most of it
+# KISS-ICP; the simulation takes ~7 min once.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+kitti="$root/../shared/kitti"
+py=.venv/bin/python
+export PYTHONPATH="$root/tools/python" OMP_NUM_THREADS=1 OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
+sim=data/sim_full/sequences
+
+for s in 07 08 09 10; do
+  n=$(wc -l < "$kitti/poses/$s.txt")
+  if [[ ! -f $sim/$s/poses.txt || $(ls "$sim/$s/velodyne" | wc -l) -ne $n ]]; then
+    $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$sim/$s" --seed 0
+  fi
+done
+$py -m dslo_train.evaluate --root "$sim" --seqs 07,08,09,10 --out data/eval_full \
+  --weights "${WEIGHTS:-models/dslo_default.safetensors}" --reuse "${REUSE:-}" --json data/eval_full/rows.json
