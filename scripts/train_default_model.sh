@@ -1,8 +1,15 @@
 #!/usr/bin/env bash
-# How models/dslo_default.safetensors was made (see models/MODEL_CARD.md). Resume-able: run it
-# again to continue training. Needs ../shared/kitti (real KITTI trajectories and calibrations).
-#   scripts/train_default_model.sh            simulate + cache (once), train, export
+# How models/dslo_default.safetensors was made (see models/MODEL_CARD.md for the phases of the
+# shipped run). Resume-able: run it again to continue training from data/run_sim2048/last.pt.
+# Needs ../shared/kitti (real KITTI trajectories and calibrations).
+#   scripts/train_default_model.sh               simulate + cache (once), train, export
 #   BUDGET=3600 scripts/train_default_model.sh   training time budget [s] (default 5400)
+#   LR=3e-4 scripts/train_default_model.sh       learning rate of this run (default 1e-3)
+#   NPROC=1 scripts/train_default_model.sh       processes (default 2: torchrun, one thread and a
+#                                                batch of 4 each, so batch 8 in all; on this 2-core
+#                                                machine ~4 samples/s against ~2.7 for one process
+#                                                with 2 threads). With CUDA each process takes
+#                                                one GPU: set NPROC to the number of GPUs.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
@@ -19,8 +26,15 @@ done
 # Training: simulated 00-06, every frame, simulated and preprocessed straight into the cache.
 [[ -f data/cache/02.npy ]] || $py -m dslo_train.cache data/cache --seqs 04,03,01,06,05,00,02 --seed 0 --kitti "$kitti"
 
-$py -m dslo_train --cache data/cache --train-seqs 00,01,02,03,04,05,06 \
+nproc=${NPROC:-2}
+if (( nproc > 1 )); then
+  launch=(.venv/bin/torchrun --standalone --nproc_per_node="$nproc" -m dslo_train)
+else
+  launch=($py -m dslo_train)
+fi
+export PYTHONPATH="$root/tools/python"
+"${launch[@]}" --cache data/cache --train-seqs 00,01,02,03,04,05,06 \
   --val-seqs 07,08,09,10 --out data/run_sim2048 --config sim2048 --batch-size 4 --threads 1 \
-  --ckpt-every 600 --val-batches 8 --skip-missing --resume --time-budget "${BUDGET:-5400}" \
+  --ckpt-every 900 --val-batches 8 --skip-missing --resume --lr "${LR:-1e-3}" --time-budget "${BUDGET:-5400}" \
   --max-rss-mb 3500 --max-vm-gb 10
 $py -m dslo_ref.export data/run_sim2048/best.pt models/dslo_default.safetensors
