@@ -54,3 +54,11 @@ def test_kiss_icp_and_floor_on_a_simulated_drive(tmp_path):
         assert "kiss_icp.json" in str(e)
     else:
         raise AssertionError("--reuse without a sidecar must fail")
+    # The engine's switches are C++ methods: asked for without the engine, a clear error.
+    try:
+        eval_main(["--root", str(root), "--seqs", "00", "--methods", "dslo_no_temporal", "--engine", "python",
+                   "--out", str(tmp_path / "eval")])
+    except SystemExit as e:
+        assert "C++ engine only" in str(e)
+    else:
+        raise AssertionError("dslo_no_temporal without the C++ engine must fail")

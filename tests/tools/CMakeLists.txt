@@ -76,8 +76,13 @@ if(TARGET dslo_run AND EXISTS ${small_model})
   dslo_cli_test(dslo_run.tum_range 0 "frames 1..2 of 4"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--format|tum|--first|1|--last|2|--out|${cli}/run_tum.txt|--quiet"
                 -DOUT_FILE=${cli}/run_tum.txt -DOUT_LINES=2)
-  set_tests_properties(tools.cli.dslo_run.small tools.cli.dslo_run.tum_range
-                       PROPERTIES FIXTURES_REQUIRED cli_seq)
+  dslo_cli_test(dslo_run.switches 0 "frames +4 \\(0 without a pose\\)"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--no-reuse|--no-sequential-init|--no-temporal|--relay|nearest|--quiet|--out|${cli}/run_switches.txt"
+                -DOUT_FILE=${cli}/run_switches.txt -DOUT_LINES=4)
+  dslo_cli_test(dslo_run.bad_relay 2 "--relay: expected learned or nearest, got 'bogus'"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--relay|bogus")
+  set_tests_properties(tools.cli.dslo_run.small tools.cli.dslo_run.tum_range tools.cli.dslo_run.switches
+                       tools.cli.dslo_run.bad_relay PROPERTIES FIXTURES_REQUIRED cli_seq)
   dslo_cli_test(dslo_run.missing_folder 1 "nowhere: no such sequence folder"
                 "${run}|${cli}/nowhere|--weights|${small_model}")
   dslo_cli_test(dslo_run.bad_bin 1 "000001.bin: bad velodyne scan size 20 bytes"

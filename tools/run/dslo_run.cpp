@@ -41,6 +41,10 @@ options:
   --gt FILE          ground truth for the summary's RTE/RRE (default: SEQUENCE_DIR/poses.txt,
                      or poses/NAME.txt beside the sequences folder, KITTI layout, if present)
   --quiet            no progress display
+  --no-reuse         switch off pyramid reuse (same poses, slower)
+  --no-sequential-init  coarse estimate every pair instead of starting from the previous pose
+  --no-temporal      no motion-information relay: zero LSTM state every pair
+  --relay M          learned (default) or nearest (copy the nearest point's state)
   -h, --help         this help
 
 A frame that yields no pose (no point survived preprocessing) repeats the previous pose and is
@@ -50,7 +54,8 @@ exit codes: 0 ok, 1 runtime error (missing folder, no scans, bad .bin, bad calib
 
 struct RunArgs {
   std::string sequence_dir, weights, out, format = "kitti", threads = "0", first = "0", last, gt;
-  bool quiet = false;
+  std::string relay = "learned";
+  bool quiet = false, no_reuse = false, no_sequential_init = false, no_temporal = false;
 };
 
 /// Picks the model file: --weights, else the default model (see --help).
@@ -151,6 +156,10 @@ int run_main(int argc, char** argv) {
   parser.option("--last", &a.last);
   parser.option("--gt", &a.gt);
   parser.flag("--quiet", &a.quiet);
+  parser.flag("--no-reuse", &a.no_reuse);
+  parser.flag("--no-sequential-init", &a.no_sequential_init);
+  parser.flag("--no-temporal", &a.no_temporal);
+  parser.option("--relay", &a.relay);
   std::vector<std::string> args;
   if (!parser.parse(argc, argv, args, 1, 1)) return 0;
   a.sequence_dir = args[0];
@@ -162,6 +171,16 @@ int run_main(int argc, char** argv) {
   }
   dslo::OdometryOptions options;
   options.num_threads = static_cast<int>(parse_long("--threads", a.threads, 0, 1024));
+  options.reuse_pyramid = !a.no_reuse;
+  options.sequential_init = !a.no_sequential_init;
+  options.temporal = !a.no_temporal;
+  if (a.relay == "learned") {
+    options.relay = dslo::RelayMode::kLearned;
+  } else if (a.relay == "nearest") {
+    options.relay = dslo::RelayMode::kNearest;
+  } else {
+    throw UsageError("--relay: expected learned or nearest, got '" + a.relay + "'");
+  }
   const long first_arg = parse_long("--first", a.first, 0, 1L << 40);
   const long last_arg = a.last.empty() ? -1 : parse_long("--last", a.last, 0, 1L << 40);
   if (last_arg >= 0 && last_arg < first_arg) throw UsageError("--last is before --first");

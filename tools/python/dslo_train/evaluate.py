@@ -11,6 +11,8 @@ Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
   kiss_icp   KISS-ICP's Python API on the same Velodyne scans (defaults, no de-skewing since the
              simulated scans are instantaneous, 1 thread), poses moved into camera 0 with Tr
   lagged_gt  the floor: each frame moves as the previous frame truly moved
+  dslo_no_temporal, dslo_relay_nearest, dslo_no_seq
+             the engine with one of the paper's switches changed (C++ engine only)
 Metrics: dslo_eval EST GT --json when built, else dslo_train.metrics (the same devkit metric).
 ms/frame is wall time per frame of the method's own loop (dslo_run: the whole process, model
 load included), on whatever else the machine runs at the time.
@@ -74,10 +76,15 @@ def engine_agrees(binary: str, seq_dir: Path, weights: str, frames: int = 6, tol
 
 
 # ---- methods ---------------------------------------------------------------------------------------
-def run_dslo_cpp(binary: str, seq_dir: Path, weights: str, out: Path, n: int):
+# The engine's ablation switches (network.md "Switches") as extra methods: C++ engine only.
+DSLO_VARIANTS = {"dslo": [], "dslo_no_temporal": ["--no-temporal"], "dslo_relay_nearest": ["--relay", "nearest"],
+                 "dslo_no_seq": ["--no-sequential-init"]}
+
+
+def run_dslo_cpp(binary: str, seq_dir: Path, weights: str, out: Path, n: int, extra: list = ()):
     t0 = time.perf_counter()
-    r = subprocess.run([binary, str(seq_dir), "--weights", weights, "--out", str(out), "--threads", "1", "--quiet"],
-                       capture_output=True, text=True)
+    r = subprocess.run([binary, str(seq_dir), "--weights", weights, "--out", str(out), "--threads", "1", "--quiet",
+                        *extra], capture_output=True, text=True)
     dt = time.perf_counter() - t0
     if r.returncode != 0:
         raise RuntimeError(f"dslo_run failed ({r.returncode}): {r.stderr.strip()[-500:]}")
@@ -163,7 +170,7 @@ def main(argv=None) -> int:
     methods = args.methods.split(",")
     reuse = {m for m in args.reuse.split(",") if m}
     dslo_run = None
-    if "dslo" in methods and args.engine != "python":
+    if any(m in DSLO_VARIANTS for m in methods) and args.engine != "python":
         first_seq = Path(args.root) / args.seqs.split(",")[0]
         for cand in find_binaries("dslo_run"):
             ok, detail = engine_agrees(cand, first_seq, args.weights)
@@ -207,6 +214,11 @@ def main(argv=None) -> int:
                 if est is None:
                     est, ms = run_dslo_python(seq, args.weights, est_path)
                     engine = "PyTorch reference"
+            elif method in DSLO_VARIANTS:
+                if not dslo_run:
+                    raise SystemExit(f"{method}: the switches run on the C++ engine only, and no built dslo_run passed the parity gate")
+                est, ms = run_dslo_cpp(dslo_run, seq_dir, args.weights, est_path, len(seq), DSLO_VARIANTS[method])
+                engine = "C++ dslo_run " + " ".join(DSLO_VARIANTS[method])
             elif method == "kiss_icp":
                 est, ms = run_kiss_icp(seq, est_path)
                 engine = "kiss-icp (Python API)"
