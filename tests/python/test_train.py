@@ -18,7 +18,7 @@ sys.path.insert(0, str(ROOT / "tools" / "python"))
 
 from dslo_train.data import (Augmentation, CachedSequence, TripletDataset, build_cache,  # noqa: E402
                              matrix_to_quat_wxyz)
-from dslo_train.train import lr_at_epoch, named_config  # noqa: E402
+from dslo_train.train import lr_at_epoch, named_config, resume_batch  # noqa: E402
 from dslo_ref.geometry import quat_to_matrix  # noqa: E402
 
 TINY_CONFIG = {
@@ -110,6 +110,19 @@ def test_lr_schedule_of_the_note():
     assert f(10_000) == 1e-5
 
 
+def test_resume_position_is_counted_in_samples_across_world_sizes():
+    logged = []
+    # 1 process x batch 4 did 10 batches (40 samples); 2 processes x batch 4 go on at their batch 5.
+    assert resume_batch({"batch_in_epoch": 10, "samples_in_epoch": 40}, 4, 2, logged.append) == 5
+    assert resume_batch({"batch_in_epoch": 10, "samples_in_epoch": 40}, 4, 1, logged.append) == 10
+    assert not logged
+    # Not a multiple of the new global batch: rounded down, and said so.
+    assert resume_batch({"batch_in_epoch": 3, "samples_in_epoch": 12}, 4, 2, logged.append) == 1
+    assert logged and logged[0]["event"] == "warning"
+    # A checkpoint from before samples_in_epoch existed resumes by its batch count.
+    assert resume_batch({"batch_in_epoch": 7}, 4, 2, logged.append) == 7
+
+
 def test_sim2048_config_is_valid():
     cfg = named_config("sim2048")
     assert cfg["num_points"] == 2048 and [lv["points"] for lv in cfg["levels"]] == [512, 256, 64, 32]
@@ -178,6 +191,7 @@ def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
     assert ckpt["trainer"]["step"] == 4 and ckpt["trainer"]["samples"] == 8
     # Each epoch is 3 batches of 2: step 4 is the first batch of epoch 1.
     assert ckpt["trainer"]["epoch"] == 1 and ckpt["trainer"]["batch_in_epoch"] == 1
+    assert ckpt["trainer"]["samples_in_epoch"] == 2
     assert not torch.equal(ckpt["model"]["head.l0.translation.weight"], w_before)
 
     out = tmp_path / "w.safetensors"

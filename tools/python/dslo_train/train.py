@@ -113,6 +113,23 @@ def lr_at_epoch(epoch: int, base: float, decay: float, every: int, floor: float)
     return max(base * decay ** (epoch // every), floor)
 
 
+def resume_batch(state: dict, batch_size: int, world: int, log) -> int:
+    """Where this process starts in the current epoch's batches.
+
+    The epoch's order is one seeded permutation; DistributedSampler deals it out round-robin, so
+    after k samples (a multiple of batch_size * world) exactly the first k of the permutation
+    are done whatever the world size. Resuming by samples keeps that true when a run continues
+    with another number of processes; a batch count would not (checkpoints written before
+    samples_in_epoch existed only have it, and are resumed by it)."""
+    if "samples_in_epoch" not in state:
+        return state["batch_in_epoch"]
+    done, per_step = state["samples_in_epoch"], batch_size * world
+    if done % per_step:
+        log({"event": "warning", "message": f"{done} samples of this epoch done is not a multiple of "
+             f"batch {batch_size} x {world} processes: resuming at {done // per_step * per_step}"})
+    return done // per_step
+
+
 def pose_errors(pose, q_gt: torch.Tensor, t_gt: torch.Tensor):
     """Translation error [m] and rotation error [deg] of predicted (q, t) vs ground truth, (B,)."""
     q, t = pose
@@ -254,8 +271,8 @@ def main(argv=None) -> int:
     model = DSLO(copy.deepcopy(cfg)).to(device)
     loss_fn = PoseLoss().to(device)
     opt = torch.optim.Adam(list(model.parameters()) + list(loss_fn.parameters()), lr=args.lr, betas=(0.9, 0.999))
-    state = {"epoch": 0, "batch_in_epoch": 0, "step": 0, "samples": 0, "train_seconds": 0.0,
-             "best_val_loss": math.inf}
+    state = {"epoch": 0, "batch_in_epoch": 0, "samples_in_epoch": 0, "step": 0, "samples": 0,
+             "train_seconds": 0.0, "best_val_loss": math.inf}
     if args.resume and (out / "last.pt").exists():
         ckpt = torch.load(out / "last.pt", map_location=device, weights_only=False)
         if ckpt["config"] != cfg:
@@ -327,6 +344,8 @@ def main(argv=None) -> int:
         sampler.set_epoch(epoch)
         order = list(sampler)[: max(1, epoch_samples // world)]
         batches = [order[i:i + args.batch_size] for i in range(0, len(order) - args.batch_size + 1, args.batch_size)]
+        state["batch_in_epoch"] = resume_batch(state, args.batch_size, world, log)
+        state["samples_in_epoch"] = state["batch_in_epoch"] * args.batch_size * world
         loader = DataLoader(train_set, batch_sampler=batches[state["batch_in_epoch"]:], num_workers=args.workers)
         for batch in loader:
             t0 = time.perf_counter()
@@ -338,6 +357,7 @@ def main(argv=None) -> int:
             state["step"] += 1
             state["batch_in_epoch"] += 1
             state["samples"] += len(pts) * world
+            state["samples_in_epoch"] = state.get("samples_in_epoch", 0) + len(pts) * world
             dt = time.perf_counter() - t0
             if state["step"] % args.log_every == 0 or state["step"] <= 3:
                 log({"event": "step", "step": state["step"], "epoch": epoch, "lr": lr, "loss": loss.item(),
@@ -362,6 +382,7 @@ def main(argv=None) -> int:
         if not stop:
             state["epoch"] += 1
             state["batch_in_epoch"] = 0
+            state["samples_in_epoch"] = 0
     checkpoint(final=True)
     if is_distributed():
         dist.destroy_process_group()
