@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # The accuracy table of README.md and models/MODEL_CARD.md: DSLO (the C++ engine, after a parity
-# gate against the PyTorch reference), KISS-ICP and the lagged-ground-truth floor on simulated
+# gate against the PyTorch reference; also with its temporal switch off), KISS-ICP and the lagged-ground-truth floor on simulated
 # KITTI 07-10, every frame of each sequence (7 964 frames, ~15 GB of scans in data/sim_full).
-#   scripts/evaluate_default_model.sh                  simulate (once), run all three methods
+#   scripts/evaluate_default_model.sh                  simulate (once), run every method
 #   WEIGHTS=x.safetensors scripts/evaluate_default_model.sh
 #   REUSE=kiss_icp scripts/evaluate_default_model.sh   score KISS-ICP's earlier poses and timing again
+#   METHODS=dslo,lagged_gt scripts/evaluate_default_model.sh   a subset (default: dslo, dslo_no_temporal,
+#                                                        kiss_icp, lagged_gt; see dslo_train.evaluate)
 # Needs the build (scripts/build.sh) and ../shared/kitti. Takes ~20 min on 2 quiet cores, most of it
 # KISS-ICP; the simulation takes ~7 min once.
 set -euo pipefail
@@ -22,4 +24,5 @@ for s in 07 08 09 10; do
   fi
 done
 $py -m dslo_train.evaluate --root "$sim" --seqs 07,08,09,10 --out data/eval_full \
+  --methods "${METHODS:-dslo,dslo_no_temporal,kiss_icp,lagged_gt}" \
   --weights "${WEIGHTS:-models/dslo_default.safetensors}" --reuse "${REUSE:-}" --json data/eval_full/rows.json
