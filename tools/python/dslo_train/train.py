@@ -357,7 +357,7 @@ def main(argv=None) -> int:
             state["step"] += 1
             state["batch_in_epoch"] += 1
             state["samples"] += len(pts) * world
-            state["samples_in_epoch"] = state.get("samples_in_epoch", 0) + len(pts) * world
+            state["samples_in_epoch"] += len(pts) * world
             dt = time.perf_counter() - t0
             if state["step"] % args.log_every == 0 or state["step"] <= 3:
                 log({"event": "step", "step": state["step"], "epoch": epoch, "lr": lr, "loss": loss.item(),
