@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The accuracy table of README.md and models/MODEL_CARD.md: DSLO (the C++ engine, after a parity
-# gate against the PyTorch reference; also with its temporal switch off), KISS-ICP and the lagged-ground-truth floor on simulated
-# KITTI 07-10, every frame of each sequence (7 964 frames, ~15 GB of scans in data/sim_full).
+# gate against the PyTorch reference; also with its temporal switch off), KISS-ICP and the
+# lagged-ground-truth floor on simulated KITTI 07-10, every frame of each sequence (7 964 frames,
+# ~15 GB of scans in data/sim_full).
 #   scripts/evaluate_default_model.sh                  simulate (once), run every method
 #   WEIGHTS=x.safetensors scripts/evaluate_default_model.sh
 #   REUSE=kiss_icp scripts/evaluate_default_model.sh   score KISS-ICP's earlier poses and timing again

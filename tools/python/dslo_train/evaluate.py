@@ -55,6 +55,11 @@ def find_binary(name: str) -> str | None:
     return hits[0] if hits else None
 
 
+def dslo_run_command(binary: str, seq_dir: Path, weights: str, out: Path, extra=()) -> list:
+    """dslo_run as every DSLO method and the parity gate run it: 1 thread, no progress display."""
+    return [binary, str(seq_dir), "--weights", weights, "--out", str(out), "--threads", "1", "--quiet", *extra]
+
+
 def engine_agrees(binary: str, seq_dir: Path, weights: str, frames: int = 6, tol: float = 1e-3) -> tuple:
     """Parity gate: dslo_run's poses on the first frames must match the PyTorch reference stream
     on the same weights (max abs difference of the 3x4 pose entries <= tol), so a stale or mock
@@ -63,8 +68,8 @@ def engine_agrees(binary: str, seq_dir: Path, weights: str, frames: int = 6, tol
     seq = KittiSequence(seq_dir)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "poses.txt"
-        r = subprocess.run([binary, str(seq_dir), "--weights", weights, "--out", str(out), "--threads", "1",
-                            "--quiet", "--last", str(frames - 1)], capture_output=True, text=True)
+        r = subprocess.run(dslo_run_command(binary, seq_dir, weights, out, ["--last", str(frames - 1)]),
+                           capture_output=True, text=True)
         if r.returncode != 0:
             return False, f"exit {r.returncode}: {r.stderr.strip()[-300:]}"
         cpp = read_poses(out)
@@ -83,8 +88,7 @@ DSLO_VARIANTS = {"dslo": [], "dslo_no_temporal": ["--no-temporal"], "dslo_relay_
 
 def run_dslo_cpp(binary: str, seq_dir: Path, weights: str, out: Path, n: int, extra: list = ()):
     t0 = time.perf_counter()
-    r = subprocess.run([binary, str(seq_dir), "--weights", weights, "--out", str(out), "--threads", "1", "--quiet",
-                        *extra], capture_output=True, text=True)
+    r = subprocess.run(dslo_run_command(binary, seq_dir, weights, out, extra), capture_output=True, text=True)
     dt = time.perf_counter() - t0
     if r.returncode != 0:
         raise RuntimeError(f"dslo_run failed ({r.returncode}): {r.stderr.strip()[-500:]}")
