@@ -25,7 +25,19 @@ fi
 stamp="$venv/.dslo-requirements"
 want=$(cat "$root/scripts/requirements.txt" "$root"/tools/python/pyproject.toml 2>/dev/null | sha256sum | cut -d' ' -f1)
 if [[ ! -f "$stamp" || "$(cat "$stamp")" != "$want" ]]; then
+  # PyTorch's wheels and the CUDA libraries they bring take ~5.6 GB installed. pip's cache would
+  # keep a second copy of the downloads, so it is off; a full disk fails here, by name, instead
+  # of halfway through pip with an OSError.
+  need_gb=7
+  for dir in "$venv" "${TMPDIR:-/tmp}"; do
+    free_gb=$(( $(df -Pk "$dir" | awk 'NR==2 {print $4}') / 1048576 ))
+    if (( free_gb < need_gb )); then
+      echo "[deps] error: $free_gb GB free on the file system of $dir; the Python packages need about $need_gb GB" >&2
+      exit 1
+    fi
+  done
   echo "[deps] installing Python packages into $venv (PyTorch is large: a few minutes)"
+  export PIP_NO_CACHE_DIR=1
   "$venv/bin/python" -m pip install -q --upgrade pip
   "$venv/bin/python" -m pip install -q -r "$root/scripts/requirements.txt"
   if [[ -f "$root/tools/python/pyproject.toml" ]]; then

@@ -5,6 +5,10 @@
 #   scripts/train_default_model.sh               simulate + cache (once), train, export
 #   BUDGET=3600 scripts/train_default_model.sh   training time budget [s] (default 5400)
 #   LR=3e-4 scripts/train_default_model.sh       learning rate of this run (default 1e-3)
+#   CHAIN=6 scripts/train_default_model.sh       consecutive pairs a sample, the LSTM state relayed
+#                                                through them (default 2: network.md's three frames;
+#                                                layer_graph.md A10). Memory grows with it:
+#                                                MAX_RSS_MB (default 3500 a process) stops cleanly.
 #   NPROC=1 scripts/train_default_model.sh       processes (default 2: torchrun, one thread and a
 #                                                batch of 4 each, so batch 8 in all; on this 2-core
 #                                                machine ~4 samples/s against ~2.7 for one process
@@ -36,5 +40,5 @@ export PYTHONPATH="$root/tools/python"
 "${launch[@]}" --cache data/cache --train-seqs 00,01,02,03,04,05,06 \
   --val-seqs 07,08,09,10 --out data/run_sim2048 --config sim2048 --batch-size 4 --threads 1 \
   --ckpt-every 900 --val-batches 8 --skip-missing --resume --lr "${LR:-1e-3}" --time-budget "${BUDGET:-5400}" \
-  --max-rss-mb 3500 --max-vm-gb 10
+  --chain "${CHAIN:-2}" --max-rss-mb "${MAX_RSS_MB:-3500}" --max-vm-gb "${MAX_VM_GB:-10}"
 $py -m dslo_ref.export data/run_sim2048/best.pt models/dslo_default.safetensors

@@ -16,7 +16,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools" / "python"))
 
-from dslo_train.data import (Augmentation, CachedSequence, TripletDataset, build_cache,  # noqa: E402
+from dslo_train.data import (Augmentation, CachedSequence, ChainDataset, build_cache, chain_pairs,  # noqa: E402
                              matrix_to_quat_wxyz)
 from dslo_train.train import lr_at_epoch, named_config, resume_batch  # noqa: E402
 from dslo_ref.geometry import quat_to_matrix  # noqa: E402
@@ -69,13 +69,15 @@ class RigidSequence:
 
 
 @pytest.mark.parametrize("augment", [None, Augmentation()])
-def test_triplet_ground_truth_maps_source_onto_reference(augment):
-    ds = TripletDataset([RigidSequence()], 64, augment, seed=5)
-    assert len(ds) == 4
+@pytest.mark.parametrize("chain", [2, 4])
+def test_chain_ground_truth_maps_source_onto_reference(augment, chain):
+    ds = ChainDataset([RigidSequence()], 64, augment, seed=5, chain=chain)
+    assert len(ds) == 6 - chain
     for item in range(len(ds)):
         s = ds[item]
         pts = s["points"].double()
-        for j, (r, c) in enumerate(TripletDataset.PAIRS):
+        assert pts.shape[0] == chain + 1 and s["q_gt"].shape == (chain + 1, 4)
+        for j, (r, c) in enumerate(ds.pairs):
             R = quat_to_matrix(s["q_gt"][j].double().unsqueeze(0))[0]
             assert s["q_gt"][j, 0] >= 0
             mapped = pts[c] @ R.T + s["t_gt"][j].double()
@@ -83,11 +85,26 @@ def test_triplet_ground_truth_maps_source_onto_reference(augment):
 
 
 def test_augmentation_moves_the_sources_only():
-    plain = TripletDataset([RigidSequence()], 64, None)[1]
-    aug = TripletDataset([RigidSequence()], 64, Augmentation(), seed=1)[1]
+    plain = ChainDataset([RigidSequence()], 64, None, chain=3)[1]
+    aug = ChainDataset([RigidSequence()], 64, Augmentation(), seed=1, chain=3)[1]
     torch.testing.assert_close(aug["points"][0], plain["points"][0])
-    for j in (1, 2):
+    for j in (1, 2, 3):
         assert (aug["points"][j] - plain["points"][j]).abs().max() > 1e-3
+
+
+def test_chain_pairs_are_the_notes_triplet_at_two_and_reject_shorter():
+    assert chain_pairs(2) == ((0, 1), (1, 2), (0, 2))
+    assert chain_pairs(4) == ((0, 1), (1, 2), (2, 3), (3, 4), (0, 2))
+    with pytest.raises(ValueError, match="at least 2"):
+        chain_pairs(1)
+
+
+def test_a_longer_chain_draws_the_triplets_augmentation_first():
+    """The first three frames of a chain-4 sample are moved exactly as the chain-2 sample's,
+    so a chain only adds frames to what the note's sampler drew."""
+    tri = ChainDataset([RigidSequence()], 64, Augmentation(), seed=2, chain=2)[1]
+    four = ChainDataset([RigidSequence()], 64, Augmentation(), seed=2, chain=4)[1]
+    torch.testing.assert_close(four["points"][:3], tri["points"])
 
 
 def test_quaternion_of_matrix_roundtrip_and_sign():
@@ -177,7 +194,7 @@ def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     start = recs[0]
-    assert start["event"] == "start" and start["world_size"] == 1 and start["train_triplets"] == 6
+    assert start["event"] == "start" and start["world_size"] == 1 and start["train_samples"] == 6
     final = recs[-1]
     assert final["event"] == "checkpoint" and final["step"] == 2 and np.isfinite(final["val_t_err_m"])
     assert (run / "last.pt").exists() and (run / "best.pt").exists()
@@ -194,6 +211,16 @@ def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
     assert ckpt["trainer"]["samples_in_epoch"] == 2
     assert not torch.equal(ckpt["model"]["head.l0.translation.weight"], w_before)
 
+    # Continuing with a longer chain is another set of samples: the epoch restarts there.
+    r = _torchrun(common + ["--max-steps", "5", "--resume", "--chain", "3"], env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    assert any(rec["event"] == "warning" and "chain 2 -> 3" in rec["message"] for rec in recs)
+    assert [rec for rec in recs if rec["event"] == "start"][-1]["train_samples"] == 5
+    trainer = torch.load(run / "last.pt", weights_only=False)["trainer"]
+    assert trainer["chain"] == 3 and trainer["step"] == 5 and trainer["epoch"] == 1
+    assert trainer["samples_in_epoch"] == 2
+
     out = tmp_path / "w.safetensors"
     r = subprocess.run([sys.executable, "-m", "dslo_ref.export", str(run / "best.pt"), str(out)],
                        env=env, capture_output=True, text=True, timeout=300)
@@ -202,6 +229,37 @@ def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
     tensors, cfg, _meta = read_weights(str(out))
     assert cfg == TINY_CONFIG
     assert "head.l0.translation.weight" in tensors
+
+
+def test_chain_forward_runs_its_pairs_as_a_stream():
+    """ChainForward's consecutive pairs are exactly the stream's: the first a first pair, each
+    later one from the previous pose and relayed state; the skip pair last, as a first pair.
+    Truncating the gradient (bptt) changes no value."""
+    from dslo_ref.loss import PoseLoss
+    from dslo_ref.model import DSLO
+    from dslo_train.train import ChainForward
+    torch.manual_seed(0)
+    model = DSLO(TINY_CONFIG).eval()
+    g = torch.Generator().manual_seed(4)
+    pts = torch.randn(2, 4, TINY_CONFIG["num_points"], 3, generator=g) * 10
+    q = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(2, 4, 4).clone()
+    t = torch.zeros(2, 4, 3)
+    with torch.no_grad():
+        _, losses, poses = ChainForward(model, PoseLoss(), chain=3)(pts, q, t)
+        _, losses_cut, poses_cut = ChainForward(model, PoseLoss(), chain=3, bptt=1)(pts, q, t)
+        pyr = [model.build_pyramid(pts[:, j]) for j in range(4)]
+        out = model.forward_pair(pyr[1], pyr[0])
+        want = [out.pose]
+        for j in (1, 2):
+            out = model.forward_pair(pyr[j + 1], pyr[j], init=out.pose, state=out.state)
+            want.append(out.pose)
+        want.append(model.forward_pair(pyr[2], pyr[0]).pose)
+    assert losses.shape == (4,)
+    torch.testing.assert_close(losses_cut, losses)
+    for got, got_cut, ref in zip(poses, poses_cut, want):
+        for a, b, c in zip(got, got_cut, ref):
+            torch.testing.assert_close(a, c)
+            torch.testing.assert_close(b, c)
 
 
 def _live_tensor_bytes() -> int:
@@ -233,10 +291,10 @@ def test_training_steps_do_not_accumulate_memory():
     (a retained autograd graph, e.g. of the kNN distances, grows them every step)."""
     from dslo_ref.loss import PoseLoss
     from dslo_ref.model import DSLO
-    from dslo_train.train import TripletForward, selection_without_autograd
+    from dslo_train.train import ChainForward, selection_without_autograd
     selection_without_autograd()
     torch.manual_seed(0)
-    net = TripletForward(DSLO(TINY_CONFIG), PoseLoss())
+    net = ChainForward(DSLO(TINY_CONFIG), PoseLoss())
     opt = torch.optim.Adam(net.parameters())
     _train_steps(net, opt, 2, seed=1)
     before = _live_tensor_bytes()

@@ -1,4 +1,5 @@
-"""KITTI-format sequences, the preprocessed frame cache and the three-frame training samples.
+"""KITTI-format sequences, the preprocessed frame cache and the training samples (chains of
+consecutive frames).
 
 A sequence folder is KITTI's layout: ``velodyne/NNNNNN.bin`` (float32 x, y, z, intensity in the
 Velodyne frame), ``calib.txt`` (``Tr`` maps Velodyne to camera 0) and ground-truth poses either as
@@ -177,28 +178,40 @@ def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
     return q if q[0] >= 0 else -q
 
 
-class TripletDataset(torch.utils.data.Dataset):
-    """Three consecutive frames (t, t+1, t+2) a sample (network.md "Training loss").
+def chain_pairs(chain: int) -> tuple:
+    """The pairs (reference, source) of a sample of chain + 1 consecutive frames 0 .. chain:
+    every consecutive pair in order, then the skip pair (0, 2). chain = 2 is network.md's
+    three-frame sample: (0, 1), (1, 2), (0, 2)."""
+    if chain < 2:
+        raise ValueError(f"a sample chains at least 2 pairs (network.md's three frames), got {chain}")
+    return tuple((j, j + 1) for j in range(chain)) + ((0, 2),)
 
-    Returns ``points`` (3, M, 3) float32 and the ground truth of the three pairs in the order
-    (t, t+1), (t+1, t+2), (t, t+2): ``q_gt`` (3, 4) with w >= 0 and ``t_gt`` (3, 3), each the pose
+
+class ChainDataset(torch.utils.data.Dataset):
+    """chain + 1 consecutive frames (t .. t+chain) a sample; chain = 2 is network.md's three
+    frames (t, t+1, t+2) ("Training loss"), a longer chain is layer_graph.md A10.
+
+    Returns ``points`` (chain+1, M, 3) float32 and the ground truth of the pairs in
+    ``chain_pairs(chain)`` order: ``q_gt`` (P, 4) with w >= 0 and ``t_gt`` (P, 3), each the pose
     of the pair's source (later frame) in its reference: ``T_ref_src = P_ref^-1 P_src``.
 
-    Augmentation moves frames t+1 and t+2 (the sources) by independent random rigid motions A:
+    Augmentation moves every frame but the first by an independent random rigid motion A:
     points p' = A p, and every ground truth becomes ``A_ref T_ref_src A_src^-1`` (A_t = I).
-    Frame t+1 is the source of the first pair and the reference of the second, so it carries the
-    same motion in both, as the network's relayed state requires.
+    A frame that is the source of one pair and the reference of the next carries the same
+    motion in both, as the network's relayed state requires.
     """
 
-    PAIRS = ((0, 1), (1, 2), (0, 2))
-
-    def __init__(self, sequences: list, num_points: int, augment: Augmentation | None = None, seed: int = 0):
+    def __init__(self, sequences: list, num_points: int, augment: Augmentation | None = None, seed: int = 0,
+                 chain: int = 2):
         self.sequences = sequences
         self.num_points = num_points
         self.augment = augment
         self.seed = seed
+        self.chain = chain
+        self.pairs = chain_pairs(chain)
         self.epoch = 0
-        self.index = [(s, k) for s, seq in enumerate(sequences) for k in range(len(seq) - 2) if seq.consecutive(k, 2)]
+        self.index = [(s, k) for s, seq in enumerate(sequences) for k in range(len(seq) - chain)
+                      if seq.consecutive(k, chain)]
         for seq in sequences:
             if seq.num_points < num_points:
                 raise ValueError(f"sequence {seq.name} has {seq.num_points} points a frame < {num_points}")
@@ -212,15 +225,17 @@ class TripletDataset(torch.utils.data.Dataset):
     def __getitem__(self, item: int):
         s, k = self.index[item]
         seq = self.sequences[s]
-        pts = [seq.frame_points(k + j, self.num_points) for j in range(3)]
-        poses = [seq.poses[k + j] for j in range(3)]
-        A = [np.eye(4), np.eye(4), np.eye(4)]
+        frames = self.chain + 1
+        pts = [seq.frame_points(k + j, self.num_points) for j in range(frames)]
+        poses = [seq.poses[k + j] for j in range(frames)]
+        A = [np.eye(4) for _ in range(frames)]
         if self.augment is not None:
+            # For chain 2 this draws exactly what the three-frame sampler drew (A_1, then A_2).
             rng = np.random.default_rng([self.seed, self.epoch, s, k])
-            A[1], A[2] = self.augment.sample(rng), self.augment.sample(rng)
+            A[1:] = [self.augment.sample(rng) for _ in range(frames - 1)]
             pts = [transform(p, a) if j else p for j, (p, a) in enumerate(zip(pts, A))]
         q_gt, t_gt = [], []
-        for r, c in self.PAIRS:
+        for r, c in self.pairs:
             T = A[r] @ np.linalg.inv(poses[r]) @ poses[c] @ np.linalg.inv(A[c])
             q_gt.append(matrix_to_quat_wxyz(T[:3, :3]))
             t_gt.append(T[:3, 3])

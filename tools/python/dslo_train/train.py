@@ -1,12 +1,14 @@
 """The DSLO trainer (network.md "Training loss").
 
     python -m dslo_train --cache data/cache --train-seqs 00,01 --val-seqs 07 --out data/run1 \
-        [--config full|small|sim2048] [--time-budget 3600] [--resume]
+        [--config full|small|sim2048] [--time-budget 3600] [--resume] [--chain K]
     torchrun --nproc_per_node=G -m dslo_train ...          (DistributedDataParallel, one GPU each)
 
 A sample is three consecutive frames (t, t+1, t+2): the pair (t+1 in t) runs as a first pair
 (coarse estimate, zero state), the pair (t+2 in t+1) with sequential initialisation from it and
-its relayed LSTM state, and the pair (t+2 in t) as a first pair; the three losses add. Adam
+its relayed LSTM state, and the pair (t+2 in t) as a first pair; the three losses add.
+--chain K makes a sample K+1 frames: K consecutive pairs in a stream, the state relayed K-1
+times, then the skip pair (t+2 in t) (layer_graph.md A10; K = 2 is the note's sample). Adam
 (0.9, 0.999), lr 1e-3 decayed x0.7 every 26 epochs down to 1e-5, batch 8 (the note's schedule;
 all four are options). Checkpoints are dslo_ref.export's format, so the exporter reads them.
 """
@@ -31,7 +33,7 @@ from dslo_ref.config import get_config, validate_config
 from dslo_ref.loss import PoseLoss
 from dslo_ref.model import DSLO
 
-from .data import Augmentation, CachedSequence, KittiSequence, LiveSequence, TripletDataset
+from .data import Augmentation, CachedSequence, ChainDataset, KittiSequence, LiveSequence, chain_pairs
 
 
 def selection_without_autograd() -> None:
@@ -75,28 +77,41 @@ def named_config(name: str) -> dict:
     raise ValueError(f"unknown config {name!r} (full, small, sim2048 or a .json file)")
 
 
-class TripletForward(nn.Module):
+class ChainForward(nn.Module):
     """The whole training graph of one batch in one forward(), so DistributedDataParallel sees
-    every parameter use (the network and the loss's s_t, s_q) inside its own forward call."""
+    every parameter use (the network and the loss's s_t, s_q) inside its own forward call.
 
-    def __init__(self, model: DSLO, loss: PoseLoss):
+    A sample's consecutive pairs run as a stream does: the first as a first pair (coarse
+    estimate, zero state), each later one with sequential initialisation from the previous
+    pair's output and its relayed LSTM state; then the skip pair (0, 2) as a first pair.
+    chain = 2 is network.md's three-frame sample. bptt > 0 cuts the gradient through the
+    relayed state after that many relays (truncated backpropagation through time)."""
+
+    def __init__(self, model: DSLO, loss: PoseLoss, chain: int = 2, bptt: int = 0):
         super().__init__()
         self.model = model
         self.loss = loss
+        self.pairs = chain_pairs(chain)
+        self.chain = chain
+        self.bptt = bptt
 
     def forward(self, points: torch.Tensor, q_gt: torch.Tensor, t_gt: torch.Tensor):
-        """points (B, 3, N, 3) frames t, t+1, t+2; q_gt (B, 3, 4), t_gt (B, 3, 3) for the pairs
-        (t, t+1), (t+1, t+2), (t, t+2). -> (total loss, per-pair losses (3,), level-0 poses)."""
-        pyr = [self.model.build_pyramid(points[:, j]) for j in range(3)]
-        first = self.model.forward_pair(pyr[1], pyr[0])
-        # Sequential initialisation starts from the previous pair's output as a given input
-        # (as at inference); the relayed state stays in the graph so the relay learns.
-        init = tuple(x.detach() for x in first.pose)
-        second = self.model.forward_pair(pyr[2], pyr[1], init=init, state=first.state)
-        skip = self.model.forward_pair(pyr[2], pyr[0])
-        losses = torch.stack([self.loss(out.poses, q_gt[:, j], t_gt[:, j])
-                              for j, out in enumerate((first, second, skip))])
-        return losses.sum(), losses.detach(), [out.pose for out in (first, second, skip)]
+        """points (B, chain+1, N, 3); q_gt (B, P, 4), t_gt (B, P, 3) in chain_pairs order.
+        -> (total loss, per-pair losses (P,), level-0 poses of the P pairs)."""
+        pyr = [self.model.build_pyramid(points[:, j]) for j in range(self.chain + 1)]
+        outs = [self.model.forward_pair(pyr[1], pyr[0])]
+        for j in range(1, self.chain):
+            prev = outs[-1]
+            # Sequential initialisation starts from the previous pair's output as a given input
+            # (as at inference); the relayed state stays in the graph so the relay learns.
+            init = tuple(x.detach() for x in prev.pose)
+            state = prev.state
+            if self.bptt and j % self.bptt == 0:
+                state = tuple(x.detach() for x in state)
+            outs.append(self.model.forward_pair(pyr[j + 1], pyr[j], init=init, state=state))
+        outs.append(self.model.forward_pair(pyr[2], pyr[0]))
+        losses = torch.stack([self.loss(out.poses, q_gt[:, j], t_gt[:, j]) for j, out in enumerate(outs)])
+        return losses.sum(), losses.detach(), [out.pose for out in outs]
 
 
 def rss_mb() -> float:
@@ -182,9 +197,9 @@ def load_sequences(args, names: list, cfg: dict, log) -> list:
 
 
 @torch.no_grad()
-def validate(net: TripletForward, loader, device, max_batches: int):
-    """Mean level-0 translation [m] / rotation [deg] error of the (t, t+1) and (t+1, t+2) pairs,
-    and the mean loss, over the first max_batches of the validation loader (eval mode)."""
+def validate(net: ChainForward, loader, device, max_batches: int):
+    """Mean level-0 translation [m] / rotation [deg] error of the consecutive pairs (not the skip
+    pair), and the mean loss, over the first max_batches of the validation loader (eval mode)."""
     net.eval()
     t_errs, r_errs, losses = [], [], []
     for b, batch in enumerate(loader):
@@ -193,7 +208,7 @@ def validate(net: TripletForward, loader, device, max_batches: int):
         pts, q_gt, t_gt = (batch[k].to(device) for k in ("points", "q_gt", "t_gt"))
         loss, _, poses = net(pts, q_gt, t_gt)
         losses.append(loss.item())
-        for j in (0, 1):
+        for j in range(net.chain):
             te, re = pose_errors(poses[j], q_gt[:, j], t_gt[:, j])
             t_errs.append(te.cpu())
             r_errs.append(re.cpu())
@@ -219,6 +234,11 @@ def parse_args(argv=None):
     ap.add_argument("--lr-decay", type=float, default=0.7)
     ap.add_argument("--lr-decay-epochs", type=int, default=26)
     ap.add_argument("--lr-min", type=float, default=1e-5)
+    ap.add_argument("--chain", type=int, default=2,
+                    help="consecutive pairs a sample, the state relayed through them (2: network.md's "
+                         "three frames; more: layer_graph.md A10)")
+    ap.add_argument("--bptt", type=int, default=0,
+                    help="cut the gradient through the relayed state every this many relays (0: never)")
     ap.add_argument("--epochs", type=int, default=1000)
     ap.add_argument("--epoch-samples", type=int, default=0,
                     help="samples an epoch (0: the whole training set); the lr schedule counts these epochs")
@@ -282,12 +302,20 @@ def main(argv=None) -> int:
         opt.load_state_dict(ckpt["optimizer"])
         state.update(ckpt["trainer"])
         log({"event": "resume", **state})
+        if state.get("chain", 2) != args.chain:
+            # Another chain is another set of samples: the epoch's permutation and the validation
+            # loss (a sum over the chain's pairs) change, so the epoch restarts and "best" with it.
+            log({"event": "warning", "message": f"chain {state.get('chain', 2)} -> {args.chain}: the epoch "
+                 "restarts at its first sample and the best validation loss is reset"})
+            state.update(batch_in_epoch=0, samples_in_epoch=0, best_val_loss=math.inf)
+    state["chain"] = args.chain
 
-    train_set = TripletDataset(load_sequences(args, args.train_seqs.split(","), cfg, log), cfg["num_points"],
-                               None if args.no_augment else Augmentation(), seed=args.seed)
+    train_set = ChainDataset(load_sequences(args, args.train_seqs.split(","), cfg, log), cfg["num_points"],
+                             None if args.no_augment else Augmentation(), seed=args.seed, chain=args.chain)
     val_names = [n for n in args.val_seqs.split(",") if n]
-    val_set = TripletDataset(load_sequences(args, val_names, cfg, log), cfg["num_points"], None) if val_names else None
-    # A fixed, spread-out validation subset: every k-th triplet.
+    val_set = ChainDataset(load_sequences(args, val_names, cfg, log), cfg["num_points"], None,
+                           chain=args.chain) if val_names else None
+    # A fixed, spread-out validation subset: every k-th sample.
     val_loader = None
     if val_set is not None and len(val_set):
         stride = max(1, len(val_set) // max(1, args.val_batches * args.batch_size))
@@ -295,17 +323,17 @@ def main(argv=None) -> int:
                                 batch_size=args.batch_size, shuffle=False)
     epoch_samples = args.epoch_samples or len(train_set)
 
-    net = TripletForward(model, loss_fn)
+    net = ChainForward(model, loss_fn, args.chain, args.bptt)
     if is_distributed():
         net = nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
     net.train()
-    log({"event": "start", "config": cfg, "train_triplets": len(train_set),
+    log({"event": "start", "config": cfg, "train_samples": len(train_set), "chain": args.chain,
          "train_seqs": [s.name for s in train_set.sequences],
-         "val_triplets": len(val_set) if val_set else 0, "world_size": world, "device": str(device),
+         "val_samples": len(val_set) if val_set else 0, "world_size": world, "device": str(device),
          "params": sum(p.numel() for p in model.parameters()), "args": vars(args)})
 
     last_ckpt = time.perf_counter()
-    description = (f"dslo_train: config {args.config}, train {args.train_seqs} "
+    description = (f"dslo_train: config {args.config}, chain {args.chain}, train {args.train_seqs} "
                    f"({'cache ' + args.cache if args.cache else 'live ' + args.kitti_root})")
 
     def checkpoint(final=False):
@@ -337,7 +365,7 @@ def main(argv=None) -> int:
         for g in opt.param_groups:
             g["lr"] = lr
         train_set.set_epoch(epoch)
-        # The epoch's order: a seeded permutation of the training triplets (DistributedSampler
+        # The epoch's order: a seeded permutation of the training samples (DistributedSampler
         # splits it over the processes); on resume the batches already done are skipped.
         sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=args.seed,
                                      drop_last=True)
