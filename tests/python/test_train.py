@@ -300,3 +300,20 @@ def test_training_steps_do_not_accumulate_memory():
     before = _live_tensor_bytes()
     _train_steps(net, opt, 4, seed=2)
     assert _live_tensor_bytes() - before < 4096
+
+
+def test_relay_drift_table_from_a_checkpoint(tmp_path, capsys):
+    """The relay-drift tool reads a trainer checkpoint and prints a row per bin of pair indices;
+    the first pair has no state to relay, so it scores the same with temporal on and off."""
+    from dslo_ref.model import DSLO
+    from dslo_train import relay_drift
+    _tiny_cache(tmp_path / "cache")
+    torch.manual_seed(0)
+    model = DSLO(TINY_CONFIG)
+    torch.save({"model": model.state_dict(), "config": TINY_CONFIG}, tmp_path / "m.pt")
+    assert relay_drift.main([str(tmp_path / "m.pt"), "--cache", str(tmp_path / "cache"), "--seq", "07"]) == 0
+    rows = [line.split("|")[1:-1] for line in capsys.readouterr().out.splitlines()[2:]]
+    assert [r[0].strip() for r in rows] == ["1", "2", "3-7"]
+    assert [int(r[1]) for r in rows] == [1, 1, 5]
+    first = [float(x) for x in rows[0][2:]]
+    assert first[0] == first[4] and first[1] == first[5]
