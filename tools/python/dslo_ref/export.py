@@ -72,7 +72,9 @@ def export_random(out: str, seed: int, config: str = "full") -> DSLO:
     return model
 
 
-def export_checkpoint(checkpoint: str, out: str, config: str = None, description: str = None):
+def load_checkpoint(checkpoint: str, config: str = None):
+    """-> (DSLO in eval mode, its config, the checkpoint's description) from a trainer checkpoint
+    (or a bare state dict, with config naming its config)."""
     ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
     if isinstance(ckpt, dict) and "model" in ckpt:
         state, cfg = ckpt["model"], ckpt.get("config")
@@ -85,7 +87,11 @@ def export_checkpoint(checkpoint: str, out: str, config: str = None, description
         raise SystemExit(f"{checkpoint}: no config in the checkpoint; pass --config")
     model = DSLO(cfg)
     model.load_state_dict(state, strict=True)
-    model.eval()
+    return model.eval(), cfg, text
+
+
+def export_checkpoint(checkpoint: str, out: str, config: str = None, description: str = None):
+    model, cfg, text = load_checkpoint(checkpoint, config)
     write_weights(out, fold_batchnorm(model), cfg, description if description is not None
                   else (text or f"exported from {checkpoint}"))
     return model

@@ -16,6 +16,7 @@ import sys
 import numpy as np
 import torch
 
+from dslo_ref.export import load_checkpoint
 from dslo_ref.model import DSLO
 from dslo_ref.weights import load_folded_model
 
@@ -27,10 +28,7 @@ BINS = ((1, 2), (2, 3), (3, 10), (10, 50), (50, None))
 
 def load_model(path: str) -> DSLO:
     if path.endswith(".pt"):
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-        model = DSLO(ckpt["config"])
-        model.load_state_dict(ckpt["model"])
-        return model.eval()
+        return load_checkpoint(path)[0]
     return load_folded_model(path).eval()
 
 

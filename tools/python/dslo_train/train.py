@@ -91,7 +91,7 @@ class ChainForward(nn.Module):
         super().__init__()
         self.model = model
         self.loss = loss
-        self.pairs = chain_pairs(chain)
+        chain_pairs(chain)   # rejects a chain < 2 with a clear error
         self.chain = chain
         self.bptt = bptt
 
