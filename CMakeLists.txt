@@ -21,7 +21,6 @@ option(DSLO_WERROR "Treat warnings on our own targets as errors" OFF)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
-find_package(flann REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 
 # Strict warnings on our own targets only; third-party headers are included as system headers.
@@ -39,18 +38,14 @@ target_compile_definitions(dslo_arch INTERFACE DSLO_NATIVE_BUILD=$<BOOL:${DSLO_N
 
 configure_file(include/dslo/version.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/include/dslo/version.hpp @ONLY)
 
+# The dependency direction is the folder order: kernels <- kernels/layers <- src (network,
+# odometry) <- tools; tests and benchmarks sit outside and may use any of them.
 add_subdirectory(kernels)
-# Composite layers (cost volume, set upconv, GRU, LSTM, pose head): arrays and weights in, arrays out.
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/kernels/layers/CMakeLists.txt)
-  add_subdirectory(kernels/layers)
-endif()
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/CMakeLists.txt)
-  add_subdirectory(src)
-endif()
-if(DSLO_BUILD_TOOLS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/CMakeLists.txt)
+add_subdirectory(src)
+if(DSLO_BUILD_TOOLS)
   add_subdirectory(tools)
 endif()
-if(DSLO_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
+if(DSLO_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
 if(DSLO_BUILD_TESTS)

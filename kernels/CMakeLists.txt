@@ -1,33 +1,36 @@
 # dslo_kernels: math on arrays (no network knowledge). See the headers for shapes and contracts.
 add_library(dslo_kernels STATIC
   threads.cpp
+  dense.cpp
   fps.cpp
   knn.cpp
-  kdtree.cpp
+  ball_query.cpp
   gather.cpp
-  mlp.cpp
   reduce.cpp
   quaternion.cpp)
 
 # The selecting kernels (and the geometry/warps that feed them) must round exactly like the
 # PyTorch reference: no FMA contraction (docs/layer_graph.md "Numeric conventions").
-# (knn.cpp gets it below, together with its warning exception.)
-set_source_files_properties(fps.cpp kdtree.cpp gather.cpp quaternion.cpp
+set_source_files_properties(fps.cpp knn.cpp ball_query.cpp gather.cpp quaternion.cpp
   PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
-
-# GCC 12 reports false positives from inside third-party headers once they are inlined into
-# our code (system-header suppression does not cover inlined middle-end warnings): Eigen's
-# AVX-512 GEMM packing (-Wmaybe-uninitialized) and FLANN's tree (-Wnull-dereference).
-set_source_files_properties(mlp.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
-set_source_files_properties(knn.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-Wno-null-dereference")
+# The softmax loops call exp_nonpositive(), whose float -> int conversion GCC keeps scalar while
+# FP traps are honoured; values are unchanged by this flag, only trap semantics.
+set_source_files_properties(reduce.cpp PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
+# GCC 12 reports -Wmaybe-uninitialized inside its own avx512fintrin.h when Eigen's packet code is
+# inlined here (a known false positive); keep the rest of the warnings.
+set_source_files_properties(dense.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
 
 # Eigen never threads by itself: the kernels parallelise over fixed row blocks (results
-# independent of the thread count). PUBLIC, as dslo_layers does, so that every translation unit
-# of a program instantiates Eigen's products the same way (one definition of each template).
+# independent of the thread count). PUBLIC, so that every translation unit of a program
+# instantiates Eigen's products the same way (one definition of each template).
 target_compile_definitions(dslo_kernels PUBLIC EIGEN_DONT_PARALLELIZE)
 
 # `#include "kernels/fps.hpp"` from the repository root.
-target_include_directories(dslo_kernels PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(dslo_kernels PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 target_link_libraries(dslo_kernels
   PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX dslo_arch
-  PRIVATE flann::flann_cpp dslo_warnings)
+  PRIVATE dslo_warnings)
+target_compile_options(dslo_kernels PRIVATE -O3)
+
+# Composite layers: arrays and weights in, arrays out, built from the kernels above.
+add_subdirectory(layers)

@@ -2,88 +2,43 @@
 // like the reference's sqrt((dx*dx + dy*dy) + dz*dz).
 #include "kernels/gather.hpp"
 
-#include <algorithm>
 #include <cmath>
 #include <cstring>
-#include <stdexcept>
-#include <string>
-
-#include "kernels/internal.hpp"
 
 namespace dslo::kernels {
-namespace {
 
-const float* part_row(const InputPart& p, const Index* idx, int i, int k, int j) {
-  const std::size_t stride = static_cast<std::size_t>(p.stride > 0 ? p.stride : p.width);
-  std::size_t row = 0;
-  switch (p.source) {
-    case PartSource::kPerQuery: row = static_cast<std::size_t>(i); break;
-    case PartSource::kPerNeighbour: row = static_cast<std::size_t>(idx[static_cast<std::size_t>(i) * k + j]); break;
-    case PartSource::kPerPair: row = static_cast<std::size_t>(i) * k + j; break;
-  }
-  return p.data + row * stride;
+void gather_rows(float* out, int ld_out, const float* src, int c, const Index* idx, int count) {
+  for (int r = 0; r < count; ++r)
+    std::memcpy(out + sz(r) * sz(ld_out), src + sz(idx[r]) * sz(c), sz(c) * sizeof(float));
 }
 
-}  // namespace
-
-void check_parts(const InputPart* parts, int num_parts, int total_width, bool have_idx,
-                 const char* what) {
-  for (int p = 0; p < num_parts; ++p) {
-    const InputPart& part = parts[p];
-    if (part.width < 0 || part.column < 0 || part.column + part.width > total_width ||
-        (part.stride != 0 && part.stride < part.width) || (part.width > 0 && part.data == nullptr)) {
-      throw std::invalid_argument(std::string("dslo::kernels::") + what + ": part " +
-                                  std::to_string(p) + " does not fit the input");
-    }
-    if (part.source == PartSource::kPerNeighbour && !have_idx) {
-      throw std::invalid_argument(std::string("dslo::kernels::") + what +
-                                  ": per-neighbour part without neighbour indices");
-    }
-    // Quadratic, allocation-free overlap check: there are a handful of parts.
-    for (int o = 0; o < p; ++o) {
-      const InputPart& other = parts[o];
-      if (part.column < other.column + other.width && other.column < part.column + part.width) {
-        throw std::invalid_argument(std::string("dslo::kernels::") + what + ": parts " +
-                                    std::to_string(o) + " and " + std::to_string(p) + " overlap");
-      }
-    }
-  }
+void copy_rows(float* out, int ld_out, const float* src, int ld_src, int rows, int cols) {
+  for (int r = 0; r < rows; ++r)
+    std::memcpy(out + sz(r) * sz(ld_out), src + sz(r) * sz(ld_src), sz(cols) * sizeof(float));
 }
 
-void gather_rows(float* out, const float* src, int C, const Index* idx, int count,
-                 int num_threads) {
-  const auto width = static_cast<std::size_t>(C);
-#pragma omp parallel for schedule(static) num_threads(resolve_threads(num_threads))
-  for (int r = 0; r < count; ++r) {
-    std::memcpy(out + static_cast<std::size_t>(r) * width,
-                src + static_cast<std::size_t>(idx[r]) * width, width * sizeof(float));
-  }
-}
-
-void relative_xyz(float* out, const float* xyz, const Index* idx, const float* centres, int m,
-                  int k) {
+void relative_xyz(float* out, int ld_out, const float* xyz, const Index* idx, const float* centres, int m, int k) {
   for (int i = 0; i < m; ++i) {
-    const float* c = centres + 3 * static_cast<std::size_t>(i);
+    const float* c = centres + 3 * sz(i);
     for (int j = 0; j < k; ++j) {
-      const std::size_t r = static_cast<std::size_t>(i) * k + j;
-      const float* x = xyz + 3 * static_cast<std::size_t>(idx[r]);
-      out[3 * r] = x[0] - c[0];
-      out[3 * r + 1] = x[1] - c[1];
-      out[3 * r + 2] = x[2] - c[2];
+      const std::size_t r = sz(i) * sz(k) + sz(j);
+      const float* x = xyz + 3 * sz(idx[r]);
+      float* o = out + r * sz(ld_out);
+      o[0] = x[0] - c[0];
+      o[1] = x[1] - c[1];
+      o[2] = x[2] - c[2];
     }
   }
 }
 
 void pair_geometry(float* out, const float* p, const float* q, const Index* idx, int m, int k) {
   for (int i = 0; i < m; ++i) {
-    const float* pi = p + 3 * static_cast<std::size_t>(i);
+    const float* pi = p + 3 * sz(i);
     for (int j = 0; j < k; ++j) {
-      const std::size_t r = static_cast<std::size_t>(i) * k + j;
-      const float* qj = q + 3 * static_cast<std::size_t>(idx[r]);
+      const std::size_t r = sz(i) * sz(k) + sz(j);
+      const float* qj = q + 3 * sz(idx[r]);
       float* g = out + 10 * r;
-      const float vx = qj[0] - pi[0];
-      const float vy = qj[1] - pi[1];
-      const float vz = qj[2] - pi[2];
+      const float vx = qj[0] - pi[0], vy = qj[1] - pi[1], vz = qj[2] - pi[2];
       g[0] = pi[0];
       g[1] = pi[1];
       g[2] = pi[2];
@@ -94,24 +49,6 @@ void pair_geometry(float* out, const float* p, const float* q, const Index* idx,
       g[7] = vy;
       g[8] = vz;
       g[9] = std::sqrt((vx * vx + vy * vy) + vz * vz);
-    }
-  }
-}
-
-void concat_pair_input(float* out, int out_width, const InputPart* parts, int num_parts,
-                       const Index* idx, int m, int k, int num_threads) {
-  check_parts(parts, num_parts, out_width, idx != nullptr, "concat_pair_input");
-  const auto width = static_cast<std::size_t>(out_width);
-#pragma omp parallel for schedule(static) num_threads(resolve_threads(num_threads))
-  for (int i = 0; i < m; ++i) {
-    for (int j = 0; j < k; ++j) {
-      float* row = out + (static_cast<std::size_t>(i) * k + j) * width;
-      std::fill(row, row + width, 0.f);
-      for (int p = 0; p < num_parts; ++p) {
-        const InputPart& part = parts[p];
-        std::memcpy(row + part.column, part_row(part, idx, i, k, j),
-                    static_cast<std::size_t>(part.width) * sizeof(float));
-      }
     }
   }
 }

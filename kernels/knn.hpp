@@ -1,110 +1,68 @@
 #pragma once
-// k-nearest neighbours and ball query over one point set (network.md: pyramid grouping, cost
-// volume, set upconv, relay; docs/layer_graph.md decisions 3 and 4).
+// Exact k-nearest neighbours over a uniform 3-D voxel grid. LiDAR points lie on surfaces (ground,
+// facades, cars), so the cell size is chosen from the *occupied* cells: a few passes shrink or grow
+// it until an occupied cell holds about kPointsPerCell points. A query then visits a few shells of
+// cells around its own instead of the whole set. Results are identical to knn_reference() (same
+// d2 formula, compiled without FMA; ties by lower index), which tests/kernels/test_knn.cpp checks.
 //
-// Tie rule, honoured by every backend: neighbours are ordered by the exact float32 squared
-// distance d2 = (dx*dx + dy*dy) + dz*dz (dx = query - point, no FMA), then by lower index.
-// When k > n the n sorted neighbours are followed by copies of the first one (d2 likewise).
-#include <cstddef>
-#include <memory>
+// Tie rule (docs/layer_graph.md decision 3): neighbours are ordered by the exact float32 squared
+// distance d2 = (dx*dx + dy*dy) + dz*dz (kernels/distance.hpp), then by lower index. When k > n
+// the n sorted neighbours are followed by copies of the first one.
+//
+// Why a grid and not a KD tree (an own one and FLANN's were measured and removed): the engine's
+// sets are scans and their FPS samples, searched several times per frame with small k; the grid
+// is built in O(n), searched without allocation, and was the fastest exact search measured here
+// (bench/kernel_bench.cpp).
+#include <cstdint>
+#include <vector>
 
 #include "kernels/types.hpp"
 
 namespace dslo::kernels {
 
-enum class KnnBackend {
-  kAuto,        ///< choose_knn_backend(m, n, k), brute force when no KD tree was built
-  kBruteForce,  ///< exact scan of every point, vectorised distances, sorted insertion buffer
-  kKdTree,      ///< this library's KD tree (kernels/kdtree.hpp): exact by construction, its
-                ///< search allocates nothing; built by set_points(..., build_kd_tree = true)
-  kFlann,       ///< FLANN's KDTreeSingleIndex, made exact by a tie-aware result set with a
-                ///< pruning margin; built by build_flann_tree(); allocates inside FLANN (a
-                ///< small vector per query). A second, independent exact backend.
-};
-
-/// The backend KnnBackend::kAuto picks for m queries into n points with k neighbours: the KD
-/// tree when the queries' saving over brute force exceeds the tree's build cost, by a cost model
-/// fitted to bench/dslo_kernel_bench ("kNN crossover" section); e.g. 2048 queries: the tree for
-/// every n of the sweep (128 to 16384); 64 queries: brute force for k = 6, and for k = 32 once
-/// n >= 4096.
-KnnBackend choose_knn_backend(int m, int n, int k);
-
-/// Largest k the optimised kernels accept (their per-thread buffers live on the stack).
-constexpr int kKnnMaxK = 256;
-
-/// A point set prepared for repeated neighbour searches: the engine builds one per point set
-/// per frame and searches it several times (FPS centroids, cost volume, upconv, relay).
-///
-/// Owns copies of the points (both (n,3) and structure-of-arrays), so the caller's buffer may be
-/// reused after set_points(). Memory: reserve(max_n) allocates once; set_points() (with or
-/// without the KD tree) then allocates nothing for sets of up to max_n points, and searches with
-/// kBruteForce, kKdTree or kAuto and ball_query() never allocate. Only the FLANN backend
-/// allocates (its build, and inside each of its searches).
-///
-/// Thread safety: search()/ball_query() are const and safe to call concurrently; set_points(),
-/// build_flann_tree() and reserve() must not overlap with anything else on the same object.
-/// A moved-from index holds nothing: assign a new one before using it again.
-class KnnIndex {
+class GridKnn {
  public:
-  KnnIndex();
-  ~KnnIndex();
-  KnnIndex(KnnIndex&&) noexcept;
-  KnnIndex& operator=(KnnIndex&&) noexcept;
-  KnnIndex(const KnnIndex&) = delete;
-  KnnIndex& operator=(const KnnIndex&) = delete;
+  /// Largest k search() accepts (its per-query buffer lives on the stack).
+  static constexpr int kMaxK = 256;
+  /// Most cells a grid may have (bounds the memory of cell_start_).
+  static constexpr int kMaxCells = 1 << 16;
 
-  /// Allocates room for sets of up to max_n points so later set_points() calls do not allocate.
+  /// Allocates for sets of up to max_n points; set_points() then allocates nothing for sets of up
+  /// to max_n points (a larger set allocates once).
   void reserve(int max_n);
 
-  /// Binds the index to xyz (n,3), n >= 1 (copied). With build_kd_tree the library's KD tree is
-  /// built now (O(n log n), deterministic); without it, kKdTree searches throw std::logic_error
-  /// and kAuto uses brute force. Any FLANN tree of the previous set is dropped.
-  /// Tip: pass `choose_knn_backend(m, n, k) == KnnBackend::kKdTree` for the searches planned.
-  void set_points(const float* xyz, int n, bool build_kd_tree);
+  /// Binds the grid to xyz (n, 3), n >= 1 (copied, sorted by cell). O(n) per sizing pass.
+  void set_points(const float* xyz, int n);
 
-  /// Builds the FLANN tree over the bound points (for KnnBackend::kFlann). Allocates.
-  void build_flann_tree();
+  [[nodiscard]] int size() const { return n_; }
+  [[nodiscard]] const float* xyz() const { return xyz_.data(); }
 
-  int size() const;
-  bool has_kd_tree() const;
-  bool has_flann_tree() const;
-  const float* xyz() const;  ///< the bound points (n,3)
-
-  /// k nearest points of each of m queries.
-  ///   out_idx (m, k) int32, nearest first, tie rule above
-  ///   out_d2  (m, k) float32 exact squared distances, or nullptr when not wanted
-  ///   queries (m, 3)
-  /// 1 <= k <= kKnnMaxK; k > size() pads with the first neighbour. Throws std::invalid_argument
-  /// on bad sizes, std::logic_error when the requested tree was not built. Complexity: brute
-  /// force O(m * n) distance evaluations (vectorised) plus O(m * k log(n / k)) insertions;
-  /// KD trees ~O(m * (log n + k)) for spread-out points.
-  /// Threads: OpenMP over queries (static schedule); each query's result depends only on the
-  /// query, so results are identical for any thread count and for either backend.
-  void search(Index* out_idx, float* out_d2, const float* queries, int m, int k, int num_threads,
-              KnnBackend backend = KnnBackend::kAuto) const;
-
-  /// Ball query (PointNet++ semantics, docs/layer_graph.md decision 4): for each query the first
-  /// k points in index order with d2 <= radius*radius (float32 product); a short group is padded
-  /// with its first member; a group with no member at all is filled (all k slots) with the
-  /// nearest point (tie rule above).
-  ///   out_idx (m, k) int32; queries (m, 3); radius [m] >= 0; 1 <= k.
-  /// O(m * n) scan, stops early at k members. Threads: OpenMP over queries, thread-count
-  /// independent. Allocates nothing.
-  void ball_query(Index* out_idx, const float* queries, int m, float radius, int k,
-                  int num_threads) const;
+  /// k nearest points of each of m queries (m, 3): out_idx (m, k) int32, nearest first, ties by
+  /// lower index; k > size() pads with the nearest. 1 <= k <= kMaxK.
+  /// Threads: OpenMP over queries (parallel_for), each query's result independent of the others,
+  /// so identical for any num_threads. Searches smaller than 2048 pair rows stay on the calling
+  /// thread. Allocates nothing. Thread-safe: search() is const; set_points() must not overlap it.
+  void search(std::int32_t* out_idx, const float* queries, int m, int k, int num_threads) const;
 
  private:
-  struct Impl;
-  std::unique_ptr<Impl> impl_;
+  int n_ = 0;
+  int g_[3] = {1, 1, 1};          // cells along x, y, z
+  float min_[3] = {0, 0, 0};      // grid origin [m]
+  float cell_ = 1;                // cell edge [m]
+  std::vector<float> xyz_;                // (n, 3) the points as given
+  std::vector<float> sorted_xyz_;         // (n, 3) points in cell order
+  std::vector<std::int32_t> sorted_idx_;  // (n) original index of each sorted point
+  std::vector<std::int32_t> cell_start_;  // (cells + 1) first sorted point of each cell
+  std::vector<std::int32_t> cell_of_;     // (n) cell of each point
+
+  int bin(const float* p, int axis) const;
+  void layout(float cell, const float* max);  // sets cell_ and g_ for this cell edge
+  int occupied_cells(const float* xyz);       // bins every point, returns the occupied count
+  void search_one(std::int32_t* out_idx, const float* q, int k, float* d2_buf) const;
 };
 
-/// Plain serial reference of KnnIndex::search: full distance list, std::sort by (d2, index).
-/// out_d2 may be nullptr. Any k >= 1. Allocates.
-void knn_reference(Index* out_idx, float* out_d2, const float* queries, int m, const float* xyz,
-                   int n, int k);
-
-/// Plain serial reference of KnnIndex::ball_query.
-void ball_query_reference(Index* out_idx, const float* queries, int m, const float* xyz, int n,
-                          float radius, int k);
+/// Plain serial reference of GridKnn::search: full distance list, std::sort by (d2, index).
+/// out_d2 (m, k) may be nullptr. Any k >= 1. Allocates.
+void knn_reference(Index* out_idx, float* out_d2, const float* queries, int m, const float* xyz, int n, int k);
 
 }  // namespace dslo::kernels

@@ -1,136 +1,115 @@
-// Reductions over neighbours and points. Each output row is computed by one thread, in a fixed
-// order (j ascending), with per-channel stack buffers processed in channel chunks.
+// Reductions. Compiled with -fno-trapping-math (kernels/CMakeLists.txt): the softmax loops call
+// exp_nonpositive(), whose float -> int conversion GCC keeps scalar while FP traps are honoured;
+// the flag changes no value, only trap semantics, and lets those loops vectorise.
 #include "kernels/reduce.hpp"
 
 #include <algorithm>
 #include <cmath>
-#include <limits>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
+#include "kernels/fast_exp.hpp"
+
 namespace dslo::kernels {
 namespace {
 
-constexpr int kChannelChunk = 256;  // per-channel scratch on the stack, any C in chunks
-
-// out[c0, c1) for one query row: softmax over the k rows of `logit(j)` weighting `value(j)`.
-template <typename LogitRow, typename ValueRow>
-void softmax_row(float* out, int k, int c0, int c1, LogitRow logit, ValueRow value) {
-  float mx[kChannelChunk];
-  float sum[kChannelChunk];
-  const int w = c1 - c0;
-  std::fill(mx, mx + w, -std::numeric_limits<float>::infinity());
-  std::fill(sum, sum + w, 0.f);
-  for (int j = 0; j < k; ++j) {
-    const float* a = logit(j) + c0;
-    for (int c = 0; c < w; ++c) mx[c] = std::max(mx[c], a[c]);
-  }
-  for (int j = 0; j < k; ++j) {
-    const float* a = logit(j) + c0;
-    for (int c = 0; c < w; ++c) sum[c] += std::exp(a[c] - mx[c]);
-  }
-  std::fill(out + c0, out + c1, 0.f);
-  for (int j = 0; j < k; ++j) {
-    const float* a = logit(j) + c0;
-    const float* e = value(j) + c0;
-    for (int c = 0; c < w; ++c) out[c0 + c] += (std::exp(a[c] - mx[c]) / sum[c]) * e[c];
-  }
-}
-
-void check(int m, int k, int C, const char* what) {
-  if (m < 0 || k < 1 || C < 0) throw std::invalid_argument(std::string("dslo::kernels::") + what + ": bad sizes");
+void check(int k, int c, const char* what) {
+  if (k < 1 || c < 0 || c > kReduceMaxChannels)
+    throw std::invalid_argument(std::string("dslo::kernels::") + what + ": need k >= 1 and 0 <= c <= " +
+                                std::to_string(kReduceMaxChannels));
 }
 
 }  // namespace
 
-void max_over_neighbours(float* out, const float* in, int m, int k, int C, int num_threads) {
-  check(m, k, C, "max_over_neighbours");
-  const auto uC = static_cast<std::size_t>(C);
-#pragma omp parallel for schedule(static) num_threads(resolve_threads(num_threads))
+void max_over_neighbours(float* out, int ld_out, const float* in, int ld_in, int m, int k, int c) {
   for (int i = 0; i < m; ++i) {
-    const float* rows = in + static_cast<std::size_t>(i) * k * uC;
-    float* o = out + static_cast<std::size_t>(i) * uC;
-    std::copy(rows, rows + uC, o);
+    float* dst = out + sz(i) * sz(ld_out);
+    const float* src = in + sz(i) * sz(k) * sz(ld_in);
+    std::copy(src, src + c, dst);
     for (int j = 1; j < k; ++j) {
-      const float* r = rows + static_cast<std::size_t>(j) * uC;
-      for (std::size_t c = 0; c < uC; ++c) o[c] = std::max(o[c], r[c]);
+      const float* row = src + sz(j) * sz(ld_in);
+      for (int ch = 0; ch < c; ++ch) dst[ch] = std::max(dst[ch], row[ch]);
     }
   }
 }
 
-void softmax_weighted_sum(float* out, const float* logits, const float* values, int m, int k,
-                          int C, int num_threads) {
-  check(m, k, C, "softmax_weighted_sum");
-  const auto uC = static_cast<std::size_t>(C);
-#pragma omp parallel for schedule(static) num_threads(resolve_threads(num_threads))
+void softmax_weighted_sum(float* out, int ld_out, const float* logits, int ld_logits, const float* values,
+                          int ld_values, const Index* idx, int m, int k, int c) {
+  check(k, c, "softmax_weighted_sum");
+  float max_a[kReduceMaxChannels], sum_e[kReduceMaxChannels], acc[kReduceMaxChannels];
   for (int i = 0; i < m; ++i) {
-    const std::size_t base = static_cast<std::size_t>(i) * k;
-    for (int c0 = 0; c0 < C; c0 += kChannelChunk) {
-      softmax_row(out + i * uC, k, c0, std::min(C, c0 + kChannelChunk),
-                  [&](int j) { return logits + (base + j) * uC; },
-                  [&](int j) { return values + (base + j) * uC; });
+    const float* a = logits + sz(i) * sz(k) * sz(ld_logits);
+    std::copy(a, a + c, max_a);
+    for (int j = 1; j < k; ++j)
+      for (int ch = 0; ch < c; ++ch) max_a[ch] = std::max(max_a[ch], a[sz(j) * sz(ld_logits) + sz(ch)]);
+    std::fill(sum_e, sum_e + c, 0.f);
+    std::fill(acc, acc + c, 0.f);
+    for (int j = 0; j < k; ++j) {
+      const float* aj = a + sz(j) * sz(ld_logits);
+      const std::size_t pair = sz(i) * sz(k) + sz(j);
+      const float* vj = values + (idx != nullptr ? sz(idx[pair]) : pair) * sz(ld_values);
+      for (int ch = 0; ch < c; ++ch) {
+        const float e = exp_nonpositive(aj[ch] - max_a[ch]);
+        sum_e[ch] += e;
+        acc[ch] += e * vj[ch];
+      }
     }
+    float* dst = out + sz(i) * sz(ld_out);
+    for (int ch = 0; ch < c; ++ch) dst[ch] = acc[ch] / sum_e[ch];
   }
 }
 
-void softmax_weighted_sum_gathered(float* out, const float* logits, const float* values,
-                                   const Index* idx, int m, int k, int C, int num_threads) {
-  check(m, k, C, "softmax_weighted_sum_gathered");
-  const auto uC = static_cast<std::size_t>(C);
-#pragma omp parallel for schedule(static) num_threads(resolve_threads(num_threads))
-  for (int i = 0; i < m; ++i) {
-    const std::size_t base = static_cast<std::size_t>(i) * k;
-    for (int c0 = 0; c0 < C; c0 += kChannelChunk) {
-      softmax_row(out + i * uC, k, c0, std::min(C, c0 + kChannelChunk),
-                  [&](int j) { return logits + (base + j) * uC; },
-                  [&](int j) { return values + static_cast<std::size_t>(idx[base + j]) * uC; });
+void softmax_points_weighted_sum(float* out, const float* logits, const float* values, int n, int c) {
+  check(n, c, "softmax_points_weighted_sum");
+  float max_m[kReduceMaxChannels], sum_e[kReduceMaxChannels];
+  std::copy(logits, logits + c, max_m);
+  for (int i = 1; i < n; ++i)
+    for (int ch = 0; ch < c; ++ch) max_m[ch] = std::max(max_m[ch], logits[sz(i) * sz(c) + sz(ch)]);
+  std::fill(sum_e, sum_e + c, 0.f);
+  std::fill(out, out + c, 0.f);
+  for (int i = 0; i < n; ++i)
+    for (int ch = 0; ch < c; ++ch) {
+      const std::size_t e = sz(i) * sz(c) + sz(ch);
+      const float ex = std::exp(logits[e] - max_m[ch]);
+      sum_e[ch] += ex;
+      out[ch] += ex * values[e];
     }
-  }
+  for (int ch = 0; ch < c; ++ch) out[ch] /= sum_e[ch];
 }
 
-void softmax_points_weighted_sum(float* out, const float* logits, const float* values, int n,
-                                 int C) {
-  check(0, n, C, "softmax_points_weighted_sum");
-  const auto uC = static_cast<std::size_t>(C);
-  for (int c0 = 0; c0 < C; c0 += kChannelChunk) {
-    softmax_row(out, n, c0, std::min(C, c0 + kChannelChunk),
-                [&](int i) { return logits + static_cast<std::size_t>(i) * uC; },
-                [&](int i) { return values + static_cast<std::size_t>(i) * uC; });
-  }
-}
-
-void max_over_neighbours_reference(float* out, const float* in, int m, int k, int C) {
-  for (int i = 0; i < m; ++i) {
-    for (int c = 0; c < C; ++c) {
-      float best = -std::numeric_limits<float>::infinity();
-      for (int j = 0; j < k; ++j) best = std::max(best, in[(static_cast<std::size_t>(i) * k + j) * C + c]);
-      out[static_cast<std::size_t>(i) * C + c] = best;
+void max_over_neighbours_reference(float* out, const float* in, int m, int k, int c) {
+  for (int i = 0; i < m; ++i)
+    for (int ch = 0; ch < c; ++ch) {
+      float best = in[sz(i) * sz(k) * sz(c) + sz(ch)];
+      for (int j = 1; j < k; ++j) best = std::max(best, in[(sz(i) * sz(k) + sz(j)) * sz(c) + sz(ch)]);
+      out[sz(i) * sz(c) + sz(ch)] = best;
     }
-  }
 }
 
-void softmax_weighted_sum_reference(float* out, const float* logits, const float* values, int m,
-                                    int k, int C) {
-  std::vector<double> w(static_cast<std::size_t>(k));
-  for (int i = 0; i < m; ++i) {
-    for (int c = 0; c < C; ++c) {
-      auto at = [&](const float* t, int j) { return static_cast<double>(t[(static_cast<std::size_t>(i) * k + j) * C + c]); };
-      double mx = at(logits, 0);
-      for (int j = 1; j < k; ++j) mx = std::max(mx, at(logits, j));
+void softmax_weighted_sum_reference(float* out, const float* logits, const float* values, const Index* idx, int m,
+                                    int k, int c) {
+  std::vector<double> w(sz(k));
+  for (int i = 0; i < m; ++i)
+    for (int ch = 0; ch < c; ++ch) {
+      auto logit = [&](int j) { return static_cast<double>(logits[(sz(i) * sz(k) + sz(j)) * sz(c) + sz(ch)]); };
+      auto value = [&](int j) {
+        const std::size_t pair = sz(i) * sz(k) + sz(j);
+        return static_cast<double>(values[(idx != nullptr ? sz(idx[pair]) : pair) * sz(c) + sz(ch)]);
+      };
+      double mx = logit(0);
+      for (int j = 1; j < k; ++j) mx = std::max(mx, logit(j));
       double sum = 0.0;
-      for (int j = 0; j < k; ++j) sum += (w[j] = std::exp(at(logits, j) - mx));
+      for (int j = 0; j < k; ++j) sum += (w[sz(j)] = std::exp(logit(j) - mx));
       double acc = 0.0;
-      for (int j = 0; j < k; ++j) acc += w[j] / sum * at(values, j);
-      out[static_cast<std::size_t>(i) * C + c] = static_cast<float>(acc);
+      for (int j = 0; j < k; ++j) acc += w[sz(j)] / sum * value(j);
+      out[sz(i) * sz(c) + sz(ch)] = static_cast<float>(acc);
     }
-  }
 }
 
-void softmax_points_weighted_sum_reference(float* out, const float* logits, const float* values,
-                                           int n, int C) {
+void softmax_points_weighted_sum_reference(float* out, const float* logits, const float* values, int n, int c) {
   // Pooling over points is the neighbour softmax of a single query with k = n.
-  softmax_weighted_sum_reference(out, logits, values, 1, n, C);
+  softmax_weighted_sum_reference(out, logits, values, nullptr, 1, n, c);
 }
 
 }  // namespace dslo::kernels

@@ -1,37 +1,38 @@
 #pragma once
-// Reductions over neighbours and over points (network.md: set abstraction max, cost volume
-// attention, set upconv max, relay max, pose head). Softmaxes are the stable form
-// exp(a - max) / sum exp(a - max) (docs/layer_graph.md "Numeric conventions").
-//
-// Threads: OpenMP over query rows; each output row is computed by one thread in a fixed order,
-// so results are bitwise identical for any thread count. None of them allocates.
+// Reductions over the k pair rows of a query, and over points (docs/network.md: set abstraction
+// max, cost volume attention, set upconv max, relay max, pose head). Softmaxes are the stable
+// form exp(a - max) / sum exp(a - max) (docs/layer_graph.md "Numeric conventions"). Serial: the
+// layers call them inside their own parallel blocks, one output row per call site, so results do
+// not depend on the thread count. None of them allocates.
 #include "kernels/types.hpp"
 
 namespace dslo::kernels {
 
-/// out (m, C) = max over j of in (m, k, C). k >= 1.
-void max_over_neighbours(float* out, const float* in, int m, int k, int C, int num_threads);
+/// Most channels the softmax kernels take (their per-channel sums live on the stack).
+constexpr int kReduceMaxChannels = 256;
 
-/// Attention over neighbours, per channel c: w_ijc = softmax_j(logits_ijc),
-/// out_ic = sum_j w_ijc * values_ijc (j ascending). logits, values (m, k, C); out (m, C).
-void softmax_weighted_sum(float* out, const float* logits, const float* values, int m, int k,
-                          int C, int num_threads);
+/// out[i, 0:c] = max over j < k of in[i*k + j, 0:c], for i < m. in (m * k, ld_in); k >= 1.
+void max_over_neighbours(float* out, int ld_out, const float* in, int ld_in, int m, int k, int c);
 
-/// As softmax_weighted_sum() with values gathered per neighbour point: values_ijc =
-/// values[idx[i, j], c], values (n, C), idx (m, k) (cost volume step 2: e_k).
-void softmax_weighted_sum_gathered(float* out, const float* logits, const float* values,
-                                   const Index* idx, int m, int k, int C, int num_threads);
+/// Attention over neighbours, per channel ch: w_ijch = softmax_j(logits[i*k + j, ch]),
+/// out[i, ch] = sum_j w_ijch * v_ij[ch] (j ascending), where the value row v_ij is
+/// values[idx[i*k + j]] when idx is given (a per-point value gathered by the neighbour table) and
+/// values[i*k + j] (one per pair) when idx is nullptr. logits (m * k, ld_logits), values rows
+/// ld_values floats apart, out (m, ld_out). exp is kernels/fast_exp.hpp's (relative error < 3e-7).
+/// 1 <= k, 0 <= c <= kReduceMaxChannels (std::invalid_argument otherwise).
+void softmax_weighted_sum(float* out, int ld_out, const float* logits, int ld_logits, const float* values,
+                          int ld_values, const Index* idx, int m, int k, int c);
 
-/// Pose-head pooling, per channel c: w_ic = softmax over points i of logits_ic,
-/// out_c = sum_i w_ic * values_ic (i ascending). logits, values (n, C); out (C). Serial.
-void softmax_points_weighted_sum(float* out, const float* logits, const float* values, int n,
-                                 int C);
+/// Pose-head pooling, per channel ch: w_i = softmax over points i of logits[i, ch],
+/// out[ch] = sum_i w_i * values[i, ch] (i ascending), std::exp. logits, values (n, c); out (c).
+/// 1 <= n, 0 <= c <= kReduceMaxChannels (std::invalid_argument otherwise).
+void softmax_points_weighted_sum(float* out, const float* logits, const float* values, int n, int c);
 
-/// Plain serial references (double accumulation), for the tests.
-void max_over_neighbours_reference(float* out, const float* in, int m, int k, int C);
-void softmax_weighted_sum_reference(float* out, const float* logits, const float* values, int m,
-                                    int k, int C);
-void softmax_points_weighted_sum_reference(float* out, const float* logits, const float* values,
-                                           int n, int C);
+/// Plain serial references (double accumulation, std::exp), for the tests. Same layouts, but
+/// contiguous: in (m * k, c), logits and per-pair values (m * k, c) or per-point values (n, c).
+void max_over_neighbours_reference(float* out, const float* in, int m, int k, int c);
+void softmax_weighted_sum_reference(float* out, const float* logits, const float* values, const Index* idx, int m,
+                                    int k, int c);
+void softmax_points_weighted_sum_reference(float* out, const float* logits, const float* values, int n, int c);
 
 }  // namespace dslo::kernels

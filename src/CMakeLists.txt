@@ -34,11 +34,6 @@ add_library(dslo_internal INTERFACE)
 target_include_directories(dslo_internal INTERFACE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR})
 target_link_libraries(dslo_internal INTERFACE dslo dslo_layers dslo_kernels nlohmann_json::nlohmann_json)
 
-# Engine benchmark: synthetic scene, per-stage medians, full schedule vs reuse/sequential off.
-add_executable(dslo_engine_bench bench/engine_bench.cpp)
-target_include_directories(dslo_engine_bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(dslo_engine_bench PRIVATE dslo OpenMP::OpenMP_CXX dslo_warnings dslo_arch)
-
 # --- install / export: find_package(dslo) then target_link_libraries(app dslo::dslo) ----------
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)

@@ -8,7 +8,5 @@ if(DSLO_BUILD_TOOLS)
   list(APPEND parts tools)  # the tool tests drive the tool binaries
 endif()
 foreach(part ${parts})
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
-    add_subdirectory(${part})
-  endif()
+  add_subdirectory(${part})
 endforeach()

@@ -1,15 +1,18 @@
 #pragma once
-// Pose head (network.md "Pose head"; docs/layer_graph.md head.H.*): from the embedding E and the
-// mask logits M of one level, the residual pose (q_d, t_d). Inference only (no dropout).
-#include "kernels/layers/dense.hpp"
+// Pose head (docs/network.md "Pose head"; docs/layer_graph.md head.H.*): from the embedding E and
+// the mask logits M of one level, the residual pose (q_d, t_d). Inference only (no dropout).
+#include "kernels/dense.hpp"
 
 namespace dslo::layers {
 
 struct PoseHeadWeights {
-  Dense hidden;       ///< Linear 64 -> 256
-  Dense rotation;     ///< Linear 256 -> 4
-  Dense translation;  ///< Linear 256 -> 3
+  kernels::Dense hidden;       ///< Linear 64 -> 256
+  kernels::Dense rotation;     ///< Linear 256 -> 4
+  kernels::Dense translation;  ///< Linear 256 -> 3
 };
+
+/// Largest hidden width pose_head() takes (its buffer lives on the stack).
+constexpr int kPoseHeadMaxHidden = 256;
 
 /// w = softmax over the n points of M (per channel), s = sum_i w_i E_i, h = hidden(s),
 /// q_d = normalize(rotation(h)) (w, x, y, z), t_d = translation(h) [m].

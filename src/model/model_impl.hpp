@@ -8,7 +8,7 @@ namespace dslo {
 
 class ModelImpl {
  public:
-  explicit ModelImpl(weights::WeightsFile file) : file_(std::move(file)), weights_(network::bind_weights(file_)) {}
+  explicit ModelImpl(weights::WeightsFile file) : file_(checked(std::move(file))), weights_(network::bind_weights(file_)) {}
   ModelImpl(const ModelImpl&) = delete;
   ModelImpl& operator=(const ModelImpl&) = delete;
 
@@ -17,6 +17,10 @@ class ModelImpl {
   [[nodiscard]] const ModelConfig& config() const noexcept { return file_.config; }
 
  private:
+  static weights::WeightsFile checked(weights::WeightsFile file) {
+    network::check_network_file(file);
+    return file;
+  }
   weights::WeightsFile file_;         // owns the float data ...
   network::NetworkWeights weights_;   // ... these views point into (so the class is not movable)
 };

@@ -27,4 +27,9 @@ void FramePyramid::allocate(const ModelConfig& config) {
   has_source_neighbourhoods = false;
 }
 
+layers::PointSet FramePyramid::level(int l) const {
+  const auto L = static_cast<std::size_t>(l);
+  return {xyz[L].data(), feat[L].data(), n[L], feature_width(l)};
+}
+
 }  // namespace dslo::network

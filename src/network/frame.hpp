@@ -1,5 +1,5 @@
 #pragma once
-// One frame's cached state (network.md "Point feature pyramid", computed once per frame and reused
+// One frame's cached state (docs/network.md "Point feature pyramid", computed once per frame and reused
 // by the two pairs the frame takes part in): the sampled points, the four pyramid levels, the
 // neighbour indices of every point set, and the frame's own neighbourhoods that a pair needs when
 // the frame is the source (they do not depend on the weights or on the pose). Every buffer is
@@ -9,8 +9,9 @@
 #include <vector>
 
 #include "dslo/config.hpp"
+#include "kernels/ball_query.hpp"
 #include "kernels/knn.hpp"
-#include "kernels/layers/grid_knn.hpp"
+#include "kernels/layers/layout.hpp"
 
 namespace dslo::network {
 
@@ -31,15 +32,17 @@ struct FramePyramid {
   bool has_source_neighbourhoods = false;
 
   /// Exact kNN over `points` (index 0) and over xyz[l] (index l + 1).
-  std::array<layers::GridKnn, 5> grid;
+  std::array<kernels::GridKnn, 5> grid;
   /// Ball-query copies of the same sets, bound only for levels whose grouping is "ball".
-  std::array<kernels::KnnIndex, 5> ball;
+  std::array<kernels::BallQuery, 5> ball;
   bool valid = false;
 
   /// Sizes every buffer for `config` (the only allocation).
   void allocate(const ModelConfig& config);
   /// The kNN search over level l (-1 = the sampled points).
-  [[nodiscard]] const layers::GridKnn& knn(int level) const { return grid[static_cast<std::size_t>(level + 1)]; }
+  [[nodiscard]] const kernels::GridKnn& knn(int level) const { return grid[static_cast<std::size_t>(level + 1)]; }
+  /// Level l's points and features F_l as one view.
+  [[nodiscard]] layers::PointSet level(int l) const;
 };
 
 }  // namespace dslo::network

@@ -1,74 +1,106 @@
 #include "network/layer_graph.hpp"
 
 #include "dslo/error.hpp"
+#include "kernels/layers/layout.hpp"
 
 namespace dslo::network {
 namespace {
 
-// An MLP NAME with widths [a, b, ...] and input width `in` has layers NAME.0, NAME.1, ...
-void add_mlp(std::vector<LayerSpec>& specs, const std::string& name, int in, std::initializer_list<int> widths) {
-  int i = 0;
-  for (int out : widths) {
-    specs.push_back({name + "." + std::to_string(i++), out, in});
-    in = out;
+using kernels::sz;
+using layers::kGeometryWidth;
+using layers::kWidth;
+
+// The walk's vocabulary: a single layer, an MLP NAME [a, b, ...] over `in` inputs (layers
+// NAME.0, NAME.1, ...), and the composite blocks, each named as in docs/layer_graph.md.
+struct Walker {
+  const LayerVisitor& visit;
+
+  void layer(kernels::Dense& d, const std::string& name, int out, int in) const {
+    d.out = out;
+    d.in = in;
+    d.ld = in;
+    visit(d, LayerSpec{name, out, in});
   }
-}
-
-void add_cost_volume(std::vector<LayerSpec>& specs, const std::string& name, int c) {
-  add_mlp(specs, name + ".embed", 10 + 2 * c, {128, 64, 64});
-  add_mlp(specs, name + ".query_geo", 10, {64});
-  add_mlp(specs, name + ".query_attn", 128, {128, 64});
-  add_mlp(specs, name + ".self_geo", 10, {64});
-  add_mlp(specs, name + ".self_attn", 128 + c, {128, 64});
-}
-
-void add_head(std::vector<LayerSpec>& specs, const std::string& name) {
-  specs.push_back({name + ".hidden", 256, 64});
-  specs.push_back({name + ".rotation", 4, 256});
-  specs.push_back({name + ".translation", 3, 256});
-}
+  void mlp(kernels::Mlp& m, const std::string& name, int in, std::initializer_list<int> widths) const {
+    m.depth = 0;
+    for (const int out : widths) {
+      layer(m.layer[m.depth], name + "." + std::to_string(m.depth), out, in);
+      ++m.depth;
+      in = out;
+    }
+  }
+  // Attentive cost volume over features of width c (docs/network.md "Attentive cost volume").
+  void cost_volume(layers::CostVolumeWeights& w, const std::string& name, int c) const {
+    mlp(w.embed, name + ".embed", kGeometryWidth + 2 * c, {128, kWidth, kWidth});
+    mlp(w.query_geo, name + ".query_geo", kGeometryWidth, {kWidth});
+    mlp(w.query_attn, name + ".query_attn", 2 * kWidth, {128, kWidth});
+    mlp(w.self_geo, name + ".self_geo", kGeometryWidth, {kWidth});
+    mlp(w.self_attn, name + ".self_attn", 2 * kWidth + c, {128, kWidth});
+  }
+  void relay(layers::RelayPathWeights& w, const std::string& name) const {
+    mlp(w.mlp, name + ".mlp", kWidth + 3, {kWidth});
+    layer(w.out, name + ".out", kWidth, kWidth);
+  }
+  void upconv(layers::SetUpconvWeights& w, const std::string& name, int c) const {
+    mlp(w.pair, name + ".pair", kWidth + 3, {128, kWidth});
+    mlp(w.point, name + ".point", kWidth + c, {kWidth});
+  }
+  void head(layers::PoseHeadWeights& w, const std::string& name) const {
+    layer(w.hidden, name + ".hidden", 256, kWidth);
+    layer(w.rotation, name + ".rotation", 4, 256);
+    layer(w.translation, name + ".translation", 3, 256);
+  }
+};
 
 }  // namespace
 
-std::vector<LayerSpec> layer_specs(const ModelConfig& /*config*/) {
-  std::vector<LayerSpec> s;
-  // Point feature pyramid (network.md "Point feature pyramid").
-  add_mlp(s, "pyramid.l0.mlp", 6, {8, 8, 16});
+void for_each_layer(NetworkWeights& w, const LayerVisitor& visit) {
+  const Walker g{visit};
+  // Point feature pyramid (docs/network.md "Point feature pyramid"): level 0 groups [x_j - x_c, x_j].
+  g.mlp(w.pyramid[0], "pyramid.l0.mlp", 6, {8, 8, feature_width(0)});
   for (int l = 1; l <= 3; ++l) {
     const int c = feature_width(l - 1);
-    add_mlp(s, "pyramid.l" + std::to_string(l) + ".mlp", 3 + c, {c, c, 2 * c});
+    g.mlp(w.pyramid[sz(l)], "pyramid.l" + std::to_string(l) + ".mlp", 3 + c, {c, c, 2 * c});
   }
   // Cost volumes: the coarse one at level 2, one refinement volume per level.
-  add_cost_volume(s, "cv.coarse", 64);
-  for (int l = 3; l >= 0; --l) add_cost_volume(s, "cv.l" + std::to_string(l), feature_width(l));
-  // Coarse estimate (network.md "Level 3: initial pose").
-  add_mlp(s, "coarse.sa", 67, {128, 64, 64});
-  add_mlp(s, "coarse.mask", 192, {128, 64});
-  // Motion information relay and peephole LSTM.
-  for (const char* path : {"relay.cell", "relay.hidden"}) {
-    add_mlp(s, std::string(path) + ".mlp", 67, {64});
-    s.push_back({std::string(path) + ".out", 64, 64});
-  }
-  s.push_back({"lstm.forget", 64, 320});
-  s.push_back({"lstm.input", 64, 320});
-  s.push_back({"lstm.candidate", 64, 256});
-  s.push_back({"lstm.output", 64, 320});
-  add_mlp(s, "mask.l3", 192, {128, 64});
-  // Gated hierarchical refinement, levels 2, 1, 0.
+  g.cost_volume(w.cv_coarse, "cv.coarse", feature_width(2));
+  for (int l = 3; l >= 0; --l) g.cost_volume(w.cv[sz(l)], "cv.l" + std::to_string(l), feature_width(l));
+  // Initial pose (docs/network.md "Initial pose"): set abstraction over [x_j - x_c, CV2_j], mask
+  // over [F_3, E_c].
+  g.mlp(w.coarse_sa, "coarse.sa", 3 + kWidth, {128, kWidth, kWidth});
+  g.mlp(w.coarse_mask, "coarse.mask", feature_width(3) + kWidth, {128, kWidth});
+  // Motion information relay and peephole LSTM over [c' (64), E' (64), x = [RE3, F_3]].
+  g.relay(w.relay_cell, "relay.cell");
+  g.relay(w.relay_hidden, "relay.hidden");
+  const int x3 = kWidth + feature_width(3);
+  g.layer(w.lstm.forget, "lstm.forget", kWidth, 2 * kWidth + x3);
+  g.layer(w.lstm.input, "lstm.input", kWidth, 2 * kWidth + x3);
+  g.layer(w.lstm.candidate, "lstm.candidate", kWidth, kWidth + x3);
+  g.layer(w.lstm.output, "lstm.output", kWidth, 2 * kWidth + x3);
+  g.mlp(w.mask[3], "mask.l3", kWidth + feature_width(3), {128, kWidth});
+  // Gated hierarchical refinement, levels 2, 1, 0 (docs/network.md "Levels 2, 1, 0").
   for (int l = 2; l >= 0; --l) {
     const std::string L = std::to_string(l);
     const int c = feature_width(l);
-    for (const char* path : {"embedding", "mask"}) {
-      add_mlp(s, "up.l" + L + "." + path + ".pair", 67, {128, 64});
-      add_mlp(s, "up.l" + L + "." + path + ".point", 64 + c, {64});
-    }
-    for (const char* gate : {"update", "reset", "candidate"}) s.push_back({"gru.l" + L + "." + gate, 64, 128 + c});
-    // [E_l (64), F_l (C_l), CM (64)]: 128 + C_l inputs, as dslo_ref builds it (the "in" column
-    // of docs/layer_graph.md says 192 + C_l, which contradicts its own list of parts).
-    add_mlp(s, "mask.l" + L, 128 + c, {128, 64});
+    const auto i = sz(l);
+    g.upconv(w.up_embedding[i], "up.l" + L + ".embedding", c);
+    g.upconv(w.up_mask[i], "up.l" + L + ".mask", c);
+    // GRU over [CE (64), x = [RE_l (64), F_l (C_l)]].
+    g.layer(w.gru[i].update, "gru.l" + L + ".update", kWidth, 2 * kWidth + c);
+    g.layer(w.gru[i].reset, "gru.l" + L + ".reset", kWidth, 2 * kWidth + c);
+    g.layer(w.gru[i].candidate, "gru.l" + L + ".candidate", kWidth, 2 * kWidth + c);
+    // Mask over [E_l (64), F_l (C_l), CM (64)]: 128 + C_l inputs.
+    g.mlp(w.mask[i], "mask.l" + L, 2 * kWidth + c, {128, kWidth});
   }
-  for (const char* head : {"coarse", "l3", "l2", "l1", "l0"}) add_head(s, std::string("head.") + head);
-  return s;
+  g.head(w.head_coarse, "head.coarse");
+  for (const int l : {3, 2, 1, 0}) g.head(w.head[sz(l)], "head.l" + std::to_string(l));
+}
+
+std::vector<LayerSpec> layer_specs(const ModelConfig& /*config*/) {
+  std::vector<LayerSpec> specs;
+  NetworkWeights scratch;
+  for_each_layer(scratch, [&](kernels::Dense&, const LayerSpec& spec) { specs.push_back(spec); });
+  return specs;
 }
 
 void validate_config(const ModelConfig& c) {

@@ -4,74 +4,64 @@
 #include <chrono>
 
 #include "kernels/fps.hpp"
-#include "kernels/layers/blocks.hpp"
+#include "kernels/gather.hpp"
 #include "kernels/layers/set_abstraction.hpp"
-#include "network/layer_graph.hpp"
 
 namespace dslo::network {
 namespace {
 
-using layers::sz;
-constexpr int kW = 64;  // width of every embedding, mask and cost volume
+using kernels::sz;
+using layers::kWidth;
+using layers::Neighbours;
+using layers::PointSet;
 
-double elapsed_ms(std::chrono::steady_clock::time_point since) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - since).count();
-}
+// Wall time of a step [ms].
+class Stopwatch {
+ public:
+  double lap() {
+    const auto now = std::chrono::steady_clock::now();
+    const double ms = std::chrono::duration<double, std::milli>(now - start_).count();
+    start_ = now;
+    return ms;
+  }
 
-void tap_floats(const Tap* tap, const std::string& name, const float* v, int rows, int cols) {
-  if (tap != nullptr && *tap) (*tap)(name, v, nullptr, rows, cols);
-}
-void tap_indices(const Tap* tap, const std::string& name, const std::int32_t* v, int rows, int cols) {
-  if (tap != nullptr && *tap) (*tap)(name, nullptr, v, rows, cols);
-}
-bool tapping(const Tap* tap) { return tap != nullptr && static_cast<bool>(*tap); }
-void tap_pose(const Tap* tap, const std::string& name, const kernels::Pose& pose) {
-  if (!tapping(tap)) return;
-  const float q[4] = {pose.q.w, pose.q.x, pose.q.y, pose.q.z};
-  (*tap)("pose." + name + ".q", q, nullptr, 1, 4);
-  (*tap)("pose." + name + ".t", pose.t, nullptr, 1, 3);
-}
+ private:
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+};
 
-// out (rows, sum of widths) = [a (rows, wa), b (rows, wb), c (rows, wc)] (c optional).
-void concat(float* out, int rows, const float* a, int wa, const float* b, int wb, const float* c = nullptr, int wc = 0) {
+// The one tracing helper: forwards a stage to the tap, when a test set one. `on()` guards the
+// building of names, so production (no tap) never touches a string.
+class Tracer {
+ public:
+  explicit Tracer(const Tap* tap) : tap_(tap != nullptr && *tap ? tap : nullptr) {}
+  [[nodiscard]] bool on() const { return tap_ != nullptr; }
+  void floats(const std::string& name, const float* v, int rows, int cols) const {
+    if (on()) (*tap_)(name, v, nullptr, rows, cols);
+  }
+  void indices(const std::string& name, const std::int32_t* v, int rows, int cols) const {
+    if (on()) (*tap_)(name, nullptr, v, rows, cols);
+  }
+  void pose(const std::string& name, const kernels::Pose& p) const {
+    if (!on()) return;
+    const float q[4] = {p.q.w, p.q.x, p.q.y, p.q.z};
+    (*tap_)("pose." + name + ".q", q, nullptr, 1, 4);
+    (*tap_)("pose." + name + ".t", p.t, nullptr, 1, 3);
+  }
+
+ private:
+  const Tap* tap_;
+};
+
+// out (rows, wa + wb [+ wc]) = [a, b, c]: the concatenated input of a point-wise MLP.
+void concat(float* out, int rows, const float* a, int wa, const float* b, int wb, const float* c = nullptr,
+            int wc = 0) {
   const int w = wa + wb + wc;
-  for (int r = 0; r < rows; ++r) {
-    float* row = out + sz(r) * sz(w);
-    std::copy(a + sz(r) * sz(wa), a + sz(r + 1) * sz(wa), row);
-    std::copy(b + sz(r) * sz(wb), b + sz(r + 1) * sz(wb), row + wa);
-    if (c != nullptr) std::copy(c + sz(r) * sz(wc), c + sz(r + 1) * sz(wc), row + wa + wb);
-  }
+  kernels::copy_rows(out, w, a, wa, rows, wa);
+  kernels::copy_rows(out + wa, w, b, wb, rows, wb);
+  if (c != nullptr) kernels::copy_rows(out + wa + wb, w, c, wc, rows, wc);
 }
 
-void gather_xyz(float* out, const float* xyz, const std::int32_t* idx, int count) {
-  for (int i = 0; i < count; ++i) std::copy(xyz + 3 * sz(idx[i]), xyz + 3 * sz(idx[i] + 1), out + 3 * sz(i));
-}
-
-// The level's mask MLP over a concatenation built in ws.mask_in.
-void mask_mlp(float* out, const float* in, int in_width, int rows, const layers::Mlp& m, Workspace& ws) {
-  layers::mlp_parallel(out, kW, in, in_width, rows, m, layers::Activation::kRelu, ws.arena.data(), ws.num_threads);
-}
-
-// CV(S_l warped, R_l; k_q, k_s): the k_q nearest reference points of each warped source point,
-// then the attentive cost volume into ws.cv_out. `level` selects the sets; `name` the trace key.
-void cost_volume_level(const std::string& name, const layers::CostVolumeWeights& w, const FramePyramid& S,
-                       const FramePyramid& R, int level, const float* p_warped, int k_query, const std::int32_t* self_nbr,
-                       int k_self, Workspace& ws, const Tap* tap) {
-  const auto l = static_cast<std::size_t>(level);
-  const int n = S.n[l], m = R.n[l];
-  R.knn(level).search(ws.nbr_query.data(), p_warped, n, k_query, ws.num_threads);
-  layers::cost_volume(ws.cv_out.data(), tapping(tap) ? ws.cv_embedding.data() : nullptr, p_warped, S.feat[l].data(), n,
-                      R.xyz[l].data(), R.feat[l].data(), m, ws.nbr_query.data(), k_query, self_nbr, k_self, w,
-                      ws.arena.data(), ws.num_threads);
-  if (tapping(tap)) {
-    tap_floats(tap, "cv." + name, ws.cv_out.data(), n, kW);
-    tap_indices(tap, "cv." + name + ".query_idx", ws.nbr_query.data(), n, k_query);
-    tap_indices(tap, "cv." + name + ".self_idx", self_nbr, n, k_self);
-    tap_floats(tap, "cv." + name + ".embedding", ws.cv_embedding.data(), n, kW);
-  }
-}
-
-// network.md "Pose head": the residual (q_d, t_d) of one level.
+// docs/network.md "Pose head": the residual (q_d, t_d) of one level from E and M.
 kernels::Pose head_residual(const float* embedding, const float* mask, int n, const layers::PoseHeadWeights& head) {
   float q[4], t[3];
   layers::pose_head(q, t, embedding, mask, n, head);
@@ -81,108 +71,258 @@ kernels::Pose head_residual(const float* embedding, const float* mask, int n, co
   return residual;
 }
 
-}  // namespace
+// One pair's forward, step by step (docs/network.md "Level 3" and "Levels 2, 1, 0").
+class PairForward {
+ public:
+  PairForward(const FramePyramid& S, const FramePyramid& R, const NetworkWeights& w, const ModelConfig& config,
+              Workspace& ws, const Tracer& trace)
+      : S_(S), R_(R), w_(w), config_(config), ws_(ws), trace_(trace) {}
 
-void Workspace::allocate(const ModelConfig& c, int threads) {
-  num_threads = threads;
-  const int n0 = c.levels[0].points, n2 = c.levels[2].points, n3 = c.levels[3].points;
-  std::size_t max_query = sz(n2) * sz(c.coarse_k_query), max_x = 0, max_mask_in = sz(n3) * 192;
-  std::size_t arena_floats = kernels::fps_workspace_floats(c.num_points);
-  for (int l = 0; l < 4; ++l) {
-    const int nl = c.levels[static_cast<std::size_t>(l)].points, cl = feature_width(l);
-    max_query = std::max(max_query, sz(nl) * sz(c.refine_k_query));
-    max_x = std::max(max_x, sz(nl) * sz(kW + cl));
-    max_mask_in = std::max(max_mask_in, sz(nl) * sz(192 + cl));
-    // Pyramid set abstraction of level l.
-    layers::Mlp probe;  // widths only matter: [C, C, 2C] (level 0: [8, 8, 16]) over 3 + C_{l-1}
-    const int cin = l == 0 ? 3 : feature_width(l - 1);
-    const int w0 = l == 0 ? 8 : cin, w2 = l == 0 ? 16 : 2 * cin;
-    probe.depth = 3;
-    probe.layer[0] = {nullptr, nullptr, w0, 3 + cin, 0};
-    probe.layer[1] = {nullptr, nullptr, w0, w0, 0};
-    probe.layer[2] = {nullptr, nullptr, w2, w0, 0};
-    arena_floats = std::max(arena_floats, layers::set_abstraction_workspace_floats(probe, c.levels[static_cast<std::size_t>(l)].k, threads));
-    arena_floats = std::max(arena_floats, layers::cost_volume_workspace_floats(nl, nl, c.refine_k_query, c.refine_k_self, threads));
-    if (l < 3) {
-      const int n_coarse = c.levels[static_cast<std::size_t>(l + 1)].points;
-      arena_floats = std::max(arena_floats, layers::set_upconv_workspace_floats(n_coarse, c.upconv_k, cl, threads));
-      arena_floats = std::max(arena_floats, layers::gru_workspace_floats(nl, kW + cl));
+  // "Initial pose": CV2 on the unwarped level 2, a set abstraction onto level 3 (E_c), its mask
+  // M_c over [F_3, E_c], and the coarse head's residual over the identity.
+  kernels::Pose coarse_estimate() {
+    const int n3 = S_.n[3];
+    cost_volume("coarse", w_.cv_coarse, 2, S_.xyz[2].data(), {S_.coarse_self_nbr.data(), config_.coarse_k_self},
+                config_.coarse_k_query);
+    const Neighbours groups{S_.coarse_sa_groups.data(), config_.coarse_sa_k};
+    layers::set_abstraction(ws_.coarse_embedding.data(), S_.xyz[3].data(), n3,
+                            PointSet{S_.xyz[2].data(), ws_.cv_out.data(), S_.n[2], kWidth}, groups, w_.coarse_sa,
+                            ws_.arena.data(), ws_.num_threads);
+    concat(ws_.mask_in.data(), n3, S_.feat[3].data(), feature_width(3), ws_.coarse_embedding.data(), kWidth);
+    mask_mlp(ws_.coarse_mask.data(), feature_width(3) + kWidth, n3, w_.coarse_mask);
+    const kernels::Pose pose = kernels::compose_pose(
+        head_residual(ws_.coarse_embedding.data(), ws_.coarse_mask.data(), n3, w_.head_coarse), kernels::Pose{});
+    if (trace_.on()) {
+      trace_.floats("coarse.embedding", ws_.coarse_embedding.data(), n3, kWidth);
+      trace_.floats("coarse.mask", ws_.coarse_mask.data(), n3, kWidth);
+      trace_.indices("coarse.sa_idx", groups.idx, n3, groups.k);
+      trace_.pose("coarse", pose);
+    }
+    return pose;
+  }
+
+  // "Level 3": warp S_3 by the initial pose, RE3 = CV(warped S_3, R_3), relay the previous
+  // pair's state onto the warped points, the peephole LSTM over x = [RE3, F_3], the mask
+  // M3 over [E3, F_3], and the level-3 head.
+  kernels::Pose level3(const kernels::Pose& pose_init, const PairState* state_in, RelayMode relay,
+                       PairState& state_out) {
+    const int n3 = S_.n[3], c3 = feature_width(3);
+    kernels::warp_points(ws_.warped.data(), S_.xyz[3].data(), n3, pose_init);
+    cost_volume("l3", w_.cv[3], 3, ws_.warped.data(), {S_.self_nbr[3].data(), config_.refine_k_self},
+                config_.refine_k_query);
+    concat(ws_.x.data(), n3, ws_.cv_out.data(), kWidth, S_.feat[3].data(), c3);
+    relay_state(state_in, relay);
+    layers::lstm(state_out.cell.data(), ws_.embedding[3].data(), ws_.relay_cell.data(), ws_.relay_hidden.data(),
+                 ws_.x.data(), kWidth + c3, n3, w_.lstm, ws_.arena.data(), ws_.num_threads);
+    std::copy(ws_.embedding[3].begin(), ws_.embedding[3].end(), state_out.hidden.begin());
+    state_out.valid = true;
+    concat(ws_.mask_in.data(), n3, ws_.embedding[3].data(), kWidth, S_.feat[3].data(), c3);
+    mask_mlp(ws_.mask[3].data(), kWidth + c3, n3, w_.mask[3]);
+    const kernels::Pose pose =
+        kernels::compose_pose(head_residual(ws_.embedding[3].data(), ws_.mask[3].data(), n3, w_.head[3]), pose_init);
+    if (trace_.on()) {
+      trace_.floats("warped.l3", ws_.warped.data(), n3, 3);
+      trace_.floats("relay.cell", ws_.relay_cell.data(), n3, kWidth);
+      trace_.floats("relay.hidden", ws_.relay_hidden.data(), n3, kWidth);
+      trace_.floats("lstm.cell", state_out.cell.data(), n3, kWidth);
+      trace_.floats("lstm.hidden", ws_.embedding[3].data(), n3, kWidth);
+      trace_.floats("mask.l3", ws_.mask[3].data(), n3, kWidth);
+      trace_.pose("l3", pose);
+    }
+    return pose;
+  }
+
+  // "Levels 2, 1, 0": warp S_l by the pose of level l+1, RE_l = CV(warped S_l, R_l), upsample
+  // E_{l+1} and M_{l+1} (CE, CM), the GRU over [CE; x = [RE_l, F_l]] gives E_l, the mask M_l
+  // over [E_l, F_l, CM], and the level's head.
+  kernels::Pose refine_level(int l, const kernels::Pose& pose_above) {
+    const auto L = sz(l);
+    const std::string name = "l" + std::to_string(l);
+    const int n = S_.n[L], cl = feature_width(l);
+    kernels::warp_points(ws_.warped.data(), S_.xyz[L].data(), n, pose_above);
+    cost_volume(name, w_.cv[L], l, ws_.warped.data(), {S_.self_nbr[L].data(), config_.refine_k_self},
+                config_.refine_k_query);
+    // CE and CM over one shared (unwarped) neighbour search.
+    const Neighbours up{S_.up_nbr[L].data(), config_.upconv_k};
+    const PointSet fine = S_.level(l);
+    const PointSet coarse_e{S_.xyz[L + 1].data(), ws_.embedding[L + 1].data(), S_.n[L + 1], kWidth};
+    const PointSet coarse_m{S_.xyz[L + 1].data(), ws_.mask[L + 1].data(), S_.n[L + 1], kWidth};
+    layers::set_upconv(ws_.up_embedding.data(), fine, coarse_e, up, w_.up_embedding[L], ws_.arena.data(),
+                       ws_.num_threads);
+    layers::set_upconv(ws_.up_mask.data(), fine, coarse_m, up, w_.up_mask[L], ws_.arena.data(), ws_.num_threads);
+    concat(ws_.x.data(), n, ws_.cv_out.data(), kWidth, S_.feat[L].data(), cl);
+    layers::gru(ws_.embedding[L].data(), ws_.up_embedding.data(), ws_.x.data(), kWidth + cl, n, w_.gru[L],
+                ws_.arena.data(), ws_.num_threads);
+    concat(ws_.mask_in.data(), n, ws_.embedding[L].data(), kWidth, S_.feat[L].data(), cl, ws_.up_mask.data(), kWidth);
+    mask_mlp(ws_.mask[L].data(), 2 * kWidth + cl, n, w_.mask[L]);
+    const kernels::Pose pose =
+        kernels::compose_pose(head_residual(ws_.embedding[L].data(), ws_.mask[L].data(), n, w_.head[L]), pose_above);
+    if (trace_.on()) {
+      trace_.floats("warped." + name, ws_.warped.data(), n, 3);
+      trace_.indices("up." + name + ".idx", up.idx, n, up.k);
+      trace_.floats("up." + name + ".embedding", ws_.up_embedding.data(), n, kWidth);
+      trace_.floats("up." + name + ".mask", ws_.up_mask.data(), n, kWidth);
+      trace_.floats("gru." + name, ws_.embedding[L].data(), n, kWidth);
+      trace_.floats("mask." + name, ws_.mask[L].data(), n, kWidth);
+      trace_.pose(name, pose);
+    }
+    return pose;
+  }
+
+ private:
+  // CV(p, R_level; k_q, self): the k_q nearest reference points of each (warped) source point
+  // p, then the attentive cost volume into ws.cv_out. `name` is the trace key.
+  void cost_volume(const std::string& name, const layers::CostVolumeWeights& w, int level, const float* p,
+                   const Neighbours& self, int k_query) {
+    const auto L = sz(level);
+    const int n = S_.n[L];
+    R_.knn(level).search(ws_.nbr_query.data(), p, n, k_query, ws_.num_threads);
+    const Neighbours query{ws_.nbr_query.data(), k_query};
+    const PointSet source{p, S_.feat[L].data(), n, feature_width(level)};
+    layers::cost_volume(ws_.cv_out.data(), trace_.on() ? ws_.cv_embedding.data() : nullptr, source, R_.level(level),
+                        query, self, w, ws_.arena.data(), ws_.num_threads);
+    if (trace_.on()) {
+      trace_.floats("cv." + name, ws_.cv_out.data(), n, kWidth);
+      trace_.indices("cv." + name + ".query_idx", query.idx, n, query.k);
+      trace_.indices("cv." + name + ".self_idx", self.idx, n, self.k);
+      trace_.floats("cv." + name + ".embedding", ws_.cv_embedding.data(), n, kWidth);
     }
   }
-  // Coarse estimate: CV2 at level 2, set abstraction [128, 64, 64] over 67 inputs, masks [128, 64].
-  arena_floats = std::max(arena_floats, layers::cost_volume_workspace_floats(n2, n2, c.coarse_k_query, c.coarse_k_self, threads));
-  layers::Mlp sa;
-  sa.depth = 3;
-  sa.layer[0] = {nullptr, nullptr, 128, 67, 0};
-  sa.layer[1] = {nullptr, nullptr, 64, 128, 0};
-  sa.layer[2] = {nullptr, nullptr, 64, 64, 0};
-  arena_floats = std::max(arena_floats, layers::set_abstraction_workspace_floats(sa, c.coarse_sa_k, threads));
-  layers::Mlp mask_probe;
-  mask_probe.depth = 2;
-  mask_probe.layer[0] = {nullptr, nullptr, 128, 192, 0};
-  mask_probe.layer[1] = {nullptr, nullptr, 64, 128, 0};
-  arena_floats = std::max(arena_floats, layers::mlp_parallel_scratch_floats(mask_probe, threads));
-  arena_floats = std::max(arena_floats, layers::lstm_workspace_floats(n3, 192));
-  arena_floats = std::max(arena_floats, layers::relay_workspace_floats(n3, c.relay_k));
+
+  // "Motion information relay": the previous pair's (c, E) on R_3, gathered by each warped p_i;
+  // c' = E' = 0 for the first pair of a sequence (or with temporal off).
+  void relay_state(const PairState* state_in, RelayMode relay) {
+    const int n3 = S_.n[3];
+    if (state_in == nullptr || !state_in->valid) {
+      std::fill(ws_.relay_cell.begin(), ws_.relay_cell.end(), 0.f);
+      std::fill(ws_.relay_hidden.begin(), ws_.relay_hidden.end(), 0.f);
+      return;
+    }
+    R_.knn(3).search(ws_.relay_nbr.data(), ws_.warped.data(), n3, config_.relay_k, ws_.num_threads);
+    const Neighbours nbr{ws_.relay_nbr.data(), config_.relay_k};
+    if (relay == RelayMode::kNearest) {
+      layers::relay_nearest(ws_.relay_cell.data(), n3, state_in->cell.data(), nbr);
+      layers::relay_nearest(ws_.relay_hidden.data(), n3, state_in->hidden.data(), nbr);
+    } else {
+      const PointSet cell_ref{R_.xyz[3].data(), state_in->cell.data(), R_.n[3], kWidth};
+      const PointSet hidden_ref{R_.xyz[3].data(), state_in->hidden.data(), R_.n[3], kWidth};
+      layers::relay_learned(ws_.relay_cell.data(), ws_.warped.data(), n3, cell_ref, nbr, w_.relay_cell,
+                            ws_.arena.data());
+      layers::relay_learned(ws_.relay_hidden.data(), ws_.warped.data(), n3, hidden_ref, nbr, w_.relay_hidden,
+                            ws_.arena.data());
+    }
+    trace_.indices("relay.idx", nbr.idx, n3, nbr.k);
+  }
+
+  // A level's mask MLP over the concatenation in ws.mask_in (in_width columns).
+  void mask_mlp(float* out, int in_width, int rows, const kernels::Mlp& m) {
+    kernels::mlp_parallel(out, kWidth, ws_.mask_in.data(), in_width, rows, m, kernels::Activation::kRelu,
+                          ws_.arena.data(), ws_.num_threads);
+  }
+
+  const FramePyramid& S_;
+  const FramePyramid& R_;
+  const NetworkWeights& w_;
+  const ModelConfig& config_;
+  Workspace& ws_;
+  const Tracer& trace_;
+};
+
+}  // namespace
+
+void PairState::allocate(const ModelConfig& config) {
+  cell.assign(sz(config.levels[3].points) * kWidth, 0.f);
+  hidden.assign(cell.size(), 0.f);
+  valid = false;
+}
+
+void Workspace::allocate(const ModelConfig& c, const NetworkWeights& w, int threads) {
+  num_threads = threads;
+  const int n0 = c.levels[0].points, n2 = c.levels[2].points, n3 = c.levels[3].points;
+  std::size_t max_query = sz(n2) * sz(c.coarse_k_query), max_x = 0;
+  std::size_t max_mask_in = sz(n3) * sz(w.coarse_mask.in());
+  std::size_t arena_floats = kernels::fps_workspace_floats(c.num_points);
+  auto need = [&](std::size_t floats) { arena_floats = std::max(arena_floats, floats); };
+  for (int l = 0; l < 4; ++l) {
+    const auto L = sz(l);
+    const int nl = c.levels[L].points, cl = feature_width(l);
+    max_query = std::max(max_query, sz(nl) * sz(c.refine_k_query));
+    max_x = std::max(max_x, sz(nl) * sz(kWidth + cl));
+    max_mask_in = std::max(max_mask_in, sz(nl) * sz(w.mask[L].in()));
+    need(layers::set_abstraction_workspace_floats(w.pyramid[L], c.levels[L].k, threads));
+    need(layers::cost_volume_workspace_floats(w.cv[L], nl, nl, c.refine_k_query, c.refine_k_self, threads));
+    need(kernels::mlp_parallel_scratch_floats(w.mask[L], threads));
+    if (l < 3) {
+      const int n_coarse = c.levels[L + 1].points;
+      need(layers::set_upconv_workspace_floats(w.up_embedding[L], n_coarse, c.upconv_k, threads));
+      need(layers::set_upconv_workspace_floats(w.up_mask[L], n_coarse, c.upconv_k, threads));
+      need(layers::gru_workspace_floats(nl, kWidth + cl));
+    }
+  }
+  // The coarse estimate: CV2 at level 2, the set abstraction onto level 3, its mask.
+  need(layers::cost_volume_workspace_floats(w.cv_coarse, n2, n2, c.coarse_k_query, c.coarse_k_self, threads));
+  need(layers::set_abstraction_workspace_floats(w.coarse_sa, c.coarse_sa_k, threads));
+  need(kernels::mlp_parallel_scratch_floats(w.coarse_mask, threads));
+  need(layers::lstm_workspace_floats(n3, kWidth + feature_width(3)));
+  need(layers::relay_workspace_floats(n3, c.relay_k));
 
   nbr_query.assign(max_query, 0);
   relay_nbr.assign(sz(n3) * sz(c.relay_k), 0);
   warped.assign(sz(n0) * 3, 0.f);
-  cv_out.assign(sz(n0) * kW, 0.f);
-  cv_embedding.assign(sz(n0) * kW, 0.f);
-  coarse_embedding.assign(sz(n3) * kW, 0.f);
-  coarse_mask.assign(sz(n3) * kW, 0.f);
+  cv_out.assign(sz(n0) * kWidth, 0.f);
+  cv_embedding.assign(sz(n0) * kWidth, 0.f);
+  coarse_embedding.assign(sz(n3) * kWidth, 0.f);
+  coarse_mask.assign(sz(n3) * kWidth, 0.f);
   x.assign(max_x, 0.f);
-  relay_cell.assign(sz(n3) * kW, 0.f);
-  relay_hidden.assign(sz(n3) * kW, 0.f);
+  relay_cell.assign(sz(n3) * kWidth, 0.f);
+  relay_hidden.assign(sz(n3) * kWidth, 0.f);
   for (std::size_t l = 0; l < 4; ++l) {
-    embedding[l].assign(sz(c.levels[l].points) * kW, 0.f);
-    mask[l].assign(sz(c.levels[l].points) * kW, 0.f);
+    embedding[l].assign(sz(c.levels[l].points) * kWidth, 0.f);
+    mask[l].assign(sz(c.levels[l].points) * kWidth, 0.f);
   }
-  up_embedding.assign(sz(n0) * kW, 0.f);
-  up_mask.assign(sz(n0) * kW, 0.f);
+  up_embedding.assign(sz(n0) * kWidth, 0.f);
+  up_mask.assign(sz(n0) * kWidth, 0.f);
   mask_in.assign(max_mask_in, 0.f);
   arena.assign(arena_floats, 0.f);
 }
 
 void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelConfig& config, bool source_neighbourhoods,
                    Workspace& ws, const Tap* tap) {
+  const Tracer trace(tap);
   const int nt = ws.num_threads;
   f.grid[0].set_points(f.points.data(), f.num_points);
-  // network.md "Point feature pyramid": FPS centroids of the level below, grouping, MLP, max.
+  // docs/network.md "Point feature pyramid": FPS centroids of the level below, grouping, MLP, max.
   for (int l = 0; l < 4; ++l) {
-    const auto L = static_cast<std::size_t>(l);
+    const auto L = sz(l);
     const LevelConfig& level = config.levels[L];
     const float* xyz_in = l == 0 ? f.points.data() : f.xyz[L - 1].data();
     const int n_in = l == 0 ? f.num_points : f.n[L - 1];
-    const float* feat_in = l == 0 ? xyz_in : f.feat[L - 1].data();  // level 0 groups [x_j - x_c, x_j]
-    const int c_in = l == 0 ? 3 : feature_width(l - 1);
-    // FPS synchronises its threads once per pick: below ~4k points a pick costs less than a
-    // barrier, so the small levels run on the calling thread (same picks for any thread count).
-    kernels::fps(f.fps_idx[L].data(), xyz_in, n_in, f.n[L], ws.arena.data(), n_in >= 4096 ? nt : 1);
-    gather_xyz(f.xyz[L].data(), xyz_in, f.fps_idx[L].data(), f.n[L]);
+    // Level 0 groups [x_j - x_c, x_j]: the points are their own features.
+    const PointSet grouped{xyz_in, l == 0 ? xyz_in : f.feat[L - 1].data(), n_in, l == 0 ? 3 : feature_width(l - 1)};
+    kernels::fps(f.fps_idx[L].data(), xyz_in, n_in, f.n[L], ws.arena.data(), nt);
+    kernels::gather_rows(f.xyz[L].data(), 3, xyz_in, 3, f.fps_idx[L].data(), f.n[L]);
     if (level.grouping == Grouping::kKnn) {
       f.knn(l - 1).search(f.groups[L].data(), f.xyz[L].data(), f.n[L], level.k, nt);
     } else {
-      f.ball[L].set_points(xyz_in, n_in, false);  // brute-force ball query (reserved: no allocation)
-      f.ball[L].ball_query(f.groups[L].data(), f.xyz[L].data(), f.n[L], level.radius, level.k, nt);
+      f.ball[L].set_points(xyz_in, n_in);  // reserved: no allocation
+      f.ball[L].search(f.groups[L].data(), f.xyz[L].data(), f.n[L], level.radius, level.k, nt);
     }
-    layers::set_abstraction(f.feat[L].data(), f.xyz[L].data(), f.n[L], xyz_in, feat_in, c_in, f.groups[L].data(), level.k,
+    layers::set_abstraction(f.feat[L].data(), f.xyz[L].data(), f.n[L], grouped, {f.groups[L].data(), level.k},
                             weights.pyramid[L], ws.arena.data(), nt);
     f.grid[L + 1].set_points(f.xyz[L].data(), f.n[L]);
-    if (tapping(tap)) {
+    if (trace.on()) {
       const std::string name = "pyramid.l" + std::to_string(l);
-      tap_floats(tap, name + ".xyz", f.xyz[L].data(), f.n[L], 3);
-      tap_floats(tap, name + ".features", f.feat[L].data(), f.n[L], feature_width(l));
-      tap_indices(tap, name + ".fps_idx", f.fps_idx[L].data(), 1, f.n[L]);
-      tap_indices(tap, name + ".group_idx", f.groups[L].data(), f.n[L], level.k);
+      trace.floats(name + ".xyz", f.xyz[L].data(), f.n[L], 3);
+      trace.floats(name + ".features", f.feat[L].data(), f.n[L], feature_width(l));
+      trace.indices(name + ".fps_idx", f.fps_idx[L].data(), 1, f.n[L]);
+      trace.indices(name + ".group_idx", f.groups[L].data(), f.n[L], level.k);
     }
   }
   f.has_source_neighbourhoods = source_neighbourhoods;
   if (source_neighbourhoods) {
     // Decision 5: CV step-2 neighbours on the unwarped source; decision 6: upconv neighbours.
     for (int l = 0; l < 4; ++l) {
-      const auto L = static_cast<std::size_t>(l);
+      const auto L = sz(l);
       f.knn(l).search(f.self_nbr[L].data(), f.xyz[L].data(), f.n[L], config.refine_k_self, nt);
       if (l < 3) f.knn(l + 1).search(f.up_nbr[L].data(), f.xyz[L].data(), f.n[L], config.upconv_k, nt);
     }
@@ -202,113 +342,17 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
 kernels::Pose run_pair(const FramePyramid& S, const FramePyramid& R, const kernels::Pose* init,
                        const PairState* state_in, RelayMode relay, const NetworkWeights& w, const ModelConfig& config,
                        PairState& state_out, Workspace& ws, PairTimings& timings, const Tap* tap) {
-  const int nt = ws.num_threads;
-  const int n3 = S.n[3];
-  kernels::Pose pose;  // the pose that warps the current level's source; identity to start
-  auto clock = std::chrono::steady_clock::now();
-
-  // network.md "Initial pose": the coarse estimate, or (q0, t0) from sequential initialisation.
-  if (init == nullptr) {
-    // CV2 = CV(S_2 unwarped, R_2; coarse k_q, k_s).
-    cost_volume_level("coarse", w.cv_coarse, S, R, 2, S.xyz[2].data(), config.coarse_k_query,
-                      S.coarse_self_nbr.data(), config.coarse_k_self, ws, tap);
-    // E_c: set abstraction from level 2 onto the level-3 centroids over [x_j - x_c, CV2_j].
-    layers::set_abstraction(ws.coarse_embedding.data(), S.xyz[3].data(), n3, S.xyz[2].data(), ws.cv_out.data(), kW,
-                            S.coarse_sa_groups.data(), config.coarse_sa_k, w.coarse_sa, ws.arena.data(), nt);
-    // M_c = MLP[128, 64]([F_3, E_c]); the coarse head's residual composes over identity.
-    concat(ws.mask_in.data(), n3, S.feat[3].data(), 128, ws.coarse_embedding.data(), kW);
-    mask_mlp(ws.coarse_mask.data(), ws.mask_in.data(), 192, n3, w.coarse_mask, ws);
-    pose = kernels::compose_pose(head_residual(ws.coarse_embedding.data(), ws.coarse_mask.data(), n3, w.head_coarse),
-                                 kernels::Pose{});
-    if (tapping(tap)) {
-      tap_floats(tap, "coarse.embedding", ws.coarse_embedding.data(), n3, kW);
-      tap_floats(tap, "coarse.mask", ws.coarse_mask.data(), n3, kW);
-      tap_indices(tap, "coarse.sa_idx", S.coarse_sa_groups.data(), n3, config.coarse_sa_k);
-      tap_pose(tap, "coarse", pose);
-    }
-  } else {
-    pose = *init;
-  }
-  timings.coarse = init == nullptr ? elapsed_ms(clock) : 0.0;
-  clock = std::chrono::steady_clock::now();
-
-  // Level 3: warp S_3 by (q0, t0); RE3 = CV(warped S_3, R_3; 6, 4); x = [RE3, F_3].
-  kernels::warp_points(ws.warped.data(), S.xyz[3].data(), n3, pose);
-  cost_volume_level("l3", w.cv[3], S, R, 3, ws.warped.data(), config.refine_k_query, S.self_nbr[3].data(),
-                    config.refine_k_self, ws, tap);
-  concat(ws.x.data(), n3, ws.cv_out.data(), kW, S.feat[3].data(), 128);
-  // Motion information relay: the previous pair's (c, E) on R_3, gathered by each warped p_i.
-  if (state_in != nullptr && state_in->valid) {
-    R.knn(3).search(ws.relay_nbr.data(), ws.warped.data(), n3, config.relay_k, nt);
-    if (relay == RelayMode::kNearest) {
-      layers::relay_nearest(ws.relay_cell.data(), n3, state_in->cell.data(), ws.relay_nbr.data(), config.relay_k);
-      layers::relay_nearest(ws.relay_hidden.data(), n3, state_in->hidden.data(), ws.relay_nbr.data(), config.relay_k);
-    } else {
-      layers::relay_learned(ws.relay_cell.data(), ws.warped.data(), n3, R.xyz[3].data(), state_in->cell.data(),
-                            ws.relay_nbr.data(), config.relay_k, w.relay_cell, ws.arena.data());
-      layers::relay_learned(ws.relay_hidden.data(), ws.warped.data(), n3, R.xyz[3].data(), state_in->hidden.data(),
-                            ws.relay_nbr.data(), config.relay_k, w.relay_hidden, ws.arena.data());
-    }
-    tap_indices(tap, "relay.idx", ws.relay_nbr.data(), n3, config.relay_k);
-  } else {
-    // First pair of a sequence (or temporal off): c' = E' = 0.
-    std::fill(ws.relay_cell.begin(), ws.relay_cell.end(), 0.f);
-    std::fill(ws.relay_hidden.begin(), ws.relay_hidden.end(), 0.f);
-  }
-  // Peephole LSTM -> (c, E3); M3 = MLP[128, 64]([E3, F_3]); head l3 over (q0, t0).
-  layers::lstm(state_out.cell.data(), ws.embedding[3].data(), ws.relay_cell.data(), ws.relay_hidden.data(), ws.x.data(),
-               192, n3, w.lstm, ws.arena.data(), nt);
-  std::copy(ws.embedding[3].begin(), ws.embedding[3].end(), state_out.hidden.begin());
-  state_out.valid = true;
-  concat(ws.mask_in.data(), n3, ws.embedding[3].data(), kW, S.feat[3].data(), 128);
-  mask_mlp(ws.mask[3].data(), ws.mask_in.data(), 192, n3, w.mask[3], ws);
-  {
-    pose = kernels::compose_pose(head_residual(ws.embedding[3].data(), ws.mask[3].data(), n3, w.head[3]), pose);
-  }
-  if (tapping(tap)) {
-    tap_floats(tap, "warped.l3", ws.warped.data(), n3, 3);
-    tap_floats(tap, "relay.cell", ws.relay_cell.data(), n3, kW);
-    tap_floats(tap, "relay.hidden", ws.relay_hidden.data(), n3, kW);
-    tap_floats(tap, "lstm.cell", state_out.cell.data(), n3, kW);
-    tap_floats(tap, "lstm.hidden", ws.embedding[3].data(), n3, kW);
-    tap_floats(tap, "mask.l3", ws.mask[3].data(), n3, kW);
-    tap_pose(tap, "l3", pose);
-  }
-  timings.level3 = elapsed_ms(clock);
-
-  // Levels 2, 1, 0: gated hierarchical refinement (network.md "Levels 2, 1, 0").
-  for (int l = 2; l >= 0; --l) {
-    clock = std::chrono::steady_clock::now();
-    const auto L = static_cast<std::size_t>(l);
-    const std::string name = "l" + std::to_string(l);
-    const int n = S.n[L], cl = feature_width(l);
-    // Warp S_l by the pose of level l+1; RE = CV(warped S_l, R_l; 6, 4).
-    kernels::warp_points(ws.warped.data(), S.xyz[L].data(), n, pose);
-    cost_volume_level(name, w.cv[L], S, R, l, ws.warped.data(), config.refine_k_query, S.self_nbr[L].data(),
-                      config.refine_k_self, ws, tap);
-    // CE = Up_E(E_{l+1}), CM = Up_M(M_{l+1}) over one shared (unwarped) neighbour search.
-    layers::set_upconv(ws.up_embedding.data(), S.xyz[L].data(), S.feat[L].data(), cl, n, S.xyz[L + 1].data(),
-                       ws.embedding[L + 1].data(), S.n[L + 1], S.up_nbr[L].data(), config.upconv_k, w.up_embedding[L],
-                       ws.arena.data(), nt);
-    layers::set_upconv(ws.up_mask.data(), S.xyz[L].data(), S.feat[L].data(), cl, n, S.xyz[L + 1].data(),
-                       ws.mask[L + 1].data(), S.n[L + 1], S.up_nbr[L].data(), config.upconv_k, w.up_mask[L],
-                       ws.arena.data(), nt);
-    // GRU over x = [RE, F_l]: E_l. Mask M_l = MLP[128, 64]([E_l, F_l, CM]). Head over pose l+1.
-    concat(ws.x.data(), n, ws.cv_out.data(), kW, S.feat[L].data(), cl);
-    layers::gru(ws.embedding[L].data(), ws.up_embedding.data(), ws.x.data(), kW + cl, n, w.gru[L], ws.arena.data(), nt);
-    concat(ws.mask_in.data(), n, ws.embedding[L].data(), kW, S.feat[L].data(), cl, ws.up_mask.data(), kW);
-    mask_mlp(ws.mask[L].data(), ws.mask_in.data(), 128 + cl, n, w.mask[L], ws);
-    pose = kernels::compose_pose(head_residual(ws.embedding[L].data(), ws.mask[L].data(), n, w.head[L]), pose);
-    if (tapping(tap)) {
-      tap_floats(tap, "warped." + name, ws.warped.data(), n, 3);
-      tap_indices(tap, "up." + name + ".idx", S.up_nbr[L].data(), n, config.upconv_k);
-      tap_floats(tap, "up." + name + ".embedding", ws.up_embedding.data(), n, kW);
-      tap_floats(tap, "up." + name + ".mask", ws.up_mask.data(), n, kW);
-      tap_floats(tap, "gru." + name, ws.embedding[L].data(), n, kW);
-      tap_floats(tap, "mask." + name, ws.mask[L].data(), n, kW);
-      tap_pose(tap, name, pose);
-    }
-    (l == 2 ? timings.level2 : l == 1 ? timings.level1 : timings.level0) = elapsed_ms(clock);
+  const Tracer trace(tap);
+  PairForward pair(S, R, w, config, ws, trace);
+  Stopwatch clock;
+  // docs/network.md "Initial pose": the coarse estimate, or (q0, t0) from sequential initialisation.
+  kernels::Pose pose = init == nullptr ? pair.coarse_estimate() : *init;
+  timings.coarse = init == nullptr ? clock.lap() : (clock.lap(), 0.0);
+  pose = pair.level3(pose, state_in, relay, state_out);
+  timings.level3 = clock.lap();
+  for (const int l : {2, 1, 0}) {
+    pose = pair.refine_level(l, pose);
+    (l == 2 ? timings.level2 : l == 1 ? timings.level1 : timings.level0) = clock.lap();
   }
   return pose;
 }

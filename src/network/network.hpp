@@ -1,10 +1,11 @@
 #pragma once
-// The DSLO forward pass (network.md), split the way the stream uses it:
+// The DSLO forward pass (docs/network.md), split the way the stream uses it:
 //   build_pyramid()  one frame's point feature pyramid and its own neighbourhoods;
 //   run_pair()       one pair (S = frame t, R = frame t-1): coarse estimate or a given initial
 //                    pose, level-3 refinement with relay and LSTM, gated refinement of levels
 //                    2, 1, 0, the five pose heads.
 // Both work only in caller-owned buffers (FramePyramid, PairState, Workspace), allocated once.
+#include <array>
 #include <cstdint>
 #include <functional>
 #include <string>
@@ -13,7 +14,7 @@
 #include "dslo/config.hpp"
 #include "kernels/quaternion.hpp"
 #include "network/frame.hpp"
-#include "network/weights.hpp"
+#include "network/layer_graph.hpp"
 
 namespace dslo::network {
 
@@ -29,6 +30,8 @@ struct PairState {
   std::vector<float> cell;    ///< (n_3, 64) c
   std::vector<float> hidden;  ///< (n_3, 64) E3
   bool valid = false;
+
+  void allocate(const ModelConfig& config);
 };
 
 /// Every intermediate buffer of one stream's forward pass, sized once (allocate()).
@@ -48,10 +51,11 @@ struct Workspace {
   std::array<std::vector<float>, 4> mask;       ///< (n_l, 64) M_l
   std::vector<float> up_embedding;      ///< (n_0, 64) CE
   std::vector<float> up_mask;           ///< (n_0, 64) CM
-  std::vector<float> mask_in;           ///< (n_l, 192 + C_l) mask input concatenation, largest level
+  std::vector<float> mask_in;           ///< (n_l, mask input width) the largest mask input concatenation
   std::vector<float> arena;             ///< scratch of the layer kernels, max over all calls
 
-  void allocate(const ModelConfig& config, int num_threads);
+  /// Sizes every buffer for `config` and the widths of the bound `weights`.
+  void allocate(const ModelConfig& config, const NetworkWeights& weights, int num_threads);
 };
 
 /// Per-stage wall time of one pair [ms].
@@ -65,7 +69,7 @@ struct PairTimings {
 void build_pyramid(FramePyramid& frame, const NetworkWeights& weights, const ModelConfig& config,
                    bool source_neighbourhoods, Workspace& ws, const Tap* tap);
 
-/// One pair. `init` null: run the coarse estimate (network.md "Initial pose"); else (q0, t0).
+/// One pair. `init` null: run the coarse estimate (docs/network.md "Initial pose"); else (q0, t0).
 /// `state_in` null or invalid: c' = E' = 0. Writes the LSTM state for the next pair into
 /// `state_out` and returns the level-0 pose of S in R.
 kernels::Pose run_pair(const FramePyramid& source, const FramePyramid& reference, const kernels::Pose* init,

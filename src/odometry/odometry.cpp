@@ -54,11 +54,8 @@ OdometryImpl::OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& 
     for (int c = 0; c < 4; ++c) T_cam_lidar_[4 * r + c] = static_cast<float>(T_cam_lidar.matrix()(r, c));
   const ModelConfig& config = model_->config();
   for (auto& f : frames_) f.allocate(config);
-  for (auto& s : states_) {
-    s.cell.assign(static_cast<std::size_t>(config.levels[3].points) * 64, 0.f);
-    s.hidden.assign(s.cell.size(), 0.f);
-  }
-  ws_.allocate(config, threads_);
+  for (auto& s : states_) s.allocate(config);
+  ws_.allocate(config, model_->impl().weights(), threads_);
   reset();
 }
 
@@ -85,7 +82,7 @@ FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size
   const network::NetworkWeights& weights = model_->impl().weights();
   const network::Tap* hook = tap ? &tap : nullptr;  // null unless a test set one
 
-  // network.md "Preprocessing", into the slot of the frame that is not cached.
+  // docs/network.md "Preprocessing", into the slot of the frame that is not cached.
   network::FramePyramid& cur = frames_[static_cast<std::size_t>(1 - newest_)];
   network::FramePyramid& prev = frames_[static_cast<std::size_t>(newest_)];
   auto clock = std::chrono::steady_clock::now();

@@ -8,7 +8,6 @@
 #include <nlohmann/json.hpp>
 
 #include "dslo/error.hpp"
-#include "network/layer_graph.hpp"
 #include "weights/crc32.hpp"
 #include "weights/safetensors.hpp"
 
@@ -16,14 +15,6 @@ namespace dslo::weights {
 namespace {
 
 using nlohmann::json;
-
-[[noreturn]] void fail(const std::string& path, const std::string& what) { throw Error(path + ": " + what); }
-
-std::string shape_string(const std::vector<std::int64_t>& shape) {
-  std::string s = "[";
-  for (std::size_t i = 0; i < shape.size(); ++i) s += (i ? ", " : "") + std::to_string(shape[i]);
-  return s + "]";
-}
 
 // --- dslo_config: exact keys, exact types (weights_format.md "dslo_config") -----------------------
 
@@ -55,6 +46,14 @@ float get_float(const json& object, const std::string& where, const char* key) {
 }
 
 }  // namespace
+
+void fail(const std::string& path, const std::string& what) { throw Error(path + ": " + what); }
+
+std::string shape_string(const std::vector<std::int64_t>& shape) {
+  std::string s = "[";
+  for (std::size_t i = 0; i < shape.size(); ++i) s += (i ? ", " : "") + std::to_string(shape[i]);
+  return s + "]";
+}
 
 ModelConfig parse_config(const std::string& json_text) {
   json root;
@@ -103,7 +102,6 @@ ModelConfig parse_config(const std::string& json_text) {
   c.coarse_sa_k = get_int(root, "", "coarse_sa_k");
   c.upconv_k = get_int(root, "", "upconv_k");
   c.relay_k = get_int(root, "", "relay_k");
-  network::validate_config(c);
   return c;
 }
 
@@ -168,32 +166,15 @@ WeightsFile read_weights_file(const std::string& path) {
   // Checks 6 and 7: every entry well formed, byte ranges tiling the data section.
   const std::vector<TensorRecord> records = index_tensors(raw, "F32");
 
-  // Check 8: exactly the canonical names, each with its shape. In format version 1 the set does not
-  // depend on the config, so it is checked before the config is parsed (the order of the format page).
-  const std::vector<network::LayerSpec> specs = network::layer_specs(ModelConfig{});
-  std::map<std::string, std::vector<std::int64_t>> expected;
-  for (const network::LayerSpec& s : specs) {
-    expected[s.name + ".weight"] = {s.out, s.in};
-    expected[s.name + ".bias"] = {s.out};
-  }
-  std::map<std::string, const TensorRecord*> by_name;
-  for (const TensorRecord& r : records) by_name[r.name] = &r;
-  for (const auto& [name, shape] : expected) {
-    const auto it = by_name.find(name);
-    if (it == by_name.end()) fail(path, "missing tensor '" + name + "' (expected shape " + shape_string(shape) + ")");
-    if (it->second->shape != shape)
-      fail(path, "tensor '" + name + "' has shape " + shape_string(it->second->shape) + ", expected " + shape_string(shape));
-  }
-  for (const auto& [name, record] : by_name)
-    if (!expected.count(name)) fail(path, "unexpected tensor '" + name + "' (not in the layer graph)");
+  // Check 8 (the tensor set of the layer graph) belongs to the network: network::check_network_file().
 
-  // Check 9: the config.
+  // Check 9, its syntax (keys and types); its validity rule is network::check_network_file()'s.
   WeightsFile file;
   file.path = path;
   try {
     file.config = parse_config(meta_value("dslo_config"));
   } catch (const Error& e) {
-    fail(path, std::string(e.what()).substr(6));  // drop the "dslo: " prefix: fail() adds its own
+    fail(path, e.problem());
   }
   if (const auto it = meta.find("dslo_description"); it != meta.end()) file.description = it->second;
 

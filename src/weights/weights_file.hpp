@@ -1,9 +1,12 @@
 #pragma once
 // The DSLO weights file (weights_format.md, format version 1): a safetensors file whose metadata
-// carries the format name, version, CRC-32 and model config. read_weights_file() runs every check
-// of weights_format.md "What a reader checks", in that order, and returns the config and the
-// tensors repacked into one float buffer.
+// carries the format name, version, CRC-32 and model config. read_weights_file() runs the
+// container checks of weights_format.md "What a reader checks" (1-7 and the config's syntax) and
+// returns the config and the tensors repacked into one float buffer. It knows nothing of the
+// network: which tensors a DSLO network needs, and the config's validity rule, are checked by
+// network::check_network_file().
 #include <cstddef>
+#include <cstdint>
 #include <map>
 #include <string>
 #include <vector>
@@ -38,8 +41,14 @@ struct WeightsFile {
 /// Reads and validates `path`. Throws dslo::Error naming the file and the first problem found.
 WeightsFile read_weights_file(const std::string& path);
 
-/// Parses and validates the `dslo_config` JSON text (exact keys and types, validity rule).
+/// Parses the `dslo_config` JSON text (exact keys, exact types, values in range).
 /// Throws dslo::Error("config: ...").
 ModelConfig parse_config(const std::string& json_text);
+
+/// Throws dslo::Error(path + ": " + what): the one form of a weights-file error.
+[[noreturn]] void fail(const std::string& path, const std::string& what);
+
+/// "[a, b]" for a tensor shape, as the error messages print it.
+std::string shape_string(const std::vector<std::int64_t>& shape);
 
 }  // namespace dslo::weights

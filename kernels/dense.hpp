@@ -4,15 +4,20 @@
 //   y = act(W x + b),   W (out, in) row-major (PyTorch order), b (out).
 // "Split first layer": W [a, b, c] = W_a a + W_b b + W_c c, where W_a, W_b, W_c are column slices
 // of W; Dense::columns() gives such a slice so a per-point part can be computed once per point
-// and gathered, instead of once per pair.
+// and gathered, instead of once per pair (docs/network.md "MLP").
 //
 // Determinism: the parallel variants cut the rows into blocks of a fixed size (kRowBlock) that
 // does not depend on the thread count, so every output is bit-identical for any num_threads.
-// Nothing here allocates (Eigen's product blocking fits its stack buffer for the sizes of this
-// network; tests/engine checks the whole frame for allocations).
+//
+// No allocation, on any host: Eigen's matrix product packs its operands into blocks whose size
+// it derives from the CPU's cache sizes, on the stack up to EIGEN_STACK_ALLOCATION_LIMIT (128 KiB)
+// and on the heap above. A block never exceeds one operand (kc <= in, mc and nc <= rows or out),
+// so linear() cuts the rows into chunks of at most kMaxProductFloats / in rows and refuses a
+// weight larger than kMaxProductFloats: then no block can reach the limit, whatever the caches.
+// (A 480 MiB L3 made Eigen choose 129 KiB blocks for 512 pair rows, and the frame allocated.)
 #include <cstddef>
 
-namespace dslo::layers {
+namespace dslo::kernels {
 
 /// A view of one layer's weights (not owned).
 struct Dense {
@@ -30,7 +35,7 @@ struct Dense {
 
 enum class Activation { kNone, kRelu, kSigmoid, kTanh };
 
-/// A chain of Dense layers, each followed by the same activation (ReLU for network.md's "MLP").
+/// A chain of Dense layers, each followed by the same activation (ReLU for an "MLP [a, b, c]").
 struct Mlp {
   static constexpr int kMaxLayers = 3;
   Dense layer[kMaxLayers];
@@ -43,9 +48,13 @@ struct Mlp {
 /// Rows per block in every parallel layer kernel (fixed: results do not depend on thread count).
 constexpr int kRowBlock = 128;
 
+/// Most floats of one operand of a single matrix product (see the header comment): 128 KiB.
+constexpr int kMaxProductFloats = 32768;
+
 /// Serial. y (rows, ld_y) [= or +=] x (rows, ld_x)[:, 0:W.in] * W^T + b (b if W.bias != nullptr).
 ///   y  (rows, ld_y), columns [0, W.out) written
 ///   x  (rows, ld_x), columns [0, W.in) read
+/// W.out * W.in <= kMaxProductFloats (std::invalid_argument otherwise).
 void linear(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, bool accumulate);
 
 /// Serial. In place: y[r, c] = act(y[r, c]) for r < rows, c < cols.
@@ -73,4 +82,8 @@ std::size_t mlp_parallel_scratch_floats(const Mlp& m, int num_threads);
 void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act,
                   float* scratch, int num_threads);
 
-}  // namespace dslo::layers
+/// Plain serial reference of dense(): triple loop in double accumulation. y (rows, w.out)
+/// contiguous, x (rows, ld_x). Allocates nothing.
+void dense_reference(float* y, const float* x, int ld_x, int rows, const Dense& w, Activation act);
+
+}  // namespace dslo::kernels

@@ -2,12 +2,12 @@
 // exp(x) for x <= 0 (softmax arguments a - max), branch-free so the compiler vectorises the loops
 // that call it (std::exp stays a scalar libm call). Cody-Waite reduction x = n ln2 + r, |r| <=
 // ln2/2, then a degree-6 polynomial for e^r and 2^n by exponent bits. Relative error below 3e-7
-// (tests/layers checks it against std::exp); x < -87 is clamped to -87 (e^-87 ~ 1.6e-38, a
+// (tests/kernels/test_reduce.cpp checks it against std::exp); x < -87 is clamped to -87 (e^-87 ~ 1.6e-38, a
 // negligible softmax weight), which keeps the function free of branches.
 #include <cstdint>
 #include <cstring>
 
-namespace dslo::layers {
+namespace dslo::kernels {
 
 inline float exp_nonpositive(float x) {
   x = x < -87.f ? -87.f : x;  // a select, not a branch
@@ -26,4 +26,4 @@ inline float exp_nonpositive(float x) {
   return p * scale;
 }
 
-}  // namespace dslo::layers
+}  // namespace dslo::kernels

@@ -1,12 +1,15 @@
-#include "kernels/layers/dense.hpp"
+#include "kernels/dense.hpp"
 
 #include <algorithm>
 #include <cmath>
 
 #include <Eigen/Core>
-#include <omp.h>
+#include <stdexcept>
+#include <string>
 
-namespace dslo::layers {
+#include "kernels/parallel.hpp"
+
+namespace dslo::kernels {
 namespace {
 
 using RowMajor = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -16,7 +19,35 @@ using MapX = Eigen::Map<const RowMajor, Eigen::Unaligned, Stride>;
 
 inline float sigmoid(float v) { return 1.f / (1.f + std::exp(-v)); }
 
-int thread_count(int num_threads) { return num_threads > 0 ? num_threads : omp_get_max_threads(); }
+inline float activated(float v, Activation act) {
+  switch (act) {
+    case Activation::kRelu: return std::max(v, 0.f);
+    case Activation::kSigmoid: return sigmoid(v);
+    case Activation::kTanh: return std::tanh(v);
+    case Activation::kNone: break;
+  }
+  return v;
+}
+
+// The Eigen product of one chunk of rows: rows * in and out * in within kMaxProductFloats.
+void product(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, bool accumulate) {
+  MapY Y(y, rows, w.out, Stride(ld_y));
+  const MapX X(x, rows, w.in, Stride(ld_x));
+  const MapX W(w.weight, w.out, w.in, Stride(w.stride()));
+  if (accumulate) Y.noalias() += X * W.transpose();
+  else Y.noalias() = X * W.transpose();
+}
+
+// Applies `step(row0, count)` to consecutive chunks of rows that keep each product operand
+// within kMaxProductFloats (see dense.hpp).
+template <typename Step>
+void by_chunks(int rows, const Dense& w, Step step) {
+  if (static_cast<long long>(w.out) * w.in > kMaxProductFloats)
+    throw std::invalid_argument("dslo::kernels::linear: a " + std::to_string(w.out) + " x " + std::to_string(w.in) +
+                                " weight exceeds kMaxProductFloats");
+  const int chunk = std::max(1, kMaxProductFloats / std::max(1, w.in));
+  for (int r0 = 0; r0 < rows; r0 += chunk) step(r0, std::min(chunk, rows - r0));
+}
 
 }  // namespace
 
@@ -28,14 +59,12 @@ int Mlp::max_width() const {
 
 void linear(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, bool accumulate) {
   if (rows <= 0) return;
-  MapY Y(y, rows, w.out, Stride(ld_y));
-  const MapX X(x, rows, w.in, Stride(ld_x));
-  const MapX W(w.weight, w.out, w.in, Stride(w.stride()));
-  if (accumulate) Y.noalias() += X * W.transpose();
-  else Y.noalias() = X * W.transpose();
+  by_chunks(rows, w, [&](int r0, int n) {
+    product(y + sz(r0) * sz(ld_y), ld_y, x + sz(r0) * sz(ld_x), ld_x, n, w, accumulate);
+  });
   if (w.bias != nullptr)
     for (int r = 0; r < rows; ++r) {
-      float* row = y + static_cast<std::ptrdiff_t>(r) * ld_y;
+      float* row = y + sz(r) * sz(ld_y);
       for (int c = 0; c < w.out; ++c) row[c] += w.bias[c];
     }
 }
@@ -43,7 +72,7 @@ void linear(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense&
 void activate(float* y, int ld_y, int rows, int cols, Activation act) {
   if (act == Activation::kNone) return;
   for (int r = 0; r < rows; ++r) {
-    float* row = y + static_cast<std::ptrdiff_t>(r) * ld_y;
+    float* row = y + sz(r) * sz(ld_y);
     switch (act) {
       case Activation::kRelu:
         for (int c = 0; c < cols; ++c) row[c] = std::max(row[c], 0.f);
@@ -68,12 +97,11 @@ void dense(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& 
   }
   // The common case (an MLP layer): one pass over the output for bias and ReLU together.
   if (rows <= 0) return;
-  MapY Y(y, rows, w.out, Stride(ld_y));
-  const MapX X(x, rows, w.in, Stride(ld_x));
-  const MapX W(w.weight, w.out, w.in, Stride(w.stride()));
-  Y.noalias() = X * W.transpose();
+  by_chunks(rows, w, [&](int r0, int n) {
+    product(y + sz(r0) * sz(ld_y), ld_y, x + sz(r0) * sz(ld_x), ld_x, n, w, false);
+  });
   for (int r = 0; r < rows; ++r) {
-    float* row = y + static_cast<std::ptrdiff_t>(r) * ld_y;
+    float* row = y + sz(r) * sz(ld_y);
     for (int c = 0; c < w.out; ++c) row[c] = std::max(row[c] + w.bias[c], 0.f);
   }
 }
@@ -85,7 +113,7 @@ std::size_t mlp_scratch_floats(const Mlp& m, int rows) {
 void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act, float* scratch) {
   const int width = m.max_width();
   float* ping = scratch;
-  float* pong = scratch + static_cast<std::ptrdiff_t>(rows) * width;
+  float* pong = scratch + sz(rows) * sz(width);
   const float* in = x;
   int ld_in = ld_x;
   for (int i = 0; i < m.depth; ++i) {
@@ -101,29 +129,36 @@ void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, A
 void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, Activation act,
                     bool accumulate, int num_threads) {
   const int blocks = (rows + kRowBlock - 1) / kRowBlock;
-#pragma omp parallel for num_threads(thread_count(num_threads)) schedule(static) if (blocks > 1)
-  for (int b = 0; b < blocks; ++b) {
+  parallel_for(blocks, num_threads, [&](int b, int /*thread*/) {
     const int r0 = b * kRowBlock, n = std::min(kRowBlock, rows - r0);
-    float* yb = y + static_cast<std::ptrdiff_t>(r0) * ld_y;
-    linear(yb, ld_y, x + static_cast<std::ptrdiff_t>(r0) * ld_x, ld_x, n, w, accumulate);
+    float* yb = y + sz(r0) * sz(ld_y);
+    linear(yb, ld_y, x + sz(r0) * sz(ld_x), ld_x, n, w, accumulate);
     activate(yb, ld_y, n, w.out, act);
-  }
+  });
 }
 
 std::size_t mlp_parallel_scratch_floats(const Mlp& m, int num_threads) {
-  return static_cast<std::size_t>(thread_count(num_threads)) * mlp_scratch_floats(m, kRowBlock);
+  return sz(resolve_threads(num_threads)) * mlp_scratch_floats(m, kRowBlock);
 }
 
 void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act,
                   float* scratch, int num_threads) {
   const int blocks = (rows + kRowBlock - 1) / kRowBlock;
   const std::size_t per_thread = mlp_scratch_floats(m, kRowBlock);
-#pragma omp parallel for num_threads(thread_count(num_threads)) schedule(static) if (blocks > 1)
-  for (int b = 0; b < blocks; ++b) {
+  parallel_for(blocks, num_threads, [&](int b, int thread) {
     const int r0 = b * kRowBlock, n = std::min(kRowBlock, rows - r0);
-    mlp(y + static_cast<std::ptrdiff_t>(r0) * ld_y, ld_y, x + static_cast<std::ptrdiff_t>(r0) * ld_x, ld_x, n, m, act,
-        scratch + per_thread * static_cast<std::size_t>(omp_get_thread_num()));
-  }
+    mlp(y + sz(r0) * sz(ld_y), ld_y, x + sz(r0) * sz(ld_x), ld_x, n, m, act, scratch + per_thread * sz(thread));
+  });
 }
 
-}  // namespace dslo::layers
+void dense_reference(float* y, const float* x, int ld_x, int rows, const Dense& w, Activation act) {
+  for (int r = 0; r < rows; ++r)
+    for (int o = 0; o < w.out; ++o) {
+      double acc = w.bias != nullptr ? static_cast<double>(w.bias[o]) : 0.0;
+      for (int i = 0; i < w.in; ++i)
+        acc += static_cast<double>(w.weight[sz(o) * sz(w.stride()) + sz(i)]) * static_cast<double>(x[sz(r) * sz(ld_x) + sz(i)]);
+      y[sz(r) * sz(w.out) + sz(o)] = activated(static_cast<float>(acc), act);
+    }
+}
+
+}  // namespace dslo::kernels
