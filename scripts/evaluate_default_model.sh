@@ -15,7 +15,7 @@ root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 kitti="$root/../shared/kitti"
 py=.venv/bin/python
-export PYTHONPATH="$root/tools/python" OMP_NUM_THREADS=1 OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
+export PYTHONPATH="$root/python" OMP_NUM_THREADS=1 OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 sim=data/sim_full/sequences
 
 for s in 07 08 09 10; do

@@ -22,8 +22,13 @@ if [[ ! -x "$venv/bin/python" ]]; then
   echo "[deps] creating the Python virtual environment $venv"
   python3 -m venv "$venv"
 fi
+# The Python packages (python/: dslo_ref, dslo_sim, dslo_train) are installed editable with their
+# dependencies from python/pyproject.toml (scripts/requirements.txt lists the same ones). The
+# stamp covers the package's folder and its pyproject, so a venv installed from the package's old
+# folder (under tools/) or with other requirements reinstalls.
+pkg=python
 stamp="$venv/.dslo-requirements"
-want=$(cat "$root/scripts/requirements.txt" "$root"/tools/python/pyproject.toml 2>/dev/null | sha256sum | cut -d' ' -f1)
+want=$({ echo "$pkg"; cat "$root/$pkg/pyproject.toml"; } | sha256sum | cut -d' ' -f1)
 if [[ ! -f "$stamp" || "$(cat "$stamp")" != "$want" ]]; then
   # PyTorch's wheels and the CUDA libraries they bring take ~5.6 GB installed. pip's cache would
   # keep a second copy of the downloads, so it is off; a full disk fails here, by name, instead
@@ -39,10 +44,7 @@ if [[ ! -f "$stamp" || "$(cat "$stamp")" != "$want" ]]; then
   echo "[deps] installing Python packages into $venv (PyTorch is large: a few minutes)"
   export PIP_NO_CACHE_DIR=1
   "$venv/bin/python" -m pip install -q --upgrade pip
-  "$venv/bin/python" -m pip install -q -r "$root/scripts/requirements.txt"
-  if [[ -f "$root/tools/python/pyproject.toml" ]]; then
-    "$venv/bin/python" -m pip install -q --no-deps -e "$root/tools/python"
-  fi
+  "$venv/bin/python" -m pip install -q -e "$root/$pkg[all]"
   echo "$want" > "$stamp"
 fi
 echo "[deps] ok"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Sets everything up, builds, and runs the main job: dslo_run with the default model on a sample
-# sequence (the first frames of KITTI 07's real trajectory, simulated; see tools/python/dslo_sim).
+# sequence (the first frames of KITTI 07's real trajectory, simulated; see python/dslo_sim).
 #   scripts/run_main.sh [FRAMES]      (default 250 frames, about 160 m: enough for the 100 m segments)
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)

@@ -36,7 +36,7 @@ if (( nproc > 1 )); then
 else
   launch=($py -m dslo_train)
 fi
-export PYTHONPATH="$root/tools/python"
+export PYTHONPATH="$root/python"
 "${launch[@]}" --cache data/cache --train-seqs 00,01,02,03,04,05,06 \
   --val-seqs 07,08,09,10 --out data/run_sim2048 --config sim2048 --batch-size 4 --threads 1 \
   --ckpt-every 900 --val-batches 8 --skip-missing --resume --lr "${LR:-1e-3}" --time-budget "${BUDGET:-5400}" \

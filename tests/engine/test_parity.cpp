@@ -1,4 +1,4 @@
-// Parity with the PyTorch reference (tools/python/dslo_ref) on its golden vectors (tests/data,
+// Parity with the PyTorch reference (python/dslo_ref) on its golden vectors (tests/data,
 // written by `python -m dslo_ref.golden`): 4 frames of a synthetic scene through the stream.
 //  - small config, default switches: every stage of frames 0-2 (first frame, coarse first pair,
 //    sequential pair with relayed state), max-abs 1e-4 (relative above 1), indices exact;

@@ -68,22 +68,108 @@ def test_small_stage_file_is_consistent():
     assert not g["f1.relay.cell"].any() and g["f2.relay.cell"].any()   # zero state on pair 1
 
 
+# Regeneration on another kernel path. The environment key of golden_sha256.json (torch, numpy,
+# CPU capability, threads) does not name everything the bits depend on: on a CPU with AMX and a
+# 480 MiB L3, with that key unchanged, the CPU kernels take another path and the features and
+# poses come out with other last bits (worst measured: 5.6e-7 of the tensor's largest magnitude,
+# f1.mask.l1 of the small config). So bit equality is checked first and, where it does not hold,
+# the outputs are compared as follows:
+#  - every int32 tensor (FPS, grouping, kNN, relay and upconv indices, counts, flags) and the
+#    preprocessed points exactly: the C++ parity test (tests/engine/test_parity.cpp) asserts
+#    every index exact against these files, and selection on the same float32 inputs is exact;
+#  - every other float32 tensor (features, poses, T matrices) within
+#    max |new - old| <= FLOAT_TOL * max |old| over the tensor: the "about 1e-5 relative" of a
+#    different summation order that tests/data/README.md states, relative to the tensor's scale
+#    (elementwise relative error is meaningless for entries near zero, and an absolute floor of
+#    1e-5 would let a 2 cm translation move by 0.05 %).
+FLOAT_TOL = 1e-5
+# Metadata that follows the bits: the environment and the CRC-32 of the data section.
+VOLATILE_META = frozenset(golden.environment()) | {"dslo_checksum"}
+
+
+def _stable_meta(meta):
+    return {k: v for k, v in (meta or {}).items() if k not in VOLATILE_META}
+
+
+def _read(path):
+    with safe_open(path, "np") as f:
+        return {name: f.get_tensor(name) for name in f.keys()}, f.metadata()
+
+
+def _compare(new, old, exact=lambda name: False):
+    """Asserts that the tensors `new` agree with the committed `old` as described above (float32
+    tensors for which exact(name) holds: bit for bit); returns the worst float error seen, in
+    units of its tensor's largest magnitude."""
+    assert sorted(new) == sorted(old)
+    worst = 0.0
+    for name, value in old.items():
+        got = new[name]
+        assert got.dtype == value.dtype and got.shape == value.shape, name
+        if value.dtype != np.float32 or exact(name):
+            mismatches = int(np.count_nonzero(got.view(np.uint8) != value.view(np.uint8)))
+            assert mismatches == 0, f"{name}: {mismatches} bytes of {value.nbytes} differ"
+            continue
+        if value.size == 0:
+            continue
+        diff = np.abs(got.astype(np.float64) - value.astype(np.float64))
+        scale = float(np.abs(value).max())
+        assert np.all(np.isfinite(diff)) and diff.max() <= FLOAT_TOL * scale, (
+            f"{name}: max |new - old| {np.nanmax(diff):.3g} at entry {int(np.nanargmax(diff))}, "
+            f"tolerance {FLOAT_TOL} x {scale:.3g}")
+        if scale > 0:
+            worst = max(worst, float(diff.max()) / scale)
+    return worst
+
+
+def _preprocessed(name):
+    return name.endswith("preprocessed")   # numpy only: the same bits everywhere
+
+
 def test_regeneration_is_bit_for_bit(tmp_path):
+    """Bit for bit where the kernel path is the one that wrote the files, else within the
+    tolerances above."""
     hashes = golden.generate(str(tmp_path))
-    same_environment = golden.environment() == SHA["environment"]
-    for name in ("golden_scans.safetensors", "golden_small_weights.safetensors",
-                 "golden_full_weights.safetensors"):
-        assert hashes[name] == SHA["sha256"][name], name     # RNG-only: equal everywhere
-    if same_environment:
-        assert hashes == SHA["sha256"]
+    for name in ("golden_small_weights.safetensors", "golden_full_weights.safetensors"):
+        assert hashes[name] == SHA["sha256"][name], name     # torch's RNG only: equal everywhere
+    if hashes == SHA["sha256"]:
         return
-    # Another torch / numpy / CPU kernel path: the outputs may differ in their last bits.
+    # The scans depend on numpy's RNG only (exact everywhere), but their metadata records the
+    # environment.
+    new, new_meta = _read(str(tmp_path / "golden_scans.safetensors"))
+    old, old_meta = _read(os.path.join(DATA, "golden_scans.safetensors"))
+    _compare(new, old, exact=lambda name: True)
+    assert _stable_meta(new_meta) == _stable_meta(old_meta)
     for config in ("small", "full"):
-        new = load_file(str(tmp_path / f"golden_{config}.safetensors"))
-        old = load_file(os.path.join(DATA, f"golden_{config}.safetensors"))
-        assert set(new) == set(old)
-        for name, value in old.items():
-            if name.endswith(("fps_idx", "group_idx", "preprocessed")):
-                assert np.array_equal(new[name], value), name
-            elif value.dtype == np.float32:
-                np.testing.assert_allclose(new[name], value, atol=1e-4, rtol=1e-3, err_msg=name)
+        new, new_meta = _read(str(tmp_path / f"golden_{config}.safetensors"))
+        old, old_meta = _read(os.path.join(DATA, f"golden_{config}.safetensors"))
+        _compare(new, old, exact=_preprocessed)
+        assert _stable_meta(new_meta) == _stable_meta(old_meta), config
+
+
+def _beyond_tolerance(a):    # twice the tolerance on one entry
+    a.flat[1] += np.float32(2 * FLOAT_TOL * np.abs(a).max())
+
+
+def _change_index(a):        # one neighbour
+    a.flat[3] += 1
+
+
+def _last_bit(a):            # one ulp of one preprocessed coordinate
+    a.flat[5] = np.nextafter(a.flat[5], np.float32(np.inf))
+
+
+@pytest.mark.parametrize("name, change", [
+    ("f1.cv.l2", _beyond_tolerance), ("f2.gru.l0", _beyond_tolerance),
+    ("f2.pose.l0.t", _beyond_tolerance), ("f3.pose.l0.q", _beyond_tolerance),
+    ("f2.T_world_cur", _beyond_tolerance),
+    ("f1.pyramid.l1.group_idx", _change_index), ("f1.pyramid.l0.fps_idx", _change_index),
+    ("f2.relay.idx", _change_index), ("f1.preprocessed", _last_bit)])
+def test_tolerant_comparison_still_fails_on_a_regression(name, change):
+    """The fallback of the test above is no blank cheque: twice the tolerance on one activation or
+    pose entry, one changed index or one changed preprocessed bit fails it."""
+    old, _ = _read(os.path.join(DATA, "golden_small.safetensors"))
+    assert _compare({k: v.copy() for k, v in old.items()}, old, exact=_preprocessed) == 0.0
+    new = {k: v.copy() for k, v in old.items()}
+    change(new[name])
+    with pytest.raises(AssertionError, match=name.replace(".", r"\.")):
+        _compare(new, old, exact=_preprocessed)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools" / "python"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "python"))
 
 from dslo_sim import read_calib_tr, read_poses, read_velodyne_bin, write_poses  # noqa: E402
 from dslo_sim.__main__ import main as sim_main  # noqa: E402

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tools" / "python"))
+sys.path.insert(0, str(ROOT / "python"))
 
 from dslo_train.data import (Augmentation, CachedSequence, ChainDataset, build_cache, chain_pairs,  # noqa: E402
                              matrix_to_quat_wxyz)
@@ -186,7 +186,7 @@ def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
     cache, run = tmp_path / "cache", tmp_path / "run"
     _tiny_cache(cache)
     (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "tools" / "python"), OMP_NUM_THREADS="1")
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "python"), OMP_NUM_THREADS="1")
     common = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
               "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--backend", "gloo",
               "--device", "cpu", "--val-batches", "2"]

@@ -206,8 +206,7 @@ def test_command_lines(tmp_path):
     import subprocess
     import sys
     out = tmp_path / "r.safetensors"
-    env = dict(os.environ, PYTHONPATH=os.path.join(os.path.dirname(__file__), "..", "..",
-                                                   "tools", "python"))
+    env = dict(os.environ, PYTHONPATH=os.path.join(os.path.dirname(__file__), "..", "..", "python"))
     run = lambda *a: subprocess.run([sys.executable, "-m", *a], capture_output=True, text=True,
                                     env=env, check=False)
     r = run("dslo_ref.export", "--random", "--seed", "9", "--config", "small", str(out))

@@ -10,7 +10,7 @@
 // the sensor pose in the world and Tr the Velodyne -> camera-0 calibration.
 //
 // Plausible, not realistic: no motion distortion, no dropouts, no multi-echo. (The simulator
-// in tools/python/dslo_sim is the realistic one.)
+// in python/dslo_sim is the realistic one.)
 #include <cstdint>
 #include <string>
 #include <vector>

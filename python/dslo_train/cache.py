@@ -21,7 +21,8 @@ from dslo_sim.simulate import iter_scans, parse_frames
 from .data import KittiSequence, build_cache
 
 # The real KITTI trajectories and calibrations, laid out as ../shared/kitti beside the checkout.
-_DEFAULT_KITTI = Path(__file__).resolve().parents[3].parent / "shared" / "kitti"
+# (python/dslo_train/cache.py: parents[2] is the checkout.)
+_DEFAULT_KITTI = Path(__file__).resolve().parents[2].parent / "shared" / "kitti"
 
 
 def main(argv=None) -> int:

@@ -5,7 +5,9 @@
 Runs the reference stream on the synthetic scene of dslo_ref.scene (4 frames) with seeded
 untrained weights: stage by stage with the small config, poses only with the full config, plus
 the ablation switches. Float32 on the CPU with one thread; the output is a pure function of the
-code, numpy and torch versions and the CPU's kernel path (see the metadata), bit for bit.
+code, numpy and torch versions and the CPU's kernel path, bit for bit. (The metadata records
+torch, numpy, the CPU capability and the threads, which do not pin the kernel path down: see
+tests/data/README.md, "Reproducibility".)
 """
 from __future__ import annotations
 

@@ -35,7 +35,7 @@ from dslo_sim.kitti_io import read_poses, write_poses
 from .data import KittiSequence
 from .metrics import kitti_metrics, lagged_ground_truth
 
-REPO = Path(__file__).resolve().parents[3]
+REPO = Path(__file__).resolve().parents[2]   # python/dslo_train/evaluate.py -> the checkout
 
 
 def find_binaries(name: str) -> list:
