@@ -1,12 +1,24 @@
 #!/usr/bin/env bash
-# Sets everything up on a fresh machine, builds, and runs every test (Catch2 via ctest, then pytest).
-set -euo pipefail
+# Sets everything up on a fresh machine, builds (warnings are errors), and runs every test suite:
+# Catch2 through ctest, then pytest. Every suite runs even when an earlier one failed; the summary
+# at the end names each failed suite, and the exit code is non-zero if any failed.
+set -uo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-bash "$root/scripts/install_deps.sh"
-bash "$root/scripts/build.sh"
-echo "[test] C++ tests"
-(cd "$root/build" && ctest --output-on-failure -j "$(nproc)")
-if [[ -d "$root/tests/python" ]]; then
-  echo "[test] Python tests"
-  "$root/.venv/bin/python" -m pytest -q "$root/tests/python"
+bash "$root/scripts/install_deps.sh" || exit 1
+bash "$root/scripts/build.sh" -DDSLO_WERROR=ON || { echo "[test] the build failed" >&2; exit 1; }
+
+failed=()
+echo "[test] C++ tests (ctest)"
+(cd "$root/build" && ctest --output-on-failure -j "$(nproc)") || failed+=("C++ (ctest)")
+
+echo "[test] Python tests (pytest)"
+"$root/.venv/bin/python" -m pytest -q "$root/tests/python"
+rc=$?
+# pytest's 5 means "no test collected": a suite that ran nothing is a failure here too.
+((rc == 0)) || failed+=("Python (pytest, exit $rc)")
+
+if ((${#failed[@]})); then
+  echo "[test] FAILED: ${failed[*]}" >&2
+  exit 1
 fi
+echo "[test] every suite passed"

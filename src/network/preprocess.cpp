@@ -7,8 +7,12 @@
 namespace dslo::network {
 
 void PreprocessScratch::reserve(std::size_t count) {
-  if (cam.size() < 3 * count) cam.resize(3 * count);
-  if (survivors.size() < count) survivors.resize(count);
+  // A scanner's return count varies by a few percent from scan to scan: growing to 1.25 x the
+  // largest scan seen means a stream allocates here on its first frame only.
+  if (survivors.size() >= count) return;
+  const std::size_t capacity = count + count / 4;
+  cam.resize(3 * capacity);
+  survivors.resize(capacity);
 }
 
 std::size_t preprocess(float* points_cam, const float* points, std::size_t count, std::size_t stride,

@@ -1,5 +1,5 @@
 #pragma once
-// Preprocessing of one scan (network.md "Preprocessing"; docs/layer_graph.md decision 1):
+// Preprocessing of one scan (docs/network.md "Preprocessing"; docs/layer_graph.md decision 1):
 // drop non-finite points, Tr into the camera-0 frame (float32, fixed element order), drop ground
 // (y <= ground_y_max kept), crop (|x| < crop_abs_x, |z| < crop_abs_z), then exactly N points by
 // a SplitMix64-driven Fisher-Yates shuffle of the survivors. Compiled with -ffp-contract=off:
@@ -28,11 +28,11 @@ class SplitMix64 {
   std::uint64_t state_;
 };
 
-/// Buffers that grow to the largest scan seen (so a stream of same-size scans allocates only on
-/// its first frame). Owned by one stream.
+/// Buffers that grow to 1.25 x the largest scan seen (so a stream whose scans vary by less than
+/// that allocates only on its first frame). Owned by one stream.
 struct PreprocessScratch {
-  std::vector<float> cam;                ///< (count, 3) every input point in the camera frame
-  std::vector<std::int32_t> survivors;   ///< (kept) input indices that pass, in input order
+  std::vector<float> cam;                ///< (kept, 3) the surviving points in the camera frame, in input order
+  std::vector<std::int32_t> survivors;   ///< (kept) slots into `cam`, shuffled to draw the N samples
   void reserve(std::size_t count);
 };
 

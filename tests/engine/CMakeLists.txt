@@ -15,7 +15,11 @@ endfunction()
 
 dslo_engine_test(test_engine_weights test_weights.cpp)
 dslo_engine_test(test_engine_parity test_parity.cpp)
-dslo_engine_test(test_engine_stream test_stream.cpp)
+# The stream tests feed the project's synthetic sequence (tools/synth).
+if(TARGET dslo_synth_lib)
+  dslo_engine_test(test_engine_stream test_stream.cpp)
+  target_link_libraries(test_engine_stream PRIVATE dslo_synth_lib)
+endif()
 
 # find_package(dslo) from an installed tree, in a project built without -march=native.
 add_test(NAME engine.install_consumer

@@ -10,8 +10,8 @@
 #include <new>
 #include <thread>
 
-#include "bench/synthetic_scene.hpp"
 #include "dslo/dslo.hpp"
+#include "synth/synth.hpp"
 #include "test_support.hpp"
 
 // ---- allocation counting: every operator new and malloc-family call of the process ----------
@@ -72,11 +72,19 @@ std::shared_ptr<const dslo::Model> model(const std::string& config) {
   return dslo::Model::load(path);
 }
 
-std::vector<std::vector<float>> scans(int count, int points = 30000) {
-  std::vector<std::vector<float>> out;
-  for (int t = 0; t < count; ++t) out.push_back(dslo::bench::synthetic_scan(t, points));
+// Frames [first, first + count) of the project's synthetic sequence (tools/synth), with 512
+// azimuth columns (~30 000 returns a scan), x, y, z, intensity.
+std::vector<std::vector<float>> scans(int count, int first = 0) {
+  dslo::tools::SynthOptions options;
+  options.frames = first + count;
+  options.columns = 512;
+  const dslo::tools::SyntheticSequence sequence(options);
+  std::vector<std::vector<float>> out(static_cast<std::size_t>(count));
+  for (int t = 0; t < count; ++t) sequence.scan(first + t, out[static_cast<std::size_t>(t)]);
   return out;
 }
+
+const Eigen::Isometry3d kTr = dslo::tools::synthetic_T_cam_lidar();
 
 dslo::OdometryOptions threads(int n) {
   dslo::OdometryOptions o;
@@ -87,7 +95,7 @@ dslo::OdometryOptions threads(int n) {
 // T_prev_cur of every frame, as 16 doubles each.
 std::vector<Eigen::Matrix4d> run(const std::shared_ptr<const dslo::Model>& m, const std::vector<std::vector<float>>& in,
                                  const dslo::OdometryOptions& options) {
-  dslo::Odometry odom(m, dslo::bench::kitti_tr_00(), options);
+  dslo::Odometry odom(m, kTr, options);
   std::vector<Eigen::Matrix4d> poses;
   for (std::size_t t = 0; t < in.size(); ++t) {
     const dslo::FrameResult r = odom.push(in[t].data(), in[t].size() / 4, 4, static_cast<double>(t));
@@ -105,7 +113,7 @@ TEST_CASE("a steady-state frame allocates nothing", "[stream]") {
     const auto m = model(config);
     const auto in = scans(8);
     for (const int nt : {1, 2}) {
-      dslo::Odometry odom(m, dslo::bench::kitti_tr_00(), threads(nt));
+      dslo::Odometry odom(m, kTr, threads(nt));
       for (int t = 0; t < 4; ++t) REQUIRE(odom.push(in[static_cast<std::size_t>(t)].data(), in[0].size() / 4, 4, t).status !=
                                           dslo::FrameStatus::kInvalidInput);
       g_allocations = 0;
@@ -121,7 +129,7 @@ TEST_CASE("a steady-state frame allocates nothing", "[stream]") {
   // The counter sees allocations inside libdslo: constructing a stream allocates its run state.
   g_allocations = 0;
   g_counting = true;
-  { dslo::Odometry probe(model("small"), dslo::bench::kitti_tr_00(), threads(1)); }
+  { dslo::Odometry probe(model("small"), kTr, threads(1)); }
   g_counting = false;
   CHECK(g_allocations.load() >= 10);
 }
@@ -142,8 +150,7 @@ TEST_CASE("results are identical for any thread count and deterministic", "[stre
 TEST_CASE("two streams in two threads give the results each gives alone", "[stream]") {
   const auto m = model("small");
   const auto a = scans(4);
-  std::vector<std::vector<float>> b;  // a different sequence: the same scene seen from later on
-  for (int t = 10; t < 14; ++t) b.push_back(dslo::bench::synthetic_scan(t, 30000));
+  const auto b = scans(4, 10);  // a different sequence: the same scene seen from later on
   const auto alone_a = run(m, a, threads(1));
   const auto alone_b = run(m, b, threads(1));
   std::vector<Eigen::Matrix4d> together_a, together_b;
@@ -164,7 +171,7 @@ TEST_CASE("bad input returns a status and leaves the stream as it was", "[stream
   const auto in = scans(4);
   const auto clean = run(m, in, threads(2));
 
-  dslo::Odometry odom(m, dslo::bench::kitti_tr_00(), threads(2));
+  dslo::Odometry odom(m, kTr, threads(2));
   const float nan = std::numeric_limits<float>::quiet_NaN();
   std::vector<float> all_nan(400, nan);
   std::vector<float> far_away(400, 500.f);  // every point cropped
@@ -201,12 +208,9 @@ TEST_CASE("reset() starts a new sequence", "[stream]") {
   const auto m = model("small");
   const auto in = scans(3);
   const auto fresh = run(m, in, threads(2));
-  dslo::Odometry odom(m, dslo::bench::kitti_tr_00(), threads(2));
+  dslo::Odometry odom(m, kTr, threads(2));
   // Some other sequence first.
-  for (int t = 20; t < 23; ++t) {
-    const auto s = dslo::bench::synthetic_scan(t, 30000);
-    (void)odom.push(s.data(), s.size() / 4, 4, 0.0);
-  }
+  for (const auto& s : scans(3, 20)) (void)odom.push(s.data(), s.size() / 4, 4, 0.0);
   odom.reset();
   CHECK(odom.frames_since_reset() == 0);
   Eigen::Isometry3d world = Eigen::Isometry3d::Identity();
@@ -244,7 +248,7 @@ TEST_CASE("ball-query grouping (a config alternative) runs allocation-free and t
     CHECK(one[t] == two[t]);
     CHECK(one[t].allFinite());
   }
-  dslo::Odometry odom(m, dslo::bench::kitti_tr_00(), threads(2));
+  dslo::Odometry odom(m, kTr, threads(2));
   for (std::size_t t = 0; t < 3; ++t) (void)odom.push(in[t].data(), in[t].size() / 4, 4, 0.0);
   g_allocations = 0;
   g_counting = true;
