@@ -37,14 +37,17 @@ void BallQuery::set_points(const float* xyz, int n) {
 namespace {
 // Squared distances of the query to points b..b+15 (lanes outside `valid` are 0), with separate
 // multiply and add instructions: the rounding of squared_distance().
-inline __m512 d2_block16(__m512 qx, __m512 qy, __m512 qz, const float* xs, const float* ys, const float* zs,
-                         __mmask16 valid) {
+inline __m512 d2_block16(__m512 qx, __m512 qy, __m512 qz, const float* xs, const float* ys,
+                         const float* zs, __mmask16 valid) {
   const __m512 dx = _mm512_sub_ps(qx, _mm512_maskz_loadu_ps(valid, xs));
   const __m512 dy = _mm512_sub_ps(qy, _mm512_maskz_loadu_ps(valid, ys));
   const __m512 dz = _mm512_sub_ps(qz, _mm512_maskz_loadu_ps(valid, zs));
-  return _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)), _mm512_mul_ps(dz, dz));
+  return _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+                       _mm512_mul_ps(dz, dz));
 }
-inline __mmask16 lanes(int len) { return static_cast<__mmask16>(len >= 16 ? 0xFFFFu : (1u << len) - 1u); }
+inline __mmask16 lanes(int len) {
+  return static_cast<__mmask16>(len >= 16 ? 0xFFFFu : (1u << len) - 1u);
+}
 }  // namespace
 
 int BallQuery::members(const float* q, float r2, int k, Index* row) const {
@@ -98,10 +101,12 @@ Index BallQuery::nearest(const float* q) const {
 }
 #endif
 
-void BallQuery::search(Index* out_idx, const float* queries, int m, float radius, int k, int num_threads) const {
+void BallQuery::search(Index* out_idx, const float* queries, int m, float radius, int k,
+                       int num_threads) const {
   if (n_ < 1) throw std::invalid_argument("dslo::kernels::BallQuery::search: empty point set");
   if (m < 0 || k < 1 || !(radius >= 0.f))
-    throw std::invalid_argument("dslo::kernels::BallQuery::search: need m >= 0, k >= 1, radius >= 0");
+    throw std::invalid_argument(
+        "dslo::kernels::BallQuery::search: need m >= 0, k >= 1, radius >= 0");
   const float r2 = radius * radius;
   parallel_for(m, num_threads, [&](int i, int /*thread*/) {
     Index* row = out_idx + sz(i) * sz(k);
@@ -115,12 +120,15 @@ void BallQuery::search(Index* out_idx, const float* queries, int m, float radius
   });
 }
 
-void ball_query_reference(Index* out_idx, const float* queries, int m, const float* xyz, int n, float radius, int k) {
-  if (n < 1 || m < 0 || k < 1) throw std::invalid_argument("dslo::kernels::ball_query_reference: bad sizes");
+void ball_query_reference(Index* out_idx, const float* queries, int m, const float* xyz, int n,
+                          float radius, int k) {
+  if (n < 1 || m < 0 || k < 1)
+    throw std::invalid_argument("dslo::kernels::ball_query_reference: bad sizes");
   for (int i = 0; i < m; ++i) {
     std::vector<Index> members;
     for (int j = 0; j < n; ++j)
-      if (squared_distance(&queries[3 * sz(i)], &xyz[3 * sz(j)]) <= radius * radius) members.push_back(j);
+      if (squared_distance(&queries[3 * sz(i)], &xyz[3 * sz(j)]) <= radius * radius)
+        members.push_back(j);
     if (members.empty()) {
       Index nearest = 0;
       {  // the nearest point, lower index on ties
@@ -133,7 +141,8 @@ void ball_query_reference(Index* out_idx, const float* queries, int m, const flo
       members.push_back(nearest);
     }
     for (int j = 0; j < k; ++j)
-      out_idx[sz(i) * sz(k) + sz(j)] = j < static_cast<int>(members.size()) ? members[sz(j)] : members[0];
+      out_idx[sz(i) * sz(k) + sz(j)] =
+          j < static_cast<int>(members.size()) ? members[sz(j)] : members[0];
   }
 }
 

@@ -26,17 +26,19 @@ class BallQuery {
   ///   radius [m] >= 0; k >= 1 (std::invalid_argument otherwise).
   /// O(m * n), stops early at k members. Threads: OpenMP over queries (parallel_for); identical
   /// for any num_threads. Allocates nothing. Thread-safe: search() is const.
-  void search(Index* out_idx, const float* queries, int m, float radius, int k, int num_threads) const;
+  void search(Index* out_idx, const float* queries, int m, float radius, int k,
+              int num_threads) const;
 
  private:
   int n_ = 0;
   std::vector<float> xs_, ys_, zs_;  // (n) structure of arrays for the vectorised scan
 
   int members(const float* q, float r2, int k, Index* row) const;  // first k in the ball
-  Index nearest(const float* q) const;                              // tie: lower index
+  Index nearest(const float* q) const;                             // tie: lower index
 };
 
 /// Plain serial reference of BallQuery::search. Allocates.
-void ball_query_reference(Index* out_idx, const float* queries, int m, const float* xyz, int n, float radius, int k);
+void ball_query_reference(Index* out_idx, const float* queries, int m, const float* xyz, int n,
+                          float radius, int k);
 
 }  // namespace dslo::kernels

@@ -21,21 +21,28 @@ inline float sigmoid(float v) { return 1.f / (1.f + std::exp(-v)); }
 
 inline float activated(float v, Activation act) {
   switch (act) {
-    case Activation::kRelu: return std::max(v, 0.f);
-    case Activation::kSigmoid: return sigmoid(v);
-    case Activation::kTanh: return std::tanh(v);
-    case Activation::kNone: break;
+    case Activation::kRelu:
+      return std::max(v, 0.f);
+    case Activation::kSigmoid:
+      return sigmoid(v);
+    case Activation::kTanh:
+      return std::tanh(v);
+    case Activation::kNone:
+      break;
   }
   return v;
 }
 
 // The Eigen product of one chunk of rows: rows * in and out * in within kMaxProductFloats.
-void product(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, bool accumulate) {
+void product(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
+             bool accumulate) {
   MapY Y(y, rows, w.out, Stride(ld_y));
   const MapX X(x, rows, w.in, Stride(ld_x));
   const MapX W(w.weight, w.out, w.in, Stride(w.stride()));
-  if (accumulate) Y.noalias() += X * W.transpose();
-  else Y.noalias() = X * W.transpose();
+  if (accumulate)
+    Y.noalias() += X * W.transpose();
+  else
+    Y.noalias() = X * W.transpose();
 }
 
 // Applies `step(row0, count)` to consecutive chunks of rows that keep each product operand
@@ -43,8 +50,8 @@ void product(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense
 template <typename Step>
 void by_chunks(int rows, const Dense& w, Step step) {
   if (static_cast<long long>(w.out) * w.in > kMaxProductFloats)
-    throw std::invalid_argument("dslo::kernels::linear: a " + std::to_string(w.out) + " x " + std::to_string(w.in) +
-                                " weight exceeds kMaxProductFloats");
+    throw std::invalid_argument("dslo::kernels::linear: a " + std::to_string(w.out) + " x " +
+                                std::to_string(w.in) + " weight exceeds kMaxProductFloats");
   const int chunk = std::max(1, kMaxProductFloats / std::max(1, w.in));
   for (int r0 = 0; r0 < rows; r0 += chunk) step(r0, std::min(chunk, rows - r0));
 }
@@ -57,7 +64,8 @@ int Mlp::max_width() const {
   return w;
 }
 
-void linear(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, bool accumulate) {
+void linear(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
+            bool accumulate) {
   if (rows <= 0) return;
   by_chunks(rows, w, [&](int r0, int n) {
     product(y + sz(r0) * sz(ld_y), ld_y, x + sz(r0) * sz(ld_x), ld_x, n, w, accumulate);
@@ -107,10 +115,13 @@ void dense(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& 
 }
 
 std::size_t mlp_scratch_floats(const Mlp& m, int rows) {
-  return m.depth <= 1 ? 0 : 2 * static_cast<std::size_t>(rows) * static_cast<std::size_t>(m.max_width());
+  return m.depth <= 1
+             ? 0
+             : 2 * static_cast<std::size_t>(rows) * static_cast<std::size_t>(m.max_width());
 }
 
-void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act, float* scratch) {
+void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act,
+         float* scratch) {
   const int width = m.max_width();
   float* ping = scratch;
   float* pong = scratch + sz(rows) * sz(width);
@@ -126,8 +137,8 @@ void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, A
   }
 }
 
-void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, Activation act,
-                    bool accumulate, int num_threads) {
+void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
+                    Activation act, bool accumulate, int num_threads) {
   const int blocks = (rows + kRowBlock - 1) / kRowBlock;
   parallel_for(blocks, num_threads, [&](int b, int /*thread*/) {
     const int r0 = b * kRowBlock, n = std::min(kRowBlock, rows - r0);
@@ -141,13 +152,14 @@ std::size_t mlp_parallel_scratch_floats(const Mlp& m, int num_threads) {
   return sz(resolve_threads(num_threads)) * mlp_scratch_floats(m, kRowBlock);
 }
 
-void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act,
-                  float* scratch, int num_threads) {
+void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m,
+                  Activation act, float* scratch, int num_threads) {
   const int blocks = (rows + kRowBlock - 1) / kRowBlock;
   const std::size_t per_thread = mlp_scratch_floats(m, kRowBlock);
   parallel_for(blocks, num_threads, [&](int b, int thread) {
     const int r0 = b * kRowBlock, n = std::min(kRowBlock, rows - r0);
-    mlp(y + sz(r0) * sz(ld_y), ld_y, x + sz(r0) * sz(ld_x), ld_x, n, m, act, scratch + per_thread * sz(thread));
+    mlp(y + sz(r0) * sz(ld_y), ld_y, x + sz(r0) * sz(ld_x), ld_x, n, m, act,
+        scratch + per_thread * sz(thread));
   });
 }
 
@@ -156,7 +168,8 @@ void dense_reference(float* y, const float* x, int ld_x, int rows, const Dense& 
     for (int o = 0; o < w.out; ++o) {
       double acc = w.bias != nullptr ? static_cast<double>(w.bias[o]) : 0.0;
       for (int i = 0; i < w.in; ++i)
-        acc += static_cast<double>(w.weight[sz(o) * sz(w.stride()) + sz(i)]) * static_cast<double>(x[sz(r) * sz(ld_x) + sz(i)]);
+        acc += static_cast<double>(w.weight[sz(o) * sz(w.stride()) + sz(i)]) *
+               static_cast<double>(x[sz(r) * sz(ld_x) + sz(i)]);
       y[sz(r) * sz(w.out) + sz(o)] = activated(static_cast<float>(acc), act);
     }
 }

@@ -24,7 +24,7 @@ struct Dense {
   const float* weight = nullptr;  ///< (out, ld) row-major; the layer uses columns [0, in)
   const float* bias = nullptr;    ///< (out) or nullptr
   int out = 0, in = 0;
-  int ld = 0;                     ///< row stride of `weight` [floats]; 0 means `in`
+  int ld = 0;  ///< row stride of `weight` [floats]; 0 means `in`
 
   [[nodiscard]] int stride() const { return ld > 0 ? ld : in; }
   /// Columns [first, first + count) of W, without the bias.
@@ -55,7 +55,8 @@ constexpr int kMaxProductFloats = 32768;
 ///   y  (rows, ld_y), columns [0, W.out) written
 ///   x  (rows, ld_x), columns [0, W.in) read
 /// W.out * W.in <= kMaxProductFloats (std::invalid_argument otherwise).
-void linear(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, bool accumulate);
+void linear(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
+            bool accumulate);
 
 /// Serial. In place: y[r, c] = act(y[r, c]) for r < rows, c < cols.
 void activate(float* y, int ld_y, int rows, int cols, Activation act);
@@ -68,19 +69,20 @@ std::size_t mlp_scratch_floats(const Mlp& mlp, int rows);
 
 /// Serial. y (rows, ld_y) = MLP(x (rows, ld_x)), every layer followed by `act`.
 /// scratch: mlp_scratch_floats(mlp, rows) floats (unused when depth == 1).
-void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act, float* scratch);
+void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act,
+         float* scratch);
 
 /// Parallel over fixed row blocks: y = act(x W^T + b), or y += x W^T (+ b) before act when
 /// `accumulate` (act then applies to the sum).
-void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w, Activation act,
-                    bool accumulate, int num_threads);
+void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
+                    Activation act, bool accumulate, int num_threads);
 
 /// Floats of scratch mlp_parallel() needs (per thread, times threads).
 std::size_t mlp_parallel_scratch_floats(const Mlp& m, int num_threads);
 
 /// Parallel over fixed row blocks: y = MLP(x). scratch: mlp_parallel_scratch_floats(m, threads).
-void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, Activation act,
-                  float* scratch, int num_threads);
+void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m,
+                  Activation act, float* scratch, int num_threads);
 
 /// Plain serial reference of dense(): triple loop in double accumulation. y (rows, w.out)
 /// contiguous, x (rows, ld_x). Allocates nothing.

@@ -2,8 +2,8 @@
 // exp(x) for x <= 0 (softmax arguments a - max), branch-free so the compiler vectorises the loops
 // that call it (std::exp stays a scalar libm call). Cody-Waite reduction x = n ln2 + r, |r| <=
 // ln2/2, then a degree-6 polynomial for e^r and 2^n by exponent bits. Relative error below 3e-7
-// (tests/kernels/test_reduce.cpp checks it against std::exp); x < -87 is clamped to -87 (e^-87 ~ 1.6e-38, a
-// negligible softmax weight), which keeps the function free of branches.
+// (tests/kernels/test_reduce.cpp checks it against std::exp); x < -87 is clamped to -87 (e^-87
+// ~ 1.6e-38, a negligible softmax weight), which keeps the function free of branches.
 #include <cstdint>
 #include <cstring>
 
@@ -11,7 +11,8 @@ namespace dslo::kernels {
 
 inline float exp_nonpositive(float x) {
   x = x < -87.f ? -87.f : x;  // a select, not a branch
-  const float n = static_cast<float>(static_cast<int>(x * 1.44269504088896341f - 0.5f));  // floor(x / ln2 + 0.5)
+  const float n = static_cast<float>(
+      static_cast<int>(x * 1.44269504088896341f - 0.5f));        // floor(x / ln2 + 0.5)
   const float r = (x - n * 0.693359375f) - n * -2.12194440e-4f;  // ln2 split into hi + lo
   float p = 1.9875691500e-4f;
   p = p * r + 1.3981999507e-3f;

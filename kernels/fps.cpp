@@ -38,8 +38,8 @@ inline bool better(const Candidate& a, const Candidate& b) {
 }
 
 // Updates min_d2[lo, hi) with the distances to pick (px, py, pz) and returns the chunk's best.
-Candidate update_chunk_generic(float* min_d2, const float* xs, const float* ys, const float* zs, int lo,
-                       int hi, float px, float py, float pz) {
+Candidate update_chunk_generic(float* min_d2, const float* xs, const float* ys, const float* zs,
+                               int lo, int hi, float px, float py, float pz) {
   float lane_d2[kLanes];
   Index lane_idx[kLanes];
   for (int l = 0; l < kLanes; ++l) {
@@ -87,8 +87,9 @@ Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const fl
   const __m512 vx = _mm512_set1_ps(px), vy = _mm512_set1_ps(py), vz = _mm512_set1_ps(pz);
   __m512 lane_d2 = _mm512_set1_ps(-1.f);
   __m512i lane_idx = _mm512_set1_epi32(lo);
-  __m512i idx = _mm512_add_epi32(_mm512_set1_epi32(lo),
-                                 _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15));
+  __m512i idx =
+      _mm512_add_epi32(_mm512_set1_epi32(lo),
+                       _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15));
   const __m512i step = _mm512_set1_epi32(kLanes);
   int j0 = lo;
   for (; j0 + kLanes <= hi; j0 += kLanes) {
@@ -153,7 +154,8 @@ inline int get_int(const float* slot) {
 
 void fps_blocked(Index* out_idx, const float* xyz, int n, int m, float* workspace) {
   // Grid: G x G blocks, G = ceil(sqrt(n / 64)); G * G <= n / 32 + 2 = fps_max_blocks(n).
-  const int G = std::max(1, static_cast<int>(std::ceil(std::sqrt(static_cast<double>(n) / kPointsPerBlock))));
+  const int G =
+      std::max(1, static_cast<int>(std::ceil(std::sqrt(static_cast<double>(n) / kPointsPerBlock))));
   const int B = G * G;
   const auto un = static_cast<std::size_t>(n);
   const auto ub = static_cast<std::size_t>(fps_max_blocks(n));
@@ -161,7 +163,7 @@ void fps_blocked(Index* out_idx, const float* xyz, int n, int m, float* workspac
   float* ys = xs + un;
   float* zs = ys + un;
   float* min_d2 = zs + un;
-  float* orig = min_d2 + un;         // int32 bits
+  float* orig = min_d2 + un;  // int32 bits
   float* lo[3] = {orig + un, orig + un + ub, orig + un + 2 * ub};
   float* hi[3] = {lo[2] + ub, lo[2] + 2 * ub, lo[2] + 3 * ub};
   float* best_d2 = hi[2] + ub;
@@ -188,8 +190,10 @@ void fps_blocked(Index* out_idx, const float* xyz, int n, int m, float* workspac
   const float inv0 = ext0 > 0.f ? static_cast<float>(G) / ext0 : 0.f;
   const float inv1 = ext1 > 0.f ? static_cast<float>(G) / ext1 : 0.f;
   auto cell_of = [&](std::size_t i) {
-    const int c0 = std::min(G - 1, std::max(0, static_cast<int>((xyz[3 * i + a0] - box_lo[a0]) * inv0)));
-    const int c1 = std::min(G - 1, std::max(0, static_cast<int>((xyz[3 * i + a1] - box_lo[a1]) * inv1)));
+    const int c0 =
+        std::min(G - 1, std::max(0, static_cast<int>((xyz[3 * i + a0] - box_lo[a0]) * inv0)));
+    const int c1 =
+        std::min(G - 1, std::max(0, static_cast<int>((xyz[3 * i + a1] - box_lo[a1]) * inv1)));
     return c0 * G + c1;
   };
 
@@ -245,7 +249,8 @@ void fps_blocked(Index* out_idx, const float* xyz, int n, int m, float* workspac
     }
     for (int b = 0; b < B; ++b) {
       if (bound[b] < best_d2[b]) {  // else no min_d2 of the block can change
-        const Candidate c = update_chunk(min_d2, xs, ys, zs, get_int(begin + b), get_int(begin + b + 1), px, py, pz);
+        const Candidate c = update_chunk(min_d2, xs, ys, zs, get_int(begin + b),
+                                         get_int(begin + b + 1), px, py, pz);
         best_d2[b] = c.d2;
         best_idx[b] = static_cast<float>(get_int(orig + c.idx));  // exact: n < 2^24
       }

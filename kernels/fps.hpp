@@ -1,5 +1,6 @@
 #pragma once
-// Farthest point sampling (network.md "Point feature pyramid"; docs/layer_graph.md decision 2).
+// Farthest point sampling (docs/network.md "Point feature pyramid"; docs/layer_graph.md decision
+// 2).
 #include <cstddef>
 
 #include "kernels/types.hpp"
@@ -13,7 +14,8 @@ constexpr int fps_max_blocks(int n) { return (n < 0 ? 0 : n) / 32 + 2; }
 /// the points in block order, the running minimum squared distance, the original indices) plus
 /// 10 per block and one.
 constexpr std::size_t fps_workspace_floats(int n) {
-  return 5u * static_cast<std::size_t>(n < 0 ? 0 : n) + 10u * static_cast<std::size_t>(fps_max_blocks(n)) + 1u;
+  return 5u * static_cast<std::size_t>(n < 0 ? 0 : n) +
+         10u * static_cast<std::size_t>(fps_max_blocks(n)) + 1u;
 }
 
 /// Farthest point sampling of m indices out of n points.

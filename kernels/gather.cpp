@@ -17,7 +17,8 @@ void copy_rows(float* out, int ld_out, const float* src, int ld_src, int rows, i
     std::memcpy(out + sz(r) * sz(ld_out), src + sz(r) * sz(ld_src), sz(cols) * sizeof(float));
 }
 
-void relative_xyz(float* out, int ld_out, const float* xyz, const Index* idx, const float* centres, int m, int k) {
+void relative_xyz(float* out, int ld_out, const float* xyz, const Index* idx, const float* centres,
+                  int m, int k) {
   for (int i = 0; i < m; ++i) {
     const float* c = centres + 3 * sz(i);
     for (int j = 0; j < k; ++j) {

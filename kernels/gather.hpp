@@ -17,7 +17,8 @@ void copy_rows(float* out, int ld_out, const float* src, int ld_src, int rows, i
 
 /// Relative coordinates of every pair: out[i*k + j, 0:3] = xyz[idx[i*k + j]] - centres[i]
 /// (x_j - x_c), exact float32 subtraction. xyz (n, 3) the searched set, centres (m, 3).
-void relative_xyz(float* out, int ld_out, const float* xyz, const Index* idx, const float* centres, int m, int k);
+void relative_xyz(float* out, int ld_out, const float* xyz, const Index* idx, const float* centres,
+                  int m, int k);
 
 /// Pair geometry of the cost volume (docs/layer_graph.md, G_ij), out (m * k, 10) rows
 /// [p_i (3), q_j (3), q_j - p_i (3), |q_j - p_i| (1)], |v| = sqrt((vx*vx + vy*vy) + vz*vz) in

@@ -47,7 +47,8 @@ void GridKnn::layout(float cell, const float* max) {
 }
 
 int GridKnn::occupied_cells(const float* xyz) {
-  const auto cells = static_cast<std::size_t>(g_[0]) * static_cast<std::size_t>(g_[1]) * static_cast<std::size_t>(g_[2]);
+  const auto cells = static_cast<std::size_t>(g_[0]) * static_cast<std::size_t>(g_[1]) *
+                     static_cast<std::size_t>(g_[2]);
   cell_start_.assign(cells + 1, 0);  // within the reserved capacity
   int occupied = 0;
   for (std::size_t i = 0; i < static_cast<std::size_t>(n_); ++i) {
@@ -77,7 +78,8 @@ void GridKnn::set_points(const float* xyz, int n) {
   // First guess: points spread over the bounding box's largest face; then rescale from the
   // measured occupancy (points on surfaces: occupancy scales with the cell's area).
   double ext[3];
-  for (int a = 0; a < 3; ++a) ext[a] = std::max(1e-3, static_cast<double>(max[a]) - static_cast<double>(min_[a]));
+  for (int a = 0; a < 3; ++a)
+    ext[a] = std::max(1e-3, static_cast<double>(max[a]) - static_cast<double>(min_[a]));
   std::sort(ext, ext + 3);
   float cell = static_cast<float>(std::sqrt(ext[1] * ext[2] * kPointsPerCell / std::max(1, n)));
   for (int pass = 0;; ++pass) {
@@ -89,13 +91,15 @@ void GridKnn::set_points(const float* xyz, int n) {
   }
 
   // Counting sort by cell (stable: index order inside a cell). cell_start_ holds the counts.
-  const auto cells = static_cast<std::size_t>(g_[0]) * static_cast<std::size_t>(g_[1]) * static_cast<std::size_t>(g_[2]);
+  const auto cells = static_cast<std::size_t>(g_[0]) * static_cast<std::size_t>(g_[1]) *
+                     static_cast<std::size_t>(g_[2]);
   for (std::size_t c = 0; c < cells; ++c) cell_start_[c + 1] += cell_start_[c];
   sorted_xyz_.resize(3 * un);
   sorted_idx_.resize(un);
   // cell_start_[c] is advanced as the write cursor of cell c, then shifted back.
   for (std::size_t i = 0; i < un; ++i) {
-    const auto slot = static_cast<std::size_t>(cell_start_[static_cast<std::size_t>(cell_of_[i])]++);
+    const auto slot =
+        static_cast<std::size_t>(cell_start_[static_cast<std::size_t>(cell_of_[i])]++);
     sorted_idx_[slot] = static_cast<std::int32_t>(i);
     std::copy(xyz + 3 * i, xyz + 3 * i + 3, sorted_xyz_.data() + 3 * slot);
   }
@@ -119,8 +123,10 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k, float* d2
     out_idx[p] = i;
   };
   auto scan_cell = [&](int x, int y, int z) {
-    const auto c = (static_cast<std::size_t>(z) * static_cast<std::size_t>(g_[1]) + static_cast<std::size_t>(y)) *
-                       static_cast<std::size_t>(g_[0]) + static_cast<std::size_t>(x);
+    const auto c = (static_cast<std::size_t>(z) * static_cast<std::size_t>(g_[1]) +
+                    static_cast<std::size_t>(y)) *
+                       static_cast<std::size_t>(g_[0]) +
+                   static_cast<std::size_t>(x);
     for (std::int32_t s = cell_start_[c]; s < cell_start_[c + 1]; ++s)
       insert(kernels::squared_distance(q, sorted_xyz_.data() + 3 * static_cast<std::size_t>(s)),
              sorted_idx_[static_cast<std::size_t>(s)]);
@@ -158,12 +164,14 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k, float* d2
     // float arithmetic, so a cell boundary is known to ~1e-5 m only: shrink the bound by 1e-4 m,
     // and keep a relative margin on d2 (>> a few ulp) so equal-distance ties cannot hide outside.
     const double safe = bound - 1e-4;
-    if (count == kk && safe > 0 && static_cast<double>(d2[kk - 1]) < safe * safe * (1.0 - 1e-5)) break;
+    if (count == kk && safe > 0 && static_cast<double>(d2[kk - 1]) < safe * safe * (1.0 - 1e-5))
+      break;
   }
   for (int j = kk; j < k; ++j) out_idx[j] = out_idx[0];  // k > n: pad with the nearest
 }
 
-void GridKnn::search(std::int32_t* out_idx, const float* queries, int m, int k, int num_threads) const {
+void GridKnn::search(std::int32_t* out_idx, const float* queries, int m, int k,
+                     int num_threads) const {
   // Small searches stay on the calling thread: a parallel region costs more than they do.
   const int threads = m * k >= 2048 ? num_threads : 1;
   parallel_for(m, threads, [&](int i, int /*thread*/) {
@@ -172,11 +180,14 @@ void GridKnn::search(std::int32_t* out_idx, const float* queries, int m, int k, 
   });
 }
 
-void knn_reference(Index* out_idx, float* out_d2, const float* queries, int m, const float* xyz, int n, int k) {
-  if (n < 1 || m < 0 || k < 1) throw std::invalid_argument("dslo::kernels::knn_reference: bad sizes");
+void knn_reference(Index* out_idx, float* out_d2, const float* queries, int m, const float* xyz,
+                   int n, int k) {
+  if (n < 1 || m < 0 || k < 1)
+    throw std::invalid_argument("dslo::kernels::knn_reference: bad sizes");
   std::vector<std::pair<float, Index>> all(sz(n));
   for (int i = 0; i < m; ++i) {
-    for (int j = 0; j < n; ++j) all[sz(j)] = {squared_distance(&queries[3 * sz(i)], &xyz[3 * sz(j)]), j};
+    for (int j = 0; j < n; ++j)
+      all[sz(j)] = {squared_distance(&queries[3 * sz(i)], &xyz[3 * sz(j)]), j};
     std::sort(all.begin(), all.end());  // pair order: d2, then index
     for (int j = 0; j < k; ++j) {
       const auto& pick = all[sz(j < n ? j : 0)];

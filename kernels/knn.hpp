@@ -46,9 +46,9 @@ class GridKnn {
 
  private:
   int n_ = 0;
-  int g_[3] = {1, 1, 1};          // cells along x, y, z
-  float min_[3] = {0, 0, 0};      // grid origin [m]
-  float cell_ = 1;                // cell edge [m]
+  int g_[3] = {1, 1, 1};                  // cells along x, y, z
+  float min_[3] = {0, 0, 0};              // grid origin [m]
+  float cell_ = 1;                        // cell edge [m]
   std::vector<float> xyz_;                // (n, 3) the points as given
   std::vector<float> sorted_xyz_;         // (n, 3) points in cell order
   std::vector<std::int32_t> sorted_idx_;  // (n) original index of each sorted point
@@ -63,6 +63,7 @@ class GridKnn {
 
 /// Plain serial reference of GridKnn::search: full distance list, std::sort by (d2, index).
 /// out_d2 (m, k) may be nullptr. Any k >= 1. Allocates.
-void knn_reference(Index* out_idx, float* out_d2, const float* queries, int m, const float* xyz, int n, int k);
+void knn_reference(Index* out_idx, float* out_d2, const float* queries, int m, const float* xyz,
+                   int n, int k);
 
 }  // namespace dslo::kernels

@@ -1,5 +1,5 @@
 #pragma once
-// Quaternion algebra, rigid transforms and pose composition (network.md "Pose head",
+// Quaternion algebra, rigid transforms and pose composition (docs/network.md "Pose head",
 // docs/layer_graph.md "Numeric conventions" for the exact formulas and operation order).
 // Quaternions are (w, x, y, z). Everything is float32, compiled without FMA contraction
 // (warps feed the selecting kernels), serial, allocation-free and thread-safe.
@@ -29,11 +29,11 @@ void quat_to_rotation(float* R, const Quaternion& q);
 void transform_points(float* out, const float* in, int in_stride, int n, const float* M,
                       const float* t);
 
-/// warp(x; q, t) = R(q) x + t over xyz (n, 3) (network.md "Conventions"), with R from
+/// warp(x; q, t) = R(q) x + t over xyz (n, 3) (docs/network.md "Conventions"), with R from
 /// quat_to_rotation() and the element order of transform_points(). out may equal in.
 void warp_points(float* out, const float* in, int n, const Pose& pose);
 
-/// Composition of a head's residual with the pose that warped the source (network.md "Pose
+/// Composition of a head's residual with the pose that warped the source (docs/network.md "Pose
 /// head"): q = normalize(q_d * q_c), t = R(q_d) t_c + t_d (element order of transform_points()).
 Pose compose_pose(const Pose& residual, const Pose& current);
 

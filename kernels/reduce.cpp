@@ -16,8 +16,9 @@ namespace {
 
 void check(int k, int c, const char* what) {
   if (k < 1 || c < 0 || c > kReduceMaxChannels)
-    throw std::invalid_argument(std::string("dslo::kernels::") + what + ": need k >= 1 and 0 <= c <= " +
-                                std::to_string(kReduceMaxChannels));
+    throw std::invalid_argument(
+        std::string("dslo::kernels::") + what +
+        ": need k >= 1 and 0 <= c <= " + std::to_string(kReduceMaxChannels));
 }
 
 }  // namespace
@@ -34,15 +35,17 @@ void max_over_neighbours(float* out, int ld_out, const float* in, int ld_in, int
   }
 }
 
-void softmax_weighted_sum(float* out, int ld_out, const float* logits, int ld_logits, const float* values,
-                          int ld_values, const Index* idx, int m, int k, int c) {
+void softmax_weighted_sum(float* out, int ld_out, const float* logits, int ld_logits,
+                          const float* values, int ld_values, const Index* idx, int m, int k,
+                          int c) {
   check(k, c, "softmax_weighted_sum");
   float max_a[kReduceMaxChannels], sum_e[kReduceMaxChannels], acc[kReduceMaxChannels];
   for (int i = 0; i < m; ++i) {
     const float* a = logits + sz(i) * sz(k) * sz(ld_logits);
     std::copy(a, a + c, max_a);
     for (int j = 1; j < k; ++j)
-      for (int ch = 0; ch < c; ++ch) max_a[ch] = std::max(max_a[ch], a[sz(j) * sz(ld_logits) + sz(ch)]);
+      for (int ch = 0; ch < c; ++ch)
+        max_a[ch] = std::max(max_a[ch], a[sz(j) * sz(ld_logits) + sz(ch)]);
     std::fill(sum_e, sum_e + c, 0.f);
     std::fill(acc, acc + c, 0.f);
     for (int j = 0; j < k; ++j) {
@@ -60,7 +63,8 @@ void softmax_weighted_sum(float* out, int ld_out, const float* logits, int ld_lo
   }
 }
 
-void softmax_points_weighted_sum(float* out, const float* logits, const float* values, int n, int c) {
+void softmax_points_weighted_sum(float* out, const float* logits, const float* values, int n,
+                                 int c) {
   check(n, c, "softmax_points_weighted_sum");
   float max_m[kReduceMaxChannels], sum_e[kReduceMaxChannels];
   std::copy(logits, logits + c, max_m);
@@ -82,20 +86,24 @@ void max_over_neighbours_reference(float* out, const float* in, int m, int k, in
   for (int i = 0; i < m; ++i)
     for (int ch = 0; ch < c; ++ch) {
       float best = in[sz(i) * sz(k) * sz(c) + sz(ch)];
-      for (int j = 1; j < k; ++j) best = std::max(best, in[(sz(i) * sz(k) + sz(j)) * sz(c) + sz(ch)]);
+      for (int j = 1; j < k; ++j)
+        best = std::max(best, in[(sz(i) * sz(k) + sz(j)) * sz(c) + sz(ch)]);
       out[sz(i) * sz(c) + sz(ch)] = best;
     }
 }
 
-void softmax_weighted_sum_reference(float* out, const float* logits, const float* values, const Index* idx, int m,
-                                    int k, int c) {
+void softmax_weighted_sum_reference(float* out, const float* logits, const float* values,
+                                    const Index* idx, int m, int k, int c) {
   std::vector<double> w(sz(k));
   for (int i = 0; i < m; ++i)
     for (int ch = 0; ch < c; ++ch) {
-      auto logit = [&](int j) { return static_cast<double>(logits[(sz(i) * sz(k) + sz(j)) * sz(c) + sz(ch)]); };
+      auto logit = [&](int j) {
+        return static_cast<double>(logits[(sz(i) * sz(k) + sz(j)) * sz(c) + sz(ch)]);
+      };
       auto value = [&](int j) {
         const std::size_t pair = sz(i) * sz(k) + sz(j);
-        return static_cast<double>(values[(idx != nullptr ? sz(idx[pair]) : pair) * sz(c) + sz(ch)]);
+        return static_cast<double>(
+            values[(idx != nullptr ? sz(idx[pair]) : pair) * sz(c) + sz(ch)]);
       };
       double mx = logit(0);
       for (int j = 1; j < k; ++j) mx = std::max(mx, logit(j));
@@ -107,7 +115,8 @@ void softmax_weighted_sum_reference(float* out, const float* logits, const float
     }
 }
 
-void softmax_points_weighted_sum_reference(float* out, const float* logits, const float* values, int n, int c) {
+void softmax_points_weighted_sum_reference(float* out, const float* logits, const float* values,
+                                           int n, int c) {
   // Pooling over points is the neighbour softmax of a single query with k = n.
   softmax_weighted_sum_reference(out, logits, values, nullptr, 1, n, c);
 }

@@ -20,19 +20,22 @@ void max_over_neighbours(float* out, int ld_out, const float* in, int ld_in, int
 /// values[i*k + j] (one per pair) when idx is nullptr. logits (m * k, ld_logits), values rows
 /// ld_values floats apart, out (m, ld_out). exp is kernels/fast_exp.hpp's (relative error < 3e-7).
 /// 1 <= k, 0 <= c <= kReduceMaxChannels (std::invalid_argument otherwise).
-void softmax_weighted_sum(float* out, int ld_out, const float* logits, int ld_logits, const float* values,
-                          int ld_values, const Index* idx, int m, int k, int c);
+void softmax_weighted_sum(float* out, int ld_out, const float* logits, int ld_logits,
+                          const float* values, int ld_values, const Index* idx, int m, int k,
+                          int c);
 
 /// Pose-head pooling, per channel ch: w_i = softmax over points i of logits[i, ch],
 /// out[ch] = sum_i w_i * values[i, ch] (i ascending), std::exp. logits, values (n, c); out (c).
 /// 1 <= n, 0 <= c <= kReduceMaxChannels (std::invalid_argument otherwise).
-void softmax_points_weighted_sum(float* out, const float* logits, const float* values, int n, int c);
+void softmax_points_weighted_sum(float* out, const float* logits, const float* values, int n,
+                                 int c);
 
 /// Plain serial references (double accumulation, std::exp), for the tests. Same layouts, but
 /// contiguous: in (m * k, c), logits and per-pair values (m * k, c) or per-point values (n, c).
 void max_over_neighbours_reference(float* out, const float* in, int m, int k, int c);
-void softmax_weighted_sum_reference(float* out, const float* logits, const float* values, const Index* idx, int m,
-                                    int k, int c);
-void softmax_points_weighted_sum_reference(float* out, const float* logits, const float* values, int n, int c);
+void softmax_weighted_sum_reference(float* out, const float* logits, const float* values,
+                                    const Index* idx, int m, int k, int c);
+void softmax_points_weighted_sum_reference(float* out, const float* logits, const float* values,
+                                           int n, int c);
 
 }  // namespace dslo::kernels

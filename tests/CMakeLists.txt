@@ -10,3 +10,6 @@ endif()
 foreach(part ${parts})
   add_subdirectory(${part})
 endforeach()
+
+# Style: the line width of .clang-format holds everywhere.
+add_test(NAME style.line_width COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/style/line_width.sh ${PROJECT_SOURCE_DIR})

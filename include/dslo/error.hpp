@@ -7,7 +7,8 @@ namespace dslo {
 /// there is one) and the problem; problem() is the message alone.
 class Error : public std::runtime_error {
  public:
-  explicit Error(const std::string& problem) : std::runtime_error("dslo: " + problem), problem_(problem) {}
+  explicit Error(const std::string& problem)
+      : std::runtime_error("dslo: " + problem), problem_(problem) {}
   [[nodiscard]] const std::string& problem() const noexcept { return problem_; }
 
  private:

@@ -21,14 +21,14 @@ using Isometry3 = Eigen::Transform<double, 3, Eigen::Isometry, Eigen::DontAlign>
 /// Why a frame produced (or did not produce) a pose. The per-frame path never throws for bad
 /// input: it returns a status and leaves the stream's state as it was before the call.
 enum class FrameStatus {
-  kOk,             ///< relative and global pose estimated
-  kFirstFrame,     ///< first frame after construction/reset: cached, pose = identity
-  kEmptyFrame,     ///< no point survived preprocessing
-  kInvalidInput,   ///< null pointer with count > 0, stride < 3, or a non-finite timestamp
+  kOk,            ///< relative and global pose estimated
+  kFirstFrame,    ///< first frame after construction/reset: cached, pose = identity
+  kEmptyFrame,    ///< no point survived preprocessing
+  kInvalidInput,  ///< null pointer with count > 0, stride < 3, or a non-finite timestamp
 };
 const char* to_string(FrameStatus s) noexcept;
 
-/// Where the initial pose (q0, t0) of level 3 came from (network.md, "Level 3").
+/// Where the initial pose (q0, t0) of level 3 came from (docs/network.md, "Level 3").
 enum class InitSource { kNone, kCoarse, kSequential };
 
 /// Wall-clock time of each stage of one push() [ms].
@@ -40,11 +40,12 @@ struct StageTimings {
 struct FrameResult {
   FrameStatus status = FrameStatus::kInvalidInput;
   InitSource init = InitSource::kNone;
-  Isometry3 T_prev_cur = Isometry3::Identity();   ///< frame t in frame t-1 (camera-0) [m]
-  Isometry3 T_world_cur = Isometry3::Identity();  ///< frame t in the first frame after reset (camera-0) [m]
-  double timestamp = 0;        ///< as given to push() [s]
-  std::size_t points_in = 0;   ///< points given
-  std::size_t points_kept = 0; ///< points surviving the filters (before sampling to N)
+  Isometry3 T_prev_cur = Isometry3::Identity();  ///< frame t in frame t-1 (camera-0) [m]
+  Isometry3 T_world_cur =
+      Isometry3::Identity();    ///< frame t in the first frame after reset (camera-0) [m]
+  double timestamp = 0;         ///< as given to push() [s]
+  std::size_t points_in = 0;    ///< points given
+  std::size_t points_kept = 0;  ///< points surviving the filters (before sampling to N)
   StageTimings timings;
   [[nodiscard]] bool ok() const noexcept { return status == FrameStatus::kOk; }
 };
@@ -55,7 +56,8 @@ class Odometry {
  public:
   /// `T_cam_lidar` maps sensor points into the camera-0 frame (KITTI `Tr`).
   /// Throws dslo::Error for a null model or a non-finite T_cam_lidar.
-  Odometry(std::shared_ptr<const Model> model, const Isometry3& T_cam_lidar, const OdometryOptions& options = {});
+  Odometry(std::shared_ptr<const Model> model, const Isometry3& T_cam_lidar,
+           const OdometryOptions& options = {});
   ~Odometry();
   Odometry(Odometry&&) noexcept;
   Odometry& operator=(Odometry&&) noexcept;

@@ -25,8 +25,8 @@ struct CostVolumeWeights {
 };
 
 /// Floats of workspace cost_volume() needs for n source and m reference points.
-std::size_t cost_volume_workspace_floats(const CostVolumeWeights& w, int n, int m, int k_query, int k_self,
-                                         int num_threads);
+std::size_t cost_volume_workspace_floats(const CostVolumeWeights& w, int n, int m, int k_query,
+                                         int k_self, int num_threads);
 
 ///   out        (n, 64)  CV_i
 ///   out_e      (n, 64)  e_i of step 1 (the attended embedding), for inspection; may be nullptr
@@ -35,7 +35,8 @@ std::size_t cost_volume_workspace_floats(const CostVolumeWeights& w, int n, int 
 ///   query      (n, k_q) indices into the reference: the k_q nearest to each p_i
 ///   self       (n, k_s) indices into the source: the k_s nearest (found unwarped)
 /// Threads: OpenMP over fixed blocks of source points; thread-count independent. Allocates nothing.
-void cost_volume(float* out, float* out_e, const PointSet& source, const PointSet& reference, const Neighbours& query,
-                 const Neighbours& self, const CostVolumeWeights& w, float* workspace, int num_threads);
+void cost_volume(float* out, float* out_e, const PointSet& source, const PointSet& reference,
+                 const Neighbours& query, const Neighbours& self, const CostVolumeWeights& w,
+                 float* workspace, int num_threads);
 
 }  // namespace dslo::layers

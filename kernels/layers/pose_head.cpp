@@ -7,7 +7,8 @@
 
 namespace dslo::layers {
 
-void pose_head(float* q_d, float* t_d, const float* embedding, const float* mask, int n, const PoseHeadWeights& w) {
+void pose_head(float* q_d, float* t_d, const float* embedding, const float* mask, int n,
+               const PoseHeadWeights& w) {
   using kernels::Activation;
   float s[kWidth];
   kernels::softmax_points_weighted_sum(s, mask, embedding, n, kWidth);

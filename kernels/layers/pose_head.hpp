@@ -17,6 +17,7 @@ constexpr int kPoseHeadMaxHidden = 256;
 /// w = softmax over the n points of M (per channel), s = sum_i w_i E_i, h = hidden(s),
 /// q_d = normalize(rotation(h)) (w, x, y, z), t_d = translation(h) [m].
 ///   q_d (4), t_d (3) out;  embedding, mask (n, 64).  Serial, allocates nothing.
-void pose_head(float* q_d, float* t_d, const float* embedding, const float* mask, int n, const PoseHeadWeights& w);
+void pose_head(float* q_d, float* t_d, const float* embedding, const float* mask, int n,
+               const PoseHeadWeights& w);
 
 }  // namespace dslo::layers

@@ -15,8 +15,9 @@ std::size_t lstm_workspace_floats(int n, int x_width) {
   return sz(n) * sz(2 * kWidth + x_width + 4 * kWidth);
 }
 
-void lstm(float* cell, float* hidden, const float* cell_prev, const float* hidden_prev, const float* x, int x_width,
-          int n, const LstmWeights& w, float* workspace, int num_threads) {
+void lstm(float* cell, float* hidden, const float* cell_prev, const float* hidden_prev,
+          const float* x, int x_width, int n, const LstmWeights& w, float* workspace,
+          int num_threads) {
   const int cat_w = 2 * kWidth + x_width;
   float* cat = workspace;
   float* f = cat + sz(n) * sz(cat_w);
@@ -26,9 +27,12 @@ void lstm(float* cell, float* hidden, const float* cell_prev, const float* hidde
   kernels::copy_rows(cat, cat_w, cell_prev, kWidth, n, kWidth);
   kernels::copy_rows(cat + kWidth, cat_w, hidden_prev, kWidth, n, kWidth);
   kernels::copy_rows(cat + 2 * kWidth, cat_w, x, x_width, n, x_width);
-  kernels::dense_parallel(f, kWidth, cat, cat_w, n, w.forget, Activation::kSigmoid, false, num_threads);
-  kernels::dense_parallel(ig, kWidth, cat, cat_w, n, w.input, Activation::kSigmoid, false, num_threads);
-  kernels::dense_parallel(cand, kWidth, cat + kWidth, cat_w, n, w.candidate, Activation::kTanh, false,
+  kernels::dense_parallel(f, kWidth, cat, cat_w, n, w.forget, Activation::kSigmoid, false,
+                          num_threads);
+  kernels::dense_parallel(ig, kWidth, cat, cat_w, n, w.input, Activation::kSigmoid, false,
+                          num_threads);
+  kernels::dense_parallel(cand, kWidth, cat + kWidth, cat_w, n, w.candidate, Activation::kTanh,
+                          false,
                           num_threads);  // [E', x]
   for (int r = 0; r < n; ++r)
     for (int ch = 0; ch < kWidth; ++ch) {
@@ -36,7 +40,8 @@ void lstm(float* cell, float* hidden, const float* cell_prev, const float* hidde
       cell[e] = f[e] * cell_prev[e] + ig[e] * cand[e];
       cat[sz(r) * sz(cat_w) + sz(ch)] = cell[e];  // the output gate peeks at the new cell
     }
-  kernels::dense_parallel(o, kWidth, cat, cat_w, n, w.output, Activation::kSigmoid, false, num_threads);
+  kernels::dense_parallel(o, kWidth, cat, cat_w, n, w.output, Activation::kSigmoid, false,
+                          num_threads);
   for (std::size_t e = 0; e < sz(n) * kWidth; ++e) hidden[e] = o[e] * std::tanh(cell[e]);
 }
 
@@ -45,8 +50,8 @@ std::size_t gru_workspace_floats(int n, int x_width) {
   return sz(n) * sz(kWidth + x_width + 3 * kWidth);
 }
 
-void gru(float* out, const float* ce, const float* x, int x_width, int n, const GruWeights& w, float* workspace,
-         int num_threads) {
+void gru(float* out, const float* ce, const float* x, int x_width, int n, const GruWeights& w,
+         float* workspace, int num_threads) {
   const int cat_w = kWidth + x_width;
   float* cat = workspace;
   float* z = cat + sz(n) * sz(cat_w);
@@ -54,12 +59,15 @@ void gru(float* out, const float* ce, const float* x, int x_width, int n, const 
   float* cand = r + sz(n) * kWidth;
   kernels::copy_rows(cat, cat_w, ce, kWidth, n, kWidth);
   kernels::copy_rows(cat + kWidth, cat_w, x, x_width, n, x_width);
-  kernels::dense_parallel(z, kWidth, cat, cat_w, n, w.update, Activation::kSigmoid, false, num_threads);
-  kernels::dense_parallel(r, kWidth, cat, cat_w, n, w.reset, Activation::kSigmoid, false, num_threads);
+  kernels::dense_parallel(z, kWidth, cat, cat_w, n, w.update, Activation::kSigmoid, false,
+                          num_threads);
+  kernels::dense_parallel(r, kWidth, cat, cat_w, n, w.reset, Activation::kSigmoid, false,
+                          num_threads);
   for (int i = 0; i < n; ++i)
     for (int ch = 0; ch < kWidth; ++ch)
       cat[sz(i) * sz(cat_w) + sz(ch)] = r[sz(i) * kWidth + sz(ch)] * ce[sz(i) * kWidth + sz(ch)];
-  kernels::dense_parallel(cand, kWidth, cat, cat_w, n, w.candidate, Activation::kTanh, false, num_threads);
+  kernels::dense_parallel(cand, kWidth, cat, cat_w, n, w.candidate, Activation::kTanh, false,
+                          num_threads);
   for (std::size_t e = 0; e < sz(n) * kWidth; ++e) out[e] = (1.f - z[e]) * ce[e] + z[e] * cand[e];
 }
 
@@ -68,8 +76,8 @@ std::size_t relay_workspace_floats(int n, int k) {
   return sz(n) * sz(k) * sz(kWidth + 3 + 2 * kWidth);
 }
 
-void relay_learned(float* out, const float* p, int n, const PointSet& reference, const Neighbours& nbr,
-                   const RelayPathWeights& w, float* workspace) {
+void relay_learned(float* out, const float* p, int n, const PointSet& reference,
+                   const Neighbours& nbr, const RelayPathWeights& w, float* workspace) {
   const int in_w = kWidth + 3, k = nbr.k, rows = n * k;
   float* pair_in = workspace;
   float* hidden = pair_in + sz(rows) * sz(in_w);
@@ -83,7 +91,8 @@ void relay_learned(float* out, const float* p, int n, const PointSet& reference,
 }
 
 void relay_nearest(float* out, int n, const float* state_ref, const Neighbours& nbr) {
-  for (int i = 0; i < n; ++i) kernels::gather_rows(out + sz(i) * kWidth, kWidth, state_ref, kWidth, nbr.row(i), 1);
+  for (int i = 0; i < n; ++i)
+    kernels::gather_rows(out + sz(i) * kWidth, kWidth, state_ref, kWidth, nbr.row(i), 1);
 }
 
 }  // namespace dslo::layers

@@ -22,8 +22,9 @@ std::size_t lstm_workspace_floats(int n, int x_width);
 /// Peephole LSTM:  f = sig(L_f[c', E', x]), i = sig(L_i[c', E', x]), c~ = tanh(L_c[E', x]),
 /// c = f*c' + i*c~, o = sig(L_o[c, E', x]), E = o * tanh(c).
 ///   cell, hidden (n, 64) out;  cell_prev, hidden_prev (n, 64);  x (n, x_width)
-void lstm(float* cell, float* hidden, const float* cell_prev, const float* hidden_prev, const float* x, int x_width,
-          int n, const LstmWeights& w, float* workspace, int num_threads);
+void lstm(float* cell, float* hidden, const float* cell_prev, const float* hidden_prev,
+          const float* x, int x_width, int n, const LstmWeights& w, float* workspace,
+          int num_threads);
 
 struct GruWeights {
   kernels::Dense update;     ///< sigmoid over [CE (64), x]
@@ -35,8 +36,8 @@ std::size_t gru_workspace_floats(int n, int x_width);
 
 /// Gated refinement unit: z = sig(L_z[CE, x]), r = sig(L_r[CE, x]), E~ = tanh(L_E[r*CE, x]),
 /// E = (1-z)*CE + z*E~.    out (n, 64); ce (n, 64); x (n, x_width)
-void gru(float* out, const float* ce, const float* x, int x_width, int n, const GruWeights& w, float* workspace,
-         int num_threads);
+void gru(float* out, const float* ce, const float* x, int x_width, int n, const GruWeights& w,
+         float* workspace, int num_threads);
 
 struct RelayPathWeights {
   kernels::Mlp mlp;    ///< [64] over [s_k (64), x_k - p_i (3)]
@@ -48,8 +49,8 @@ std::size_t relay_workspace_floats(int n, int k);
 /// Learned relay of one state path: out_i = max_k out(MLP([s_k, x_k - p_i])).
 ///   out (n, 64); p (n, 3) warped source points; reference: the previous level 3, xyz (m, 3) and
 ///   the state s (m, 64) as its features; nbr (n, k) indices into the reference. Serial (n is 64).
-void relay_learned(float* out, const float* p, int n, const PointSet& reference, const Neighbours& nbr,
-                   const RelayPathWeights& w, float* workspace);
+void relay_learned(float* out, const float* p, int n, const PointSet& reference,
+                   const Neighbours& nbr, const RelayPathWeights& w, float* workspace);
 
 /// Nearest relay: out_i = state_ref[nbr[i, 0]], out (n, 64).
 void relay_nearest(float* out, int n, const float* state_ref, const Neighbours& nbr);

@@ -10,7 +10,8 @@ namespace {
 // Per-thread scratch: pair inputs (rows, 3 + c_in), MLP ping-pong, pair outputs (rows, out).
 std::size_t per_thread_floats(const kernels::Mlp& mlp, int k) {
   const std::size_t rows = sz(queries_per_block(k) * k);
-  return rows * sz(mlp.in()) + kernels::mlp_scratch_floats(mlp, static_cast<int>(rows)) + rows * sz(mlp.out());
+  return rows * sz(mlp.in()) + kernels::mlp_scratch_floats(mlp, static_cast<int>(rows)) +
+         rows * sz(mlp.out());
 }
 
 }  // namespace
@@ -19,8 +20,9 @@ std::size_t set_abstraction_workspace_floats(const kernels::Mlp& mlp, int k, int
   return sz(kernels::resolve_threads(num_threads)) * per_thread_floats(mlp, k);
 }
 
-void set_abstraction(float* out, const float* centroids, int m, const PointSet& grouped, const Neighbours& groups,
-                     const kernels::Mlp& net, float* workspace, int num_threads) {
+void set_abstraction(float* out, const float* centroids, int m, const PointSet& grouped,
+                     const Neighbours& groups, const kernels::Mlp& net, float* workspace,
+                     int num_threads) {
   const int k = groups.k, per_block = queries_per_block(k);
   const int in_width = 3 + grouped.c, out_width = net.out();
   const std::size_t per_thread = per_thread_floats(net, k);
@@ -30,10 +32,13 @@ void set_abstraction(float* out, const float* centroids, int m, const PointSet& 
     float* mlp_scratch = pair_out + sz(per_block * k) * sz(out_width);
     const int c0 = b * per_block, count = std::min(per_block, m - c0), rows = count * k;
     // Pair inputs [x_j - x_c, f_j], one row per (centroid, member).
-    kernels::relative_xyz(pair_in, in_width, grouped.xyz, groups.row(c0), centroids + 3 * sz(c0), count, k);
+    kernels::relative_xyz(pair_in, in_width, grouped.xyz, groups.row(c0), centroids + 3 * sz(c0),
+                          count, k);
     kernels::gather_rows(pair_in + 3, in_width, grouped.feat, grouped.c, groups.row(c0), rows);
-    kernels::mlp(pair_out, out_width, pair_in, in_width, rows, net, kernels::Activation::kRelu, mlp_scratch);
-    kernels::max_over_neighbours(out + sz(c0) * sz(out_width), out_width, pair_out, out_width, count, k, out_width);
+    kernels::mlp(pair_out, out_width, pair_in, in_width, rows, net, kernels::Activation::kRelu,
+                 mlp_scratch);
+    kernels::max_over_neighbours(out + sz(c0) * sz(out_width), out_width, pair_out, out_width,
+                                 count, k, out_width);
   });
 }
 

@@ -18,7 +18,8 @@ std::size_t set_abstraction_workspace_floats(const kernels::Mlp& mlp, int k, int
 ///   grouped    the grouped set: xyz (n, 3), features (n, c) with c == mlp.in() - 3
 ///   groups     (m, k) indices into the grouped set
 /// Threads: OpenMP over fixed blocks of centroids; thread-count independent. Allocates nothing.
-void set_abstraction(float* out, const float* centroids, int m, const PointSet& grouped, const Neighbours& groups,
-                     const kernels::Mlp& mlp, float* workspace, int num_threads);
+void set_abstraction(float* out, const float* centroids, int m, const PointSet& grouped,
+                     const Neighbours& groups, const kernels::Mlp& mlp, float* workspace,
+                     int num_threads);
 
 }  // namespace dslo::layers

@@ -19,8 +19,10 @@ std::size_t per_thread_floats(const SetUpconvWeights& w, int k) {
 
 }  // namespace
 
-std::size_t set_upconv_workspace_floats(const SetUpconvWeights& w, int n_coarse, int k, int num_threads) {
-  return sz(n_coarse) * sz(hidden_width(w)) + sz(kernels::resolve_threads(num_threads)) * per_thread_floats(w, k);
+std::size_t set_upconv_workspace_floats(const SetUpconvWeights& w, int n_coarse, int k,
+                                        int num_threads) {
+  return sz(n_coarse) * sz(hidden_width(w)) +
+         sz(kernels::resolve_threads(num_threads)) * per_thread_floats(w, k);
 }
 
 void set_upconv(float* out, const PointSet& fine, const PointSet& coarse, const Neighbours& nbr,
@@ -32,7 +34,8 @@ void set_upconv(float* out, const PointSet& fine, const PointSet& coarse, const 
   const kernels::Dense& p0 = w.pair.layer[0];
   kernels::Dense h_cols = p0.columns(0, kWidth);
   h_cols.bias = p0.bias;
-  kernels::dense_parallel(h_part, H, coarse.feat, kWidth, coarse.n, h_cols, Activation::kNone, false, num_threads);
+  kernels::dense_parallel(h_part, H, coarse.feat, kWidth, coarse.n, h_cols, Activation::kNone,
+                          false, num_threads);
   const kernels::Dense x_cols = p0.columns(kWidth, 3);
 
   const int per_block = queries_per_block(k), rows_max = per_block * k;
@@ -51,8 +54,10 @@ void set_upconv(float* out, const PointSet& fine, const PointSet& coarse, const 
     kernels::dense(h2, kWidth, h, H, rows, w.pair.layer[1], Activation::kRelu);
     // [max_k pair, F_l(i)] then the point MLP.
     kernels::max_over_neighbours(point_in, point_width, h2, kWidth, count, k, kWidth);
-    kernels::copy_rows(point_in + kWidth, point_width, fine.feat + sz(i0) * sz(fine.c), fine.c, count, fine.c);
-    kernels::dense(out + sz(i0) * kWidth, kWidth, point_in, point_width, count, w.point.layer[0], Activation::kRelu);
+    kernels::copy_rows(point_in + kWidth, point_width, fine.feat + sz(i0) * sz(fine.c), fine.c,
+                       count, fine.c);
+    kernels::dense(out + sz(i0) * kWidth, kWidth, point_in, point_width, count, w.point.layer[0],
+                   Activation::kRelu);
   });
 }
 

@@ -15,7 +15,8 @@ struct SetUpconvWeights {
   kernels::Mlp point;  ///< [64] over [max_k pair (64), F_l(i) (C)]
 };
 
-std::size_t set_upconv_workspace_floats(const SetUpconvWeights& w, int n_coarse, int k, int num_threads);
+std::size_t set_upconv_workspace_floats(const SetUpconvWeights& w, int n_coarse, int k,
+                                        int num_threads);
 
 ///   out     (n, 64)
 ///   fine    level l (unwarped): xyz (n, 3), features F_l (n, C)

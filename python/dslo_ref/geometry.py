@@ -100,7 +100,7 @@ def warp(p: torch.Tensor, q: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
 
 
 def compose_residual(q_d: torch.Tensor, t_d: torch.Tensor, q_c: torch.Tensor, t_c: torch.Tensor):
-    """network.md "Pose head": q = normalize(q_d * q_c), t = R(q_d) t_c + t_d."""
+    """docs/network.md "Pose head": q = normalize(q_d * q_c), t = R(q_d) t_c + t_d."""
     q = quat_normalize(quat_mul(q_d, q_c))
     t = rotate_vector(quat_to_matrix(q_d), t_c) + t_d
     return q, t

@@ -1,4 +1,4 @@
-"""The building blocks of DSLO (network.md), channels-last: a point set's features are (B, n, C)
+"""The building blocks of DSLO (docs/network.md), channels-last: a point set's features are (B, n, C)
 and a grouped set's (B, n, k, C), so every "1x1 convolution" is a Linear over the last dimension.
 
 Module and parameter names mirror docs/layer_graph.md "Tensor naming": an MLP layer `X.i` holds
@@ -34,7 +34,7 @@ class MLPLayer(nn.Module):
 
 
 class MLP(nn.Sequential):
-    """network.md "MLP [a, b, ...]": layers named 0, 1, ..., each followed by ReLU."""
+    """docs/network.md "MLP [a, b, ...]": layers named 0, 1, ..., each followed by ReLU."""
 
     def __init__(self, c_in: int, widths, folded: bool):
         layers = []
@@ -60,7 +60,7 @@ def expand_k(x: torch.Tensor, k: int) -> torch.Tensor:
 
 
 class CostVolume(nn.Module):
-    """network.md "Attentive cost volume" CV(S, R; k_q, k_s) -> 64 features per source point."""
+    """docs/network.md "Attentive cost volume" CV(S, R; k_q, k_s) -> 64 features per source point."""
 
     def __init__(self, c: int, folded: bool):
         super().__init__()
@@ -98,7 +98,7 @@ class CostVolume(nn.Module):
 
 
 class SetUpconv(nn.Module):
-    """network.md "Set upconv": per pair [h_k, x_k - x_i] -> MLP [128, 64], max over k,
+    """docs/network.md "Set upconv": per pair [h_k, x_k - x_i] -> MLP [128, 64], max over k,
     concat F_l(i), MLP [64]."""
 
     def __init__(self, c_level: int, folded: bool):
@@ -125,7 +125,7 @@ class UpLevel(nn.Module):
 
 
 class PoseHead(nn.Module):
-    """network.md "Pose head": w = softmax_points(M), s = sum w*E, h = Linear 64->256,
+    """docs/network.md "Pose head": w = softmax_points(M), s = sum w*E, h = Linear 64->256,
     q = normalize(Linear 256->4 (h)), t = Linear 256->3 (h); dropout 0.5 on h in training."""
 
     def __init__(self):
@@ -176,7 +176,7 @@ class Relay(nn.Module):
 
 
 class PeepholeLSTM(nn.Module):
-    """network.md "Peephole LSTM" (hidden 64), gates as in layer_graph.md."""
+    """docs/network.md "Peephole LSTM" (hidden 64), gates as in layer_graph.md."""
 
     def __init__(self, c_x: int = 192):
         super().__init__()
@@ -195,7 +195,7 @@ class PeepholeLSTM(nn.Module):
 
 
 class GRULevel(nn.Module):
-    """network.md "gated hierarchical pose refinement": z, r gates and candidate on [CE, x]."""
+    """docs/network.md "gated hierarchical pose refinement": z, r gates and candidate on [CE, x]."""
 
     def __init__(self, c_level: int):
         super().__init__()

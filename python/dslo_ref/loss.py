@@ -1,4 +1,4 @@
-"""network.md "Training loss": per level
+"""docs/network.md "Training loss": per level
     |t_gt - t_l|_1 * exp(-s_t) + s_t + |q_gt - q_l|_2 * exp(-s_q) + s_q
 with learnable s_t (0.0 at start) and s_q (-2.5), ground-truth quaternions with w >= 0, levels
 weighted 1.6 (level 3 and the coarse estimate when computed), 0.8, 0.4, 0.2 (level 0).

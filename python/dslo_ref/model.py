@@ -1,4 +1,4 @@
-"""The DSLO network (network.md), batched (B, N, 3), exactly per docs/layer_graph.md.
+"""The DSLO network (docs/network.md), batched (B, N, 3), exactly per docs/layer_graph.md.
 
 - `DSLO.build_pyramid(points)` builds a frame's feature pyramid (computed once per frame, reused by the
   two pairs the frame takes part in).
@@ -110,7 +110,7 @@ class DSLO(nn.Module):
 
     # ---------------------------------------------------------------- point feature pyramid
     def build_pyramid(self, points: torch.Tensor, trace: Optional[dict] = None) -> FramePyramid:
-        """network.md "Point feature pyramid": set abstraction over FPS centroids, per pair
+        """docs/network.md "Point feature pyramid": set abstraction over FPS centroids, per pair
         [x_j - x_c, f_j] (level 0: [x_j - x_c, x_j]), MLP, max over j. points (B, N, 3)."""
         xyz_in, f_in = points, None
         pyr = FramePyramid(points, [], [], [], [])
@@ -147,7 +147,7 @@ class DSLO(nn.Module):
         return cv
 
     def coarse_estimate(self, src: FramePyramid, ref: FramePyramid, trace=None):
-        """network.md "Initial pose", first pair: CV2 on the unwarped level 2, set abstraction
+        """docs/network.md "Initial pose", first pair: CV2 on the unwarped level 2, set abstraction
         onto the level-3 centroids, mask, head; the residual composes over identity."""
         cv2 = self._cost_volume("coarse", src, ref, 2, src.xyz[2], self.cfg["coarse_cv"], trace)
         idx = self.coarse_sa_idx(src)                                        # (B, n_3, k)
@@ -164,7 +164,7 @@ class DSLO(nn.Module):
         return pose
 
     def relay_state(self, state, ref: FramePyramid, p3: torch.Tensor, relay: str, trace=None):
-        """network.md "Motion information relay" (decision 7): the previous pair's state lives on
+        """docs/network.md "Motion information relay" (decision 7): the previous pair's state lives on
         R's level-3 points; every warped source point p_i gathers it from its relay_k nearest."""
         c_prev, E_prev = state
         idx = knn(p3, ref.xyz[3], self.cfg["relay_k"])                      # (B, n_3, K)

@@ -19,7 +19,7 @@ from .preprocess import preprocess
 
 @dataclass
 class StreamOptions:
-    """network.md "Switches"."""
+    """docs/network.md "Switches"."""
     reuse_pyramid: bool = True     # off: recompute the reference pyramid every pair
     sequential_init: bool = True   # off: coarse estimate every pair
     temporal: bool = True          # off: c' = E' = 0 every pair

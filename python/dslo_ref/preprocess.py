@@ -1,4 +1,4 @@
-"""Preprocessing of one scan (network.md "Preprocessing", layer_graph.md decision 1) on numpy
+"""Preprocessing of one scan (docs/network.md "Preprocessing", layer_graph.md decision 1) on numpy
 arrays, exactly as the C++ engine does it: Tr into the camera frame in float32, the filters, and
 a SplitMix64-driven Fisher-Yates sample of exactly N points."""
 from __future__ import annotations

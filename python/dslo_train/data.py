@@ -159,7 +159,7 @@ def transform(points: np.ndarray, T: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix, with w >= 0 (network.md, training loss)."""
+    """Unit quaternion (w, x, y, z) of a rotation matrix, with w >= 0 (docs/network.md, training loss)."""
     m = R
     tr = m[0, 0] + m[1, 1] + m[2, 2]
     if tr > 0:
@@ -180,15 +180,15 @@ def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
 
 def chain_pairs(chain: int) -> tuple:
     """The pairs (reference, source) of a sample of chain + 1 consecutive frames 0 .. chain:
-    every consecutive pair in order, then the skip pair (0, 2). chain = 2 is network.md's
+    every consecutive pair in order, then the skip pair (0, 2). chain = 2 is docs/network.md's
     three-frame sample: (0, 1), (1, 2), (0, 2)."""
     if chain < 2:
-        raise ValueError(f"a sample chains at least 2 pairs (network.md's three frames), got {chain}")
+        raise ValueError(f"a sample chains at least 2 pairs (docs/network.md's three frames), got {chain}")
     return tuple((j, j + 1) for j in range(chain)) + ((0, 2),)
 
 
 class ChainDataset(torch.utils.data.Dataset):
-    """chain + 1 consecutive frames (t .. t+chain) a sample; chain = 2 is network.md's three
+    """chain + 1 consecutive frames (t .. t+chain) a sample; chain = 2 is docs/network.md's three
     frames (t, t+1, t+2) ("Training loss"), a longer chain is layer_graph.md A10.
 
     Returns ``points`` (chain+1, M, 3) float32 and the ground truth of the pairs in

@@ -81,7 +81,7 @@ def engine_agrees(binary: str, seq_dir: Path, weights: str, frames: int = 6, tol
 
 
 # ---- methods ---------------------------------------------------------------------------------------
-# The engine's ablation switches (network.md "Switches") as extra methods: C++ engine only.
+# The engine's ablation switches (docs/network.md "Switches") as extra methods: C++ engine only.
 DSLO_VARIANTS = {"dslo": [], "dslo_no_temporal": ["--no-temporal"], "dslo_relay_nearest": ["--relay", "nearest"],
                  "dslo_no_seq": ["--no-sequential-init"]}
 

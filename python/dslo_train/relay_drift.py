@@ -5,7 +5,7 @@
 WEIGHTS is an exported .safetensors file or a trainer checkpoint (.pt). The cached frames of one
 sequence run as a stream (sequential initialisation, state relayed every pair), once with the
 temporal switch on and once off; the table gives the mean level-0 error per pair and the mean
-|c|, |E3| of the state, by the pair's index in the stream. A model trained on network.md's
+|c|, |E3| of the state, by the pair's index in the stream. A model trained on docs/network.md's
 three-frame samples only saw the state after one relay (layer_graph.md A10).
 """
 from __future__ import annotations

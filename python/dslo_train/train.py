@@ -1,4 +1,4 @@
-"""The DSLO trainer (network.md "Training loss").
+"""The DSLO trainer (docs/network.md "Training loss").
 
     python -m dslo_train --cache data/cache --train-seqs 00,01 --val-seqs 07 --out data/run1 \
         [--config full|small|sim2048] [--time-budget 3600] [--resume] [--chain K]
@@ -8,8 +8,8 @@ A sample is three consecutive frames (t, t+1, t+2): the pair (t+1 in t) runs as 
 (coarse estimate, zero state), the pair (t+2 in t+1) with sequential initialisation from it and
 its relayed LSTM state, and the pair (t+2 in t) as a first pair; the three losses add.
 --chain K makes a sample K+1 frames: K consecutive pairs in a stream, the state relayed K-1
-times, then the skip pair (t+2 in t) (layer_graph.md A10; K = 2 is the note's sample). Adam
-(0.9, 0.999), lr 1e-3 decayed x0.7 every 26 epochs down to 1e-5, batch 8 (the note's schedule;
+times, then the skip pair (t+2 in t) (layer_graph.md A10; K = 2 is docs/network.md's three-frame sample). Adam
+(0.9, 0.999), lr 1e-3 decayed x0.7 every 26 epochs down to 1e-5, batch 8 (docs/network.md "Training loss";
 all four are options). Checkpoints are dslo_ref.export's format, so the exporter reads them.
 """
 from __future__ import annotations
@@ -84,7 +84,7 @@ class ChainForward(nn.Module):
     A sample's consecutive pairs run as a stream does: the first as a first pair (coarse
     estimate, zero state), each later one with sequential initialisation from the previous
     pair's output and its relayed LSTM state; then the skip pair (0, 2) as a first pair.
-    chain = 2 is network.md's three-frame sample. bptt > 0 cuts the gradient through the
+    chain = 2 is docs/network.md's three-frame sample. bptt > 0 cuts the gradient through the
     relayed state after that many relays (truncated backpropagation through time)."""
 
     def __init__(self, model: DSLO, loss: PoseLoss, chain: int = 2, bptt: int = 0):
@@ -124,7 +124,7 @@ def rss_mb() -> float:
 
 
 def lr_at_epoch(epoch: int, base: float, decay: float, every: int, floor: float) -> float:
-    """network.md: lr 1e-3 decayed x0.7 every 26 epochs, to 1e-5 (a floor, not a stop)."""
+    """docs/network.md: lr 1e-3 decayed x0.7 every 26 epochs, to 1e-5 (a floor, not a stop)."""
     return max(base * decay ** (epoch // every), floor)
 
 
@@ -235,7 +235,7 @@ def parse_args(argv=None):
     ap.add_argument("--lr-decay-epochs", type=int, default=26)
     ap.add_argument("--lr-min", type=float, default=1e-5)
     ap.add_argument("--chain", type=int, default=2,
-                    help="consecutive pairs a sample, the state relayed through them (2: network.md's "
+                    help="consecutive pairs a sample, the state relayed through them (2: docs/network.md's "
                          "three frames; more: layer_graph.md A10)")
     ap.add_argument("--bptt", type=int, default=0,
                     help="cut the gradient through the relayed state every this many relays (0: never)")
@@ -345,7 +345,7 @@ def main(argv=None) -> int:
         if rank == 0:
             desc = description + f", {state['step']} steps, {state['samples']} samples"
             save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc)
-            # "Best" is the lowest validation loss (the training objective of network.md, which
+            # "Best" is the lowest validation loss (the training objective of docs/network.md, which
             # weighs rotation and translation): a translation-only criterion preferred early
             # checkpoints with several times the rotation error.
             if val and val["val_loss"] < state.get("best_val_loss", math.inf):

@@ -8,7 +8,8 @@ namespace dslo {
 
 class ModelImpl {
  public:
-  explicit ModelImpl(weights::WeightsFile file) : file_(checked(std::move(file))), weights_(network::bind_weights(file_)) {}
+  explicit ModelImpl(weights::WeightsFile file)
+      : file_(checked(std::move(file))), weights_(network::bind_weights(file_)) {}
   ModelImpl(const ModelImpl&) = delete;
   ModelImpl& operator=(const ModelImpl&) = delete;
 
@@ -21,8 +22,8 @@ class ModelImpl {
     network::check_network_file(file);
     return file;
   }
-  weights::WeightsFile file_;         // owns the float data ...
-  network::NetworkWeights weights_;   // ... these views point into (so the class is not movable)
+  weights::WeightsFile file_;        // owns the float data ...
+  network::NetworkWeights weights_;  // ... these views point into (so the class is not movable)
 };
 
 }  // namespace dslo

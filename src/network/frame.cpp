@@ -21,8 +21,10 @@ void FramePyramid::allocate(const ModelConfig& config) {
     grid[l + 1].reserve(config.levels[l].points);
     ball[l + 1].reserve(config.levels[l].points);
   }
-  coarse_self_nbr.assign(static_cast<std::size_t>(n[2]) * static_cast<std::size_t>(config.coarse_k_self), 0);
-  coarse_sa_groups.assign(static_cast<std::size_t>(n[3]) * static_cast<std::size_t>(config.coarse_sa_k), 0);
+  coarse_self_nbr.assign(
+      static_cast<std::size_t>(n[2]) * static_cast<std::size_t>(config.coarse_k_self), 0);
+  coarse_sa_groups.assign(
+      static_cast<std::size_t>(n[3]) * static_cast<std::size_t>(config.coarse_sa_k), 0);
   valid = false;
   has_source_neighbourhoods = false;
 }

@@ -21,7 +21,8 @@ struct Walker {
     d.ld = in;
     visit(d, LayerSpec{name, out, in});
   }
-  void mlp(kernels::Mlp& m, const std::string& name, int in, std::initializer_list<int> widths) const {
+  void mlp(kernels::Mlp& m, const std::string& name, int in,
+           std::initializer_list<int> widths) const {
     m.depth = 0;
     for (const int out : widths) {
       layer(m.layer[m.depth], name + "." + std::to_string(m.depth), out, in);
@@ -56,7 +57,8 @@ struct Walker {
 
 void for_each_layer(NetworkWeights& w, const LayerVisitor& visit) {
   const Walker g{visit};
-  // Point feature pyramid (docs/network.md "Point feature pyramid"): level 0 groups [x_j - x_c, x_j].
+  // Point feature pyramid (docs/network.md "Point feature pyramid"): level 0 groups [x_j - x_c,
+  // x_j].
   g.mlp(w.pyramid[0], "pyramid.l0.mlp", 6, {8, 8, feature_width(0)});
   for (int l = 1; l <= 3; ++l) {
     const int c = feature_width(l - 1);
@@ -64,7 +66,8 @@ void for_each_layer(NetworkWeights& w, const LayerVisitor& visit) {
   }
   // Cost volumes: the coarse one at level 2, one refinement volume per level.
   g.cost_volume(w.cv_coarse, "cv.coarse", feature_width(2));
-  for (int l = 3; l >= 0; --l) g.cost_volume(w.cv[sz(l)], "cv.l" + std::to_string(l), feature_width(l));
+  for (int l = 3; l >= 0; --l)
+    g.cost_volume(w.cv[sz(l)], "cv.l" + std::to_string(l), feature_width(l));
   // Initial pose (docs/network.md "Initial pose"): set abstraction over [x_j - x_c, CV2_j], mask
   // over [F_3, E_c].
   g.mlp(w.coarse_sa, "coarse.sa", 3 + kWidth, {128, kWidth, kWidth});
@@ -111,25 +114,28 @@ void validate_config(const ModelConfig& c) {
     const LevelConfig& level = c.levels[static_cast<std::size_t>(l)];
     const std::string name = "levels[" + std::to_string(l) + "]";
     if (level.points > set_size)
-      bad(name + ".points = " + std::to_string(level.points) + " exceeds the " + std::to_string(set_size) +
-          " points of the level below");
+      bad(name + ".points = " + std::to_string(level.points) + " exceeds the " +
+          std::to_string(set_size) + " points of the level below");
     if (level.k < 1 || level.k > set_size)
-      bad(name + ".k = " + std::to_string(level.k) + " must be in [1, " + std::to_string(set_size) + "]");
-    if (level.grouping == Grouping::kBall && !(level.radius > 0.f)) bad(name + ".radius must be > 0 for ball grouping");
+      bad(name + ".k = " + std::to_string(level.k) + " must be in [1, " + std::to_string(set_size) +
+          "]");
+    if (level.grouping == Grouping::kBall && !(level.radius > 0.f))
+      bad(name + ".radius must be > 0 for ball grouping");
     set_size = level.points;
   }
   auto check_k = [&](const char* name, int k, int searched) {
     if (k < 1 || k > searched)
-      bad(std::string(name) + " = " + std::to_string(k) + " must be in [1, " + std::to_string(searched) +
-          "] (the size of the set it searches)");
+      bad(std::string(name) + " = " + std::to_string(k) + " must be in [1, " +
+          std::to_string(searched) + "] (the size of the set it searches)");
   };
   const int n2 = c.levels[2].points, n3 = c.levels[3].points;
   check_k("coarse_cv.k_query", c.coarse_k_query, n2);  // searches R_2
   check_k("coarse_cv.k_self", c.coarse_k_self, n2);    // searches S_2
-  check_k("refine_cv.k_query", c.refine_k_query, n3);  // searches R_l at every level; level 3 is the smallest
+  check_k("refine_cv.k_query", c.refine_k_query,
+          n3);  // searches R_l at every level; level 3 is the smallest
   check_k("refine_cv.k_self", c.refine_k_self, n3);
-  check_k("coarse_sa_k", c.coarse_sa_k, n2);           // groups level 2 around level-3 centroids
-  check_k("upconv_k", c.upconv_k, n3);                 // searches level l+1; level 3 is the smallest
+  check_k("coarse_sa_k", c.coarse_sa_k, n2);  // groups level 2 around level-3 centroids
+  check_k("upconv_k", c.upconv_k, n3);        // searches level l+1; level 3 is the smallest
   check_k("relay_k", c.relay_k, n3);
 }
 

@@ -32,9 +32,9 @@ struct NetworkWeights {
   layers::LstmWeights lstm;                           ///< lstm.*
   std::array<kernels::Mlp, 4> mask;                   ///< mask.l{0..3}, by level
   std::array<layers::SetUpconvWeights, 3> up_embedding, up_mask;  ///< up.l{0..2}.{embedding,mask}
-  std::array<layers::GruWeights, 3> gru;              ///< gru.l{0..2}
-  layers::PoseHeadWeights head_coarse;                ///< head.coarse
-  std::array<layers::PoseHeadWeights, 4> head;        ///< head.l{0..3}, by level
+  std::array<layers::GruWeights, 3> gru;                          ///< gru.l{0..2}
+  layers::PoseHeadWeights head_coarse;                            ///< head.coarse
+  std::array<layers::PoseHeadWeights, 4> head;                    ///< head.l{0..3}, by level
 };
 
 /// One layer: tensors `<name>.weight` (out, in) and `<name>.bias` (out).

@@ -53,8 +53,8 @@ class Tracer {
 };
 
 // out (rows, wa + wb [+ wc]) = [a, b, c]: the concatenated input of a point-wise MLP.
-void concat(float* out, int rows, const float* a, int wa, const float* b, int wb, const float* c = nullptr,
-            int wc = 0) {
+void concat(float* out, int rows, const float* a, int wa, const float* b, int wb,
+            const float* c = nullptr, int wc = 0) {
   const int w = wa + wb + wc;
   kernels::copy_rows(out, w, a, wa, rows, wa);
   kernels::copy_rows(out + wa, w, b, wb, rows, wb);
@@ -62,7 +62,8 @@ void concat(float* out, int rows, const float* a, int wa, const float* b, int wb
 }
 
 // docs/network.md "Pose head": the residual (q_d, t_d) of one level from E and M.
-kernels::Pose head_residual(const float* embedding, const float* mask, int n, const layers::PoseHeadWeights& head) {
+kernels::Pose head_residual(const float* embedding, const float* mask, int n,
+                            const layers::PoseHeadWeights& head) {
   float q[4], t[3];
   layers::pose_head(q, t, embedding, mask, n, head);
   kernels::Pose residual;
@@ -74,24 +75,26 @@ kernels::Pose head_residual(const float* embedding, const float* mask, int n, co
 // One pair's forward, step by step (docs/network.md "Level 3" and "Levels 2, 1, 0").
 class PairForward {
  public:
-  PairForward(const FramePyramid& S, const FramePyramid& R, const NetworkWeights& w, const ModelConfig& config,
-              Workspace& ws, const Tracer& trace)
+  PairForward(const FramePyramid& S, const FramePyramid& R, const NetworkWeights& w,
+              const ModelConfig& config, Workspace& ws, const Tracer& trace)
       : S_(S), R_(R), w_(w), config_(config), ws_(ws), trace_(trace) {}
 
   // "Initial pose": CV2 on the unwarped level 2, a set abstraction onto level 3 (E_c), its mask
   // M_c over [F_3, E_c], and the coarse head's residual over the identity.
   kernels::Pose coarse_estimate() {
     const int n3 = S_.n[3];
-    cost_volume("coarse", w_.cv_coarse, 2, S_.xyz[2].data(), {S_.coarse_self_nbr.data(), config_.coarse_k_self},
-                config_.coarse_k_query);
+    cost_volume("coarse", w_.cv_coarse, 2, S_.xyz[2].data(),
+                {S_.coarse_self_nbr.data(), config_.coarse_k_self}, config_.coarse_k_query);
     const Neighbours groups{S_.coarse_sa_groups.data(), config_.coarse_sa_k};
     layers::set_abstraction(ws_.coarse_embedding.data(), S_.xyz[3].data(), n3,
-                            PointSet{S_.xyz[2].data(), ws_.cv_out.data(), S_.n[2], kWidth}, groups, w_.coarse_sa,
-                            ws_.arena.data(), ws_.num_threads);
-    concat(ws_.mask_in.data(), n3, S_.feat[3].data(), feature_width(3), ws_.coarse_embedding.data(), kWidth);
+                            PointSet{S_.xyz[2].data(), ws_.cv_out.data(), S_.n[2], kWidth}, groups,
+                            w_.coarse_sa, ws_.arena.data(), ws_.num_threads);
+    concat(ws_.mask_in.data(), n3, S_.feat[3].data(), feature_width(3), ws_.coarse_embedding.data(),
+           kWidth);
     mask_mlp(ws_.coarse_mask.data(), feature_width(3) + kWidth, n3, w_.coarse_mask);
     const kernels::Pose pose = kernels::compose_pose(
-        head_residual(ws_.coarse_embedding.data(), ws_.coarse_mask.data(), n3, w_.head_coarse), kernels::Pose{});
+        head_residual(ws_.coarse_embedding.data(), ws_.coarse_mask.data(), n3, w_.head_coarse),
+        kernels::Pose{});
     if (trace_.on()) {
       trace_.floats("coarse.embedding", ws_.coarse_embedding.data(), n3, kWidth);
       trace_.floats("coarse.mask", ws_.coarse_mask.data(), n3, kWidth);
@@ -108,18 +111,19 @@ class PairForward {
                        PairState& state_out) {
     const int n3 = S_.n[3], c3 = feature_width(3);
     kernels::warp_points(ws_.warped.data(), S_.xyz[3].data(), n3, pose_init);
-    cost_volume("l3", w_.cv[3], 3, ws_.warped.data(), {S_.self_nbr[3].data(), config_.refine_k_self},
-                config_.refine_k_query);
+    cost_volume("l3", w_.cv[3], 3, ws_.warped.data(),
+                {S_.self_nbr[3].data(), config_.refine_k_self}, config_.refine_k_query);
     concat(ws_.x.data(), n3, ws_.cv_out.data(), kWidth, S_.feat[3].data(), c3);
     relay_state(state_in, relay);
-    layers::lstm(state_out.cell.data(), ws_.embedding[3].data(), ws_.relay_cell.data(), ws_.relay_hidden.data(),
-                 ws_.x.data(), kWidth + c3, n3, w_.lstm, ws_.arena.data(), ws_.num_threads);
+    layers::lstm(state_out.cell.data(), ws_.embedding[3].data(), ws_.relay_cell.data(),
+                 ws_.relay_hidden.data(), ws_.x.data(), kWidth + c3, n3, w_.lstm, ws_.arena.data(),
+                 ws_.num_threads);
     std::copy(ws_.embedding[3].begin(), ws_.embedding[3].end(), state_out.hidden.begin());
     state_out.valid = true;
     concat(ws_.mask_in.data(), n3, ws_.embedding[3].data(), kWidth, S_.feat[3].data(), c3);
     mask_mlp(ws_.mask[3].data(), kWidth + c3, n3, w_.mask[3]);
-    const kernels::Pose pose =
-        kernels::compose_pose(head_residual(ws_.embedding[3].data(), ws_.mask[3].data(), n3, w_.head[3]), pose_init);
+    const kernels::Pose pose = kernels::compose_pose(
+        head_residual(ws_.embedding[3].data(), ws_.mask[3].data(), n3, w_.head[3]), pose_init);
     if (trace_.on()) {
       trace_.floats("warped.l3", ws_.warped.data(), n3, 3);
       trace_.floats("relay.cell", ws_.relay_cell.data(), n3, kWidth);
@@ -140,23 +144,25 @@ class PairForward {
     const std::string name = "l" + std::to_string(l);
     const int n = S_.n[L], cl = feature_width(l);
     kernels::warp_points(ws_.warped.data(), S_.xyz[L].data(), n, pose_above);
-    cost_volume(name, w_.cv[L], l, ws_.warped.data(), {S_.self_nbr[L].data(), config_.refine_k_self},
-                config_.refine_k_query);
+    cost_volume(name, w_.cv[L], l, ws_.warped.data(),
+                {S_.self_nbr[L].data(), config_.refine_k_self}, config_.refine_k_query);
     // CE and CM over one shared (unwarped) neighbour search.
     const Neighbours up{S_.up_nbr[L].data(), config_.upconv_k};
     const PointSet fine = S_.level(l);
     const PointSet coarse_e{S_.xyz[L + 1].data(), ws_.embedding[L + 1].data(), S_.n[L + 1], kWidth};
     const PointSet coarse_m{S_.xyz[L + 1].data(), ws_.mask[L + 1].data(), S_.n[L + 1], kWidth};
-    layers::set_upconv(ws_.up_embedding.data(), fine, coarse_e, up, w_.up_embedding[L], ws_.arena.data(),
+    layers::set_upconv(ws_.up_embedding.data(), fine, coarse_e, up, w_.up_embedding[L],
+                       ws_.arena.data(), ws_.num_threads);
+    layers::set_upconv(ws_.up_mask.data(), fine, coarse_m, up, w_.up_mask[L], ws_.arena.data(),
                        ws_.num_threads);
-    layers::set_upconv(ws_.up_mask.data(), fine, coarse_m, up, w_.up_mask[L], ws_.arena.data(), ws_.num_threads);
     concat(ws_.x.data(), n, ws_.cv_out.data(), kWidth, S_.feat[L].data(), cl);
-    layers::gru(ws_.embedding[L].data(), ws_.up_embedding.data(), ws_.x.data(), kWidth + cl, n, w_.gru[L],
-                ws_.arena.data(), ws_.num_threads);
-    concat(ws_.mask_in.data(), n, ws_.embedding[L].data(), kWidth, S_.feat[L].data(), cl, ws_.up_mask.data(), kWidth);
+    layers::gru(ws_.embedding[L].data(), ws_.up_embedding.data(), ws_.x.data(), kWidth + cl, n,
+                w_.gru[L], ws_.arena.data(), ws_.num_threads);
+    concat(ws_.mask_in.data(), n, ws_.embedding[L].data(), kWidth, S_.feat[L].data(), cl,
+           ws_.up_mask.data(), kWidth);
     mask_mlp(ws_.mask[L].data(), 2 * kWidth + cl, n, w_.mask[L]);
-    const kernels::Pose pose =
-        kernels::compose_pose(head_residual(ws_.embedding[L].data(), ws_.mask[L].data(), n, w_.head[L]), pose_above);
+    const kernels::Pose pose = kernels::compose_pose(
+        head_residual(ws_.embedding[L].data(), ws_.mask[L].data(), n, w_.head[L]), pose_above);
     if (trace_.on()) {
       trace_.floats("warped." + name, ws_.warped.data(), n, 3);
       trace_.indices("up." + name + ".idx", up.idx, n, up.k);
@@ -172,15 +178,15 @@ class PairForward {
  private:
   // CV(p, R_level; k_q, self): the k_q nearest reference points of each (warped) source point
   // p, then the attentive cost volume into ws.cv_out. `name` is the trace key.
-  void cost_volume(const std::string& name, const layers::CostVolumeWeights& w, int level, const float* p,
-                   const Neighbours& self, int k_query) {
+  void cost_volume(const std::string& name, const layers::CostVolumeWeights& w, int level,
+                   const float* p, const Neighbours& self, int k_query) {
     const auto L = sz(level);
     const int n = S_.n[L];
     R_.knn(level).search(ws_.nbr_query.data(), p, n, k_query, ws_.num_threads);
     const Neighbours query{ws_.nbr_query.data(), k_query};
     const PointSet source{p, S_.feat[L].data(), n, feature_width(level)};
-    layers::cost_volume(ws_.cv_out.data(), trace_.on() ? ws_.cv_embedding.data() : nullptr, source, R_.level(level),
-                        query, self, w, ws_.arena.data(), ws_.num_threads);
+    layers::cost_volume(ws_.cv_out.data(), trace_.on() ? ws_.cv_embedding.data() : nullptr, source,
+                        R_.level(level), query, self, w, ws_.arena.data(), ws_.num_threads);
     if (trace_.on()) {
       trace_.floats("cv." + name, ws_.cv_out.data(), n, kWidth);
       trace_.indices("cv." + name + ".query_idx", query.idx, n, query.k);
@@ -206,18 +212,18 @@ class PairForward {
     } else {
       const PointSet cell_ref{R_.xyz[3].data(), state_in->cell.data(), R_.n[3], kWidth};
       const PointSet hidden_ref{R_.xyz[3].data(), state_in->hidden.data(), R_.n[3], kWidth};
-      layers::relay_learned(ws_.relay_cell.data(), ws_.warped.data(), n3, cell_ref, nbr, w_.relay_cell,
-                            ws_.arena.data());
-      layers::relay_learned(ws_.relay_hidden.data(), ws_.warped.data(), n3, hidden_ref, nbr, w_.relay_hidden,
-                            ws_.arena.data());
+      layers::relay_learned(ws_.relay_cell.data(), ws_.warped.data(), n3, cell_ref, nbr,
+                            w_.relay_cell, ws_.arena.data());
+      layers::relay_learned(ws_.relay_hidden.data(), ws_.warped.data(), n3, hidden_ref, nbr,
+                            w_.relay_hidden, ws_.arena.data());
     }
     trace_.indices("relay.idx", nbr.idx, n3, nbr.k);
   }
 
   // A level's mask MLP over the concatenation in ws.mask_in (in_width columns).
   void mask_mlp(float* out, int in_width, int rows, const kernels::Mlp& m) {
-    kernels::mlp_parallel(out, kWidth, ws_.mask_in.data(), in_width, rows, m, kernels::Activation::kRelu,
-                          ws_.arena.data(), ws_.num_threads);
+    kernels::mlp_parallel(out, kWidth, ws_.mask_in.data(), in_width, rows, m,
+                          kernels::Activation::kRelu, ws_.arena.data(), ws_.num_threads);
   }
 
   const FramePyramid& S_;
@@ -250,7 +256,8 @@ void Workspace::allocate(const ModelConfig& c, const NetworkWeights& w, int thre
     max_x = std::max(max_x, sz(nl) * sz(kWidth + cl));
     max_mask_in = std::max(max_mask_in, sz(nl) * sz(w.mask[L].in()));
     need(layers::set_abstraction_workspace_floats(w.pyramid[L], c.levels[L].k, threads));
-    need(layers::cost_volume_workspace_floats(w.cv[L], nl, nl, c.refine_k_query, c.refine_k_self, threads));
+    need(layers::cost_volume_workspace_floats(w.cv[L], nl, nl, c.refine_k_query, c.refine_k_self,
+                                              threads));
     need(kernels::mlp_parallel_scratch_floats(w.mask[L], threads));
     if (l < 3) {
       const int n_coarse = c.levels[L + 1].points;
@@ -260,7 +267,8 @@ void Workspace::allocate(const ModelConfig& c, const NetworkWeights& w, int thre
     }
   }
   // The coarse estimate: CV2 at level 2, the set abstraction onto level 3, its mask.
-  need(layers::cost_volume_workspace_floats(w.cv_coarse, n2, n2, c.coarse_k_query, c.coarse_k_self, threads));
+  need(layers::cost_volume_workspace_floats(w.cv_coarse, n2, n2, c.coarse_k_query, c.coarse_k_self,
+                                            threads));
   need(layers::set_abstraction_workspace_floats(w.coarse_sa, c.coarse_sa_k, threads));
   need(kernels::mlp_parallel_scratch_floats(w.coarse_mask, threads));
   need(layers::lstm_workspace_floats(n3, kWidth + feature_width(3)));
@@ -286,8 +294,8 @@ void Workspace::allocate(const ModelConfig& c, const NetworkWeights& w, int thre
   arena.assign(arena_floats, 0.f);
 }
 
-void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelConfig& config, bool source_neighbourhoods,
-                   Workspace& ws, const Tap* tap) {
+void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelConfig& config,
+                   bool source_neighbourhoods, Workspace& ws, const Tap* tap) {
   const Tracer trace(tap);
   const int nt = ws.num_threads;
   f.grid[0].set_points(f.points.data(), f.num_points);
@@ -298,7 +306,8 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
     const float* xyz_in = l == 0 ? f.points.data() : f.xyz[L - 1].data();
     const int n_in = l == 0 ? f.num_points : f.n[L - 1];
     // Level 0 groups [x_j - x_c, x_j]: the points are their own features.
-    const PointSet grouped{xyz_in, l == 0 ? xyz_in : f.feat[L - 1].data(), n_in, l == 0 ? 3 : feature_width(l - 1)};
+    const PointSet grouped{xyz_in, l == 0 ? xyz_in : f.feat[L - 1].data(), n_in,
+                           l == 0 ? 3 : feature_width(l - 1)};
     kernels::fps(f.fps_idx[L].data(), xyz_in, n_in, f.n[L], ws.arena.data(), nt);
     kernels::gather_rows(f.xyz[L].data(), 3, xyz_in, 3, f.fps_idx[L].data(), f.n[L]);
     if (level.grouping == Grouping::kKnn) {
@@ -307,8 +316,8 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
       f.ball[L].set_points(xyz_in, n_in);  // reserved: no allocation
       f.ball[L].search(f.groups[L].data(), f.xyz[L].data(), f.n[L], level.radius, level.k, nt);
     }
-    layers::set_abstraction(f.feat[L].data(), f.xyz[L].data(), f.n[L], grouped, {f.groups[L].data(), level.k},
-                            weights.pyramid[L], ws.arena.data(), nt);
+    layers::set_abstraction(f.feat[L].data(), f.xyz[L].data(), f.n[L], grouped,
+                            {f.groups[L].data(), level.k}, weights.pyramid[L], ws.arena.data(), nt);
     f.grid[L + 1].set_points(f.xyz[L].data(), f.n[L]);
     if (trace.on()) {
       const std::string name = "pyramid.l" + std::to_string(l);
@@ -324,7 +333,8 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
     for (int l = 0; l < 4; ++l) {
       const auto L = sz(l);
       f.knn(l).search(f.self_nbr[L].data(), f.xyz[L].data(), f.n[L], config.refine_k_self, nt);
-      if (l < 3) f.knn(l + 1).search(f.up_nbr[L].data(), f.xyz[L].data(), f.n[L], config.upconv_k, nt);
+      if (l < 3)
+        f.knn(l + 1).search(f.up_nbr[L].data(), f.xyz[L].data(), f.n[L], config.upconv_k, nt);
     }
     if (config.coarse_k_self == config.refine_k_self)
       f.coarse_self_nbr = f.self_nbr[2];
@@ -340,12 +350,14 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
 }
 
 kernels::Pose run_pair(const FramePyramid& S, const FramePyramid& R, const kernels::Pose* init,
-                       const PairState* state_in, RelayMode relay, const NetworkWeights& w, const ModelConfig& config,
-                       PairState& state_out, Workspace& ws, PairTimings& timings, const Tap* tap) {
+                       const PairState* state_in, RelayMode relay, const NetworkWeights& w,
+                       const ModelConfig& config, PairState& state_out, Workspace& ws,
+                       PairTimings& timings, const Tap* tap) {
   const Tracer trace(tap);
   PairForward pair(S, R, w, config, ws, trace);
   Stopwatch clock;
-  // docs/network.md "Initial pose": the coarse estimate, or (q0, t0) from sequential initialisation.
+  // docs/network.md "Initial pose": the coarse estimate, or (q0, t0) from sequential
+  // initialisation.
   kernels::Pose pose = init == nullptr ? pair.coarse_estimate() : *init;
   timings.coarse = init == nullptr ? clock.lap() : (clock.lap(), 0.0);
   pose = pair.level3(pose, state_in, relay, state_out);

@@ -22,8 +22,8 @@ namespace dslo::network {
 /// of dslo_ref's trace dict, e.g. "cv.l2", "pyramid.l0.features") and its data, row-major, either
 /// floats or int32 indices (the other pointer is null). Never set in production: when empty, the
 /// forward does not even build the names.
-using Tap = std::function<void(const std::string& name, const float* values, const std::int32_t* indices, int rows,
-                               int cols)>;
+using Tap = std::function<void(const std::string& name, const float* values,
+                               const std::int32_t* indices, int rows, int cols)>;
 
 /// The LSTM state (c, E3) of a pair, on its source's level-3 points (the next pair's reference).
 struct PairState {
@@ -37,7 +37,8 @@ struct PairState {
 /// Every intermediate buffer of one stream's forward pass, sized once (allocate()).
 struct Workspace {
   int num_threads = 1;
-  std::vector<std::int32_t> nbr_query;  ///< (max(n_l * refine k_q, n_2 * coarse k_q)) CV step-1 neighbours
+  std::vector<std::int32_t>
+      nbr_query;  ///< (max(n_l * refine k_q, n_2 * coarse k_q)) CV step-1 neighbours
   std::vector<std::int32_t> relay_nbr;  ///< (n_3, relay_k) relay neighbours in R_3
   std::vector<float> warped;            ///< (n_0, 3) warped source points of the current level [m]
   std::vector<float> cv_out;            ///< (n_0, 64) RE_l (or CV2 for the coarse estimate)
@@ -49,10 +50,10 @@ struct Workspace {
   std::vector<float> relay_hidden;      ///< (n_3, 64) E'
   std::array<std::vector<float>, 4> embedding;  ///< (n_l, 64) E_l (E3 = LSTM hidden)
   std::array<std::vector<float>, 4> mask;       ///< (n_l, 64) M_l
-  std::vector<float> up_embedding;      ///< (n_0, 64) CE
-  std::vector<float> up_mask;           ///< (n_0, 64) CM
-  std::vector<float> mask_in;           ///< (n_l, mask input width) the largest mask input concatenation
-  std::vector<float> arena;             ///< scratch of the layer kernels, max over all calls
+  std::vector<float> up_embedding;              ///< (n_0, 64) CE
+  std::vector<float> up_mask;                   ///< (n_0, 64) CM
+  std::vector<float> mask_in;  ///< (n_l, mask input width) the largest mask input concatenation
+  std::vector<float> arena;    ///< scratch of the layer kernels, max over all calls
 
   /// Sizes every buffer for `config` and the widths of the bound `weights`.
   void allocate(const ModelConfig& config, const NetworkWeights& weights, int num_threads);
@@ -72,9 +73,9 @@ void build_pyramid(FramePyramid& frame, const NetworkWeights& weights, const Mod
 /// One pair. `init` null: run the coarse estimate (docs/network.md "Initial pose"); else (q0, t0).
 /// `state_in` null or invalid: c' = E' = 0. Writes the LSTM state for the next pair into
 /// `state_out` and returns the level-0 pose of S in R.
-kernels::Pose run_pair(const FramePyramid& source, const FramePyramid& reference, const kernels::Pose* init,
-                       const PairState* state_in, RelayMode relay, const NetworkWeights& weights,
-                       const ModelConfig& config, PairState& state_out, Workspace& ws, PairTimings& timings,
-                       const Tap* tap);
+kernels::Pose run_pair(const FramePyramid& source, const FramePyramid& reference,
+                       const kernels::Pose* init, const PairState* state_in, RelayMode relay,
+                       const NetworkWeights& weights, const ModelConfig& config,
+                       PairState& state_out, Workspace& ws, PairTimings& timings, const Tap* tap);
 
 }  // namespace dslo::network

@@ -15,22 +15,25 @@ void PreprocessScratch::reserve(std::size_t count) {
   survivors.resize(capacity);
 }
 
-std::size_t preprocess(float* points_cam, const float* points, std::size_t count, std::size_t stride,
-                       const float* T, const ModelConfig& config, std::uint64_t frame_index,
-                       PreprocessScratch& scratch) {
+std::size_t preprocess(float* points_cam, const float* points, std::size_t count,
+                       std::size_t stride, const float* T, const ModelConfig& config,
+                       std::uint64_t frame_index, PreprocessScratch& scratch) {
   scratch.reserve(count);
-  // Steps 1-3: finite check on the sensor point, transform y_r = ((T_r0 x + T_r1 y) + T_r2 z) + T_r3,
-  // then ground and crop filters in the order of decision 1. Survivors keep their input order.
+  // Steps 1-3: finite check on the sensor point, transform y_r = ((T_r0 x + T_r1 y) + T_r2 z) +
+  // T_r3, then ground and crop filters in the order of decision 1. Survivors keep their input
+  // order.
   std::size_t kept = 0;
   for (std::size_t i = 0; i < count; ++i) {
     const float* v = points + i * stride;
     if (!std::isfinite(v[0]) || !std::isfinite(v[1]) || !std::isfinite(v[2])) continue;
     float* c = scratch.cam.data() + 3 * kept;
-    for (int r = 0; r < 3; ++r) c[r] = ((T[4 * r + 0] * v[0] + T[4 * r + 1] * v[1]) + T[4 * r + 2] * v[2]) + T[4 * r + 3];
+    for (int r = 0; r < 3; ++r)
+      c[r] = ((T[4 * r + 0] * v[0] + T[4 * r + 1] * v[1]) + T[4 * r + 2] * v[2]) + T[4 * r + 3];
     if (!(c[1] <= config.ground_y_max)) continue;
     if (!(std::fabs(c[0]) < config.crop_abs_x)) continue;
     if (!(std::fabs(c[2]) < config.crop_abs_z)) continue;
-    scratch.survivors[kept] = static_cast<std::int32_t>(kept);  // index into the compacted cam buffer
+    scratch.survivors[kept] =
+        static_cast<std::int32_t>(kept);  // index into the compacted cam buffer
     ++kept;
   }
   if (kept == 0) return 0;

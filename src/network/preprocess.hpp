@@ -31,8 +31,8 @@ class SplitMix64 {
 /// Buffers that grow to 1.25 x the largest scan seen (so a stream whose scans vary by less than
 /// that allocates only on its first frame). Owned by one stream.
 struct PreprocessScratch {
-  std::vector<float> cam;                ///< (kept, 3) the surviving points in the camera frame, in input order
-  std::vector<std::int32_t> survivors;   ///< (kept) slots into `cam`, shuffled to draw the N samples
+  std::vector<float> cam;  ///< (kept, 3) the surviving points in the camera frame, in input order
+  std::vector<std::int32_t> survivors;  ///< (kept) slots into `cam`, shuffled to draw the N samples
   void reserve(std::size_t count);
 };
 
@@ -40,8 +40,8 @@ struct PreprocessScratch {
 ///   points_cam (N, 3) out: the sampled camera-frame points, N = config.num_points
 ///   points     (count, stride) sensor-frame x, y, z[, ...] [m]
 /// Returns the number of survivors before sampling; 0 means an empty frame (points_cam untouched).
-std::size_t preprocess(float* points_cam, const float* points, std::size_t count, std::size_t stride,
-                       const float* T_cam_lidar, const ModelConfig& config, std::uint64_t frame_index,
-                       PreprocessScratch& scratch);
+std::size_t preprocess(float* points_cam, const float* points, std::size_t count,
+                       std::size_t stride, const float* T_cam_lidar, const ModelConfig& config,
+                       std::uint64_t frame_index, PreprocessScratch& scratch);
 
 }  // namespace dslo::network

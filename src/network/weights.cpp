@@ -19,13 +19,16 @@ void check_network_file(const weights::WeightsFile& file) {
   for (const auto& [name, shape] : expected) {
     const auto it = file.tensors.find(name);
     if (it == file.tensors.end())
-      weights::fail(file.path, "missing tensor '" + name + "' (expected shape " + weights::shape_string(shape) + ")");
+      weights::fail(file.path, "missing tensor '" + name + "' (expected shape " +
+                                   weights::shape_string(shape) + ")");
     if (it->second.shape != shape)
-      weights::fail(file.path, "tensor '" + name + "' has shape " + weights::shape_string(it->second.shape) +
-                                   ", expected " + weights::shape_string(shape));
+      weights::fail(file.path, "tensor '" + name + "' has shape " +
+                                   weights::shape_string(it->second.shape) + ", expected " +
+                                   weights::shape_string(shape));
   }
   for (const auto& [name, slice] : file.tensors)
-    if (!expected.count(name)) weights::fail(file.path, "unexpected tensor '" + name + "' (not in the layer graph)");
+    if (!expected.count(name))
+      weights::fail(file.path, "unexpected tensor '" + name + "' (not in the layer graph)");
   // Check 9: the config's validity rule.
   try {
     validate_config(file.config);

@@ -13,18 +13,21 @@ namespace dslo {
 namespace {
 
 double ms_since(std::chrono::steady_clock::time_point since) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - since).count();
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - since)
+      .count();
 }
 
 // Decision 10: the 4x4 of (q, t), widened to double, rotation by the layer graph's formula.
 Isometry3 to_isometry(const kernels::Pose& pose) {
   const double w = pose.q.w, x = pose.q.x, y = pose.q.y, z = pose.q.z;
-  const double xx = x * x, yy = y * y, zz = z * z, xy = x * y, xz = x * z, yz = y * z, wx = w * x, wy = w * y,
-               wz = w * z;
+  const double xx = x * x, yy = y * y, zz = z * z, xy = x * y, xz = x * z, yz = y * z, wx = w * x,
+               wy = w * y, wz = w * z;
   Eigen::Matrix3d R;
+  // clang-format off
   R << 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
        2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
        2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy);
+  // clang-format on
   Isometry3 T = Isometry3::Identity();
   T.linear() = R;
   T.translation() = Eigen::Vector3d(pose.t[0], pose.t[1], pose.t[2]);
@@ -35,10 +38,14 @@ Isometry3 to_isometry(const kernels::Pose& pose) {
 
 const char* to_string(FrameStatus s) noexcept {
   switch (s) {
-    case FrameStatus::kOk: return "ok";
-    case FrameStatus::kFirstFrame: return "first_frame";
-    case FrameStatus::kEmptyFrame: return "empty_frame";
-    case FrameStatus::kInvalidInput: return "invalid_input";
+    case FrameStatus::kOk:
+      return "ok";
+    case FrameStatus::kFirstFrame:
+      return "first_frame";
+    case FrameStatus::kEmptyFrame:
+      return "empty_frame";
+    case FrameStatus::kInvalidInput:
+      return "invalid_input";
   }
   return "unknown";
 }
@@ -51,7 +58,8 @@ OdometryImpl::OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& 
   // omp_get_max_threads() is read, never set: the thread count travels as an explicit argument.
   threads_ = options_.num_threads > 0 ? options_.num_threads : omp_get_max_threads();
   for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 4; ++c) T_cam_lidar_[4 * r + c] = static_cast<float>(T_cam_lidar.matrix()(r, c));
+    for (int c = 0; c < 4; ++c)
+      T_cam_lidar_[4 * r + c] = static_cast<float>(T_cam_lidar.matrix()(r, c));
   const ModelConfig& config = model_->config();
   for (auto& f : frames_) f.allocate(config);
   for (auto& s : states_) s.allocate(config);
@@ -68,7 +76,8 @@ void OdometryImpl::reset() {
   for (auto& s : states_) s.valid = false;
 }
 
-FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size_t stride, double timestamp) {
+FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size_t stride,
+                               double timestamp) {
   const auto start = std::chrono::steady_clock::now();
   FrameResult result;
   result.timestamp = timestamp;
@@ -86,8 +95,10 @@ FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size
   network::FramePyramid& cur = frames_[static_cast<std::size_t>(1 - newest_)];
   network::FramePyramid& prev = frames_[static_cast<std::size_t>(newest_)];
   auto clock = std::chrono::steady_clock::now();
-  const std::size_t kept = count == 0 ? 0 : network::preprocess(cur.points.data(), points, count, stride, T_cam_lidar_,
-                                                                config, frames_since_reset_, preprocess_);
+  const std::size_t kept =
+      count == 0 ? 0
+                 : network::preprocess(cur.points.data(), points, count, stride, T_cam_lidar_,
+                                       config, frames_since_reset_, preprocess_);
   result.points_kept = kept;
   result.timings.preprocess = ms_since(clock);
   if (kept == 0) {
@@ -114,8 +125,9 @@ FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size
         options_.temporal ? &states_[static_cast<std::size_t>(state_)] : nullptr;
     network::PairState& state_out = states_[static_cast<std::size_t>(1 - state_)];
     network::PairTimings pair_timings;
-    const kernels::Pose pose = network::run_pair(cur, prev, sequential ? &prev_pose_ : nullptr, state_in,
-                                                 options_.relay, weights, config, state_out, ws_, pair_timings, hook);
+    const kernels::Pose pose =
+        network::run_pair(cur, prev, sequential ? &prev_pose_ : nullptr, state_in, options_.relay,
+                          weights, config, state_out, ws_, pair_timings, hook);
     state_ = 1 - state_;
     prev_pose_ = pose;
     have_prev_pose_ = true;
@@ -145,7 +157,8 @@ Odometry::~Odometry() = default;
 Odometry::Odometry(Odometry&&) noexcept = default;
 Odometry& Odometry::operator=(Odometry&&) noexcept = default;
 
-FrameResult Odometry::push(const float* points, std::size_t count, std::size_t stride, double timestamp) {
+FrameResult Odometry::push(const float* points, std::size_t count, std::size_t stride,
+                           double timestamp) {
   return impl_->push(points, count, stride, timestamp);
 }
 void Odometry::reset() { impl_->reset(); }

@@ -1,7 +1,7 @@
 #pragma once
-// dslo::OdometryImpl: one stream's state across frames (network.md "Switches", docs/layer_graph.md
-// decisions 9 and 10) and its run state. Internal header: the parity tests include it to set the
-// inspection tap; applications use dslo/odometry.hpp only.
+// dslo::OdometryImpl: one stream's state across frames (docs/network.md "Switches",
+// docs/layer_graph.md decisions 9 and 10) and its run state. Internal header: the parity tests
+// include it to set the inspection tap; applications use dslo/odometry.hpp only.
 #include <array>
 #include <cstdint>
 #include <memory>
@@ -15,7 +15,8 @@ namespace dslo {
 
 class OdometryImpl {
  public:
-  OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& T_cam_lidar, const OdometryOptions& options);
+  OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& T_cam_lidar,
+               const OdometryOptions& options);
 
   FrameResult push(const float* points, std::size_t count, std::size_t stride, double timestamp);
   void reset();
@@ -36,7 +37,7 @@ class OdometryImpl {
   // Run state, sized at construction; a steady-state push() allocates nothing.
   std::array<network::FramePyramid, 2> frames_;  ///< [newest_] = frame t-1 once a frame is cached
   int newest_ = 0;
-  std::array<network::PairState, 2> states_;     ///< [state_] = the previous pair's (c, E3)
+  std::array<network::PairState, 2> states_;  ///< [state_] = the previous pair's (c, E3)
   int state_ = 0;
   network::Workspace ws_;
   network::PreprocessScratch preprocess_;
@@ -44,7 +45,7 @@ class OdometryImpl {
   // Stream state.
   std::size_t frames_since_reset_ = 0;  ///< frames accepted since reset (seeds the sampling)
   bool have_prev_pose_ = false;
-  kernels::Pose prev_pose_;             ///< the previous pair's level-0 pose (sequential init)
+  kernels::Pose prev_pose_;  ///< the previous pair's level-0 pose (sequential init)
   Isometry3 T_world_prev_ = Isometry3::Identity();
 };
 

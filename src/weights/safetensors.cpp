@@ -57,9 +57,11 @@ TensorRecord parse_record(const std::string& path, const std::string& name, cons
   if (!shape.is_array()) bad("shape is not an array");
   std::uint64_t count = 1;
   for (const json& d : shape) {
-    if (!d.is_number_integer() || d.get<std::int64_t>() < 0) bad("shape has a non-integer or negative dimension");
+    if (!d.is_number_integer() || d.get<std::int64_t>() < 0)
+      bad("shape has a non-integer or negative dimension");
     const auto dim = d.get<std::uint64_t>();
-    if (dim != 0 && count > std::numeric_limits<std::uint64_t>::max() / dim / elem) bad("shape overflows");
+    if (dim != 0 && count > std::numeric_limits<std::uint64_t>::max() / dim / elem)
+      bad("shape overflows");
     count *= dim;
     r.shape.push_back(static_cast<std::int64_t>(dim));
   }
@@ -72,7 +74,8 @@ TensorRecord parse_record(const std::string& path, const std::string& name, cons
   if (end < begin) bad("data_offsets end before begin");
   if (end - begin != count * elem)
     bad("byte range [" + std::to_string(begin) + ", " + std::to_string(end) + ") holds " +
-        std::to_string(end - begin) + " bytes but dtype and shape need " + std::to_string(count * elem));
+        std::to_string(end - begin) + " bytes but dtype and shape need " +
+        std::to_string(count * elem));
   r.begin = static_cast<std::size_t>(begin);
   r.end = static_cast<std::size_t>(end);
   return r;
@@ -84,7 +87,8 @@ std::size_t dtype_size(const std::string& dtype) noexcept {
   if (dtype == "F64" || dtype == "I64" || dtype == "U64") return 8;
   if (dtype == "F32" || dtype == "I32" || dtype == "U32") return 4;
   if (dtype == "F16" || dtype == "BF16" || dtype == "I16" || dtype == "U16") return 2;
-  if (dtype == "I8" || dtype == "U8" || dtype == "BOOL" || dtype == "F8_E4M3" || dtype == "F8_E5M2") return 1;
+  if (dtype == "I8" || dtype == "U8" || dtype == "BOOL" || dtype == "F8_E4M3" || dtype == "F8_E5M2")
+    return 1;
   return 0;
 }
 
@@ -95,7 +99,8 @@ RawSafetensors read_raw(const std::string& path, std::uint64_t max_header_len) {
   const auto file_size = static_cast<std::uint64_t>(in.tellg());
   in.seekg(0, std::ios::beg);
   if (file_size < 8)
-    fail(path, "truncated: " + std::to_string(file_size) + " bytes, too short for the 8-byte header length");
+    fail(path, "truncated: " + std::to_string(file_size) +
+                   " bytes, too short for the 8-byte header length");
 
   unsigned char len_bytes[8];
   in.read(reinterpret_cast<char*>(len_bytes), 8);
@@ -129,16 +134,19 @@ std::map<std::string, std::string> read_metadata(const RawSafetensors& raw, bool
   }
   if (!it->is_object()) fail(raw.path, "__metadata__ is not an object");
   for (auto m = it->begin(); m != it->end(); ++m) {
-    if (!m.value().is_string()) fail(raw.path, "__metadata__ value '" + m.key() + "' is not a string");
+    if (!m.value().is_string())
+      fail(raw.path, "__metadata__ value '" + m.key() + "' is not a string");
     metadata[m.key()] = m.value().get<std::string>();
   }
   return metadata;
 }
 
-std::vector<TensorRecord> index_tensors(const RawSafetensors& raw, const std::string& required_dtype) {
+std::vector<TensorRecord> index_tensors(const RawSafetensors& raw,
+                                        const std::string& required_dtype) {
   std::vector<TensorRecord> tensors;
   for (auto it = raw.header.begin(); it != raw.header.end(); ++it)
-    if (it.key() != "__metadata__") tensors.push_back(parse_record(raw.path, it.key(), it.value(), required_dtype));
+    if (it.key() != "__metadata__")
+      tensors.push_back(parse_record(raw.path, it.key(), it.value(), required_dtype));
 
   std::sort(tensors.begin(), tensors.end(), [](const TensorRecord& a, const TensorRecord& b) {
     return a.begin < b.begin || (a.begin == b.begin && a.end < b.end);
@@ -147,14 +155,16 @@ std::vector<TensorRecord> index_tensors(const RawSafetensors& raw, const std::st
   std::size_t expected_begin = 0;
   for (const TensorRecord& r : tensors) {
     if (r.end > data_size)
-      fail(raw.path, "truncated: tensor '" + r.name + "' ends at data byte " + std::to_string(r.end) +
-                         " but the data section has " + std::to_string(data_size) + " bytes");
+      fail(raw.path, "truncated: tensor '" + r.name + "' ends at data byte " +
+                         std::to_string(r.end) + " but the data section has " +
+                         std::to_string(data_size) + " bytes");
     if (r.begin > expected_begin)
       fail(raw.path, "hole in the data section before tensor '" + r.name + "' (bytes " +
                          std::to_string(expected_begin) + " to " + std::to_string(r.begin) + ")");
     if (r.begin < expected_begin)
       fail(raw.path, "tensor '" + r.name + "' overlaps the tensor before it (starts at data byte " +
-                         std::to_string(r.begin) + ", previous ends at " + std::to_string(expected_begin) + ")");
+                         std::to_string(r.begin) + ", previous ends at " +
+                         std::to_string(expected_begin) + ")");
     expected_begin = r.end;
   }
   if (expected_begin != data_size)

@@ -23,9 +23,9 @@ struct TensorRecord {
 
 struct RawSafetensors {
   std::string path;
-  std::uint64_t header_len = 0;      ///< N [bytes]
-  nlohmann::json header;             ///< the parsed header object (metadata included)
-  std::vector<unsigned char> data;   ///< the whole data section, file bytes 8 + N to the end
+  std::uint64_t header_len = 0;     ///< N [bytes]
+  nlohmann::json header;            ///< the parsed header object (metadata included)
+  std::vector<unsigned char> data;  ///< the whole data section, file bytes 8 + N to the end
 };
 
 /// Reads `path`: size >= 8, N <= file size - 8, N <= max_header_len, the header parses as a JSON
@@ -38,7 +38,8 @@ std::map<std::string, std::string> read_metadata(const RawSafetensors& raw, bool
 /// Every tensor entry checked (dtype == required_dtype, non-negative integer shape, offsets a pair
 /// begin <= end sized for dtype and shape), then the ranges sorted by begin must tile the data
 /// section exactly: start at 0, no hole, no overlap, the last one ending at the end of the file.
-std::vector<TensorRecord> index_tensors(const RawSafetensors& raw, const std::string& required_dtype);
+std::vector<TensorRecord> index_tensors(const RawSafetensors& raw,
+                                        const std::string& required_dtype);
 
 /// Bytes per element of a safetensors dtype, 0 if unknown.
 std::size_t dtype_size(const std::string& dtype) noexcept;

@@ -16,11 +16,13 @@ namespace {
 
 using nlohmann::json;
 
-// --- dslo_config: exact keys, exact types (weights_format.md "dslo_config") -----------------------
+// --- dslo_config: exact keys, exact types (weights_format.md "dslo_config")
+// -----------------------
 
 [[noreturn]] void bad_config(const std::string& what) { throw Error("config: " + what); }
 
-void require_keys(const json& object, const std::string& where, std::initializer_list<const char*> keys) {
+void require_keys(const json& object, const std::string& where,
+                  std::initializer_list<const char*> keys) {
   if (!object.is_object()) bad_config(where + " is not an object");
   std::set<std::string> wanted(keys.begin(), keys.end());
   for (const char* key : keys)
@@ -33,7 +35,8 @@ int get_int(const json& object, const std::string& where, const char* key) {
   const json& v = object[key];
   if (!v.is_number_integer()) bad_config("'" + where + key + "' must be a JSON integer");
   const auto value = v.get<std::int64_t>();
-  if (value < 0 || value > (1 << 30)) bad_config("'" + where + key + "' = " + std::to_string(value) + " is out of range");
+  if (value < 0 || value > (1 << 30))
+    bad_config("'" + where + key + "' = " + std::to_string(value) + " is out of range");
   return static_cast<int>(value);
 }
 
@@ -62,12 +65,14 @@ ModelConfig parse_config(const std::string& json_text) {
   } catch (const json::parse_error& e) {
     bad_config(std::string("dslo_config is not valid JSON: ") + e.what());
   }
-  require_keys(root, "", {"num_points", "sample_seed", "preprocess", "levels", "coarse_cv", "refine_cv",
-                          "coarse_sa_k", "upconv_k", "relay_k"});
+  require_keys(root, "",
+               {"num_points", "sample_seed", "preprocess", "levels", "coarse_cv", "refine_cv",
+                "coarse_sa_k", "upconv_k", "relay_k"});
   ModelConfig c;
   c.num_points = get_int(root, "", "num_points");
   const json& seed = root["sample_seed"];
-  if (!seed.is_number_integer() || seed.get<std::int64_t>() < 0 || seed.get<std::int64_t>() >= (std::int64_t{1} << 32))
+  if (!seed.is_number_integer() || seed.get<std::int64_t>() < 0 ||
+      seed.get<std::int64_t>() >= (std::int64_t{1} << 32))
     bad_config("'sample_seed' must be a JSON integer in [0, 2^32)");
   c.sample_seed = seed.get<std::uint64_t>();
 
@@ -78,7 +83,8 @@ ModelConfig parse_config(const std::string& json_text) {
   c.crop_abs_z = get_float(pre, "preprocess.", "crop_abs_z");
 
   const json& levels = root["levels"];
-  if (!levels.is_array() || levels.size() != 4) bad_config("'levels' must be an array of exactly 4 objects");
+  if (!levels.is_array() || levels.size() != 4)
+    bad_config("'levels' must be an array of exactly 4 objects");
   for (std::size_t l = 0; l < 4; ++l) {
     const std::string where = "levels[" + std::to_string(l) + "].";
     const json& level = levels[l];
@@ -86,9 +92,12 @@ ModelConfig parse_config(const std::string& json_text) {
     c.levels[l].points = get_int(level, where, "points");
     c.levels[l].k = get_int(level, where, "k");
     const json& grouping = level["grouping"];
-    if (grouping == "knn") c.levels[l].grouping = Grouping::kKnn;
-    else if (grouping == "ball") c.levels[l].grouping = Grouping::kBall;
-    else bad_config("'" + where + "grouping' must be \"knn\" or \"ball\"");
+    if (grouping == "knn")
+      c.levels[l].grouping = Grouping::kKnn;
+    else if (grouping == "ball")
+      c.levels[l].grouping = Grouping::kBall;
+    else
+      bad_config("'" + where + "grouping' must be \"knn\" or \"ball\"");
     c.levels[l].radius = get_float(level, where, "radius");
   }
   for (const char* key : {"coarse_cv", "refine_cv"}) {
@@ -96,8 +105,13 @@ ModelConfig parse_config(const std::string& json_text) {
     const json& cv = root[key];
     require_keys(cv, where, {"k_query", "k_self"});
     const int kq = get_int(cv, where, "k_query"), ks = get_int(cv, where, "k_self");
-    if (where == "coarse_cv.") { c.coarse_k_query = kq; c.coarse_k_self = ks; }
-    else { c.refine_k_query = kq; c.refine_k_self = ks; }
+    if (where == "coarse_cv.") {
+      c.coarse_k_query = kq;
+      c.coarse_k_self = ks;
+    } else {
+      c.refine_k_query = kq;
+      c.refine_k_self = ks;
+    }
   }
   c.coarse_sa_k = get_int(root, "", "coarse_sa_k");
   c.upconv_k = get_int(root, "", "upconv_k");
@@ -105,12 +119,14 @@ ModelConfig parse_config(const std::string& json_text) {
   return c;
 }
 
-const float* WeightsFile::get(const std::string& name, std::initializer_list<std::int64_t> shape) const {
+const float* WeightsFile::get(const std::string& name,
+                              std::initializer_list<std::int64_t> shape) const {
   const auto it = tensors.find(name);
   if (it == tensors.end()) fail(path, "missing tensor '" + name + "'");
   const std::vector<std::int64_t> want(shape);
   if (it->second.shape != want)
-    fail(path, "tensor '" + name + "' has shape " + shape_string(it->second.shape) + ", expected " + shape_string(want));
+    fail(path, "tensor '" + name + "' has shape " + shape_string(it->second.shape) + ", expected " +
+                   shape_string(want));
   return values.data() + it->second.offset;
 }
 
@@ -119,8 +135,8 @@ WeightsFile read_weights_file(const std::string& path) {
   const RawSafetensors raw = read_raw(path, kMaxHeaderBytes);
   // Check 2: the data section is 64-byte aligned.
   if ((8 + raw.header_len) % kDataAlignment != 0)
-    fail(path, "data section starts at byte " + std::to_string(8 + raw.header_len) + ", not a multiple of " +
-                   std::to_string(kDataAlignment));
+    fail(path, "data section starts at byte " + std::to_string(8 + raw.header_len) +
+                   ", not a multiple of " + std::to_string(kDataAlignment));
   const std::map<std::string, std::string> meta = read_metadata(raw, /*required=*/true);
   auto meta_value = [&](const char* key) -> const std::string& {
     const auto it = meta.find(key);
@@ -130,9 +146,11 @@ WeightsFile read_weights_file(const std::string& path) {
 
   // Check 4: format name and version.
   if (meta_value("format") != "dslo")
-    fail(path, "metadata 'format' is '" + meta_value("format") + "', expected 'dslo' (not a DSLO weights file)");
+    fail(path, "metadata 'format' is '" + meta_value("format") +
+                   "', expected 'dslo' (not a DSLO weights file)");
   const std::string& version_text = meta_value("dslo_format_version");
-  if (version_text.empty() || version_text.size() > 9 || version_text.find_first_not_of("0123456789") != std::string::npos)
+  if (version_text.empty() || version_text.size() > 9 ||
+      version_text.find_first_not_of("0123456789") != std::string::npos)
     fail(path, "metadata 'dslo_format_version' = '" + version_text + "' is not a decimal integer");
   const int version = std::stoi(version_text);
   if (version > kFormatVersion)
@@ -142,7 +160,8 @@ WeightsFile read_weights_file(const std::string& path) {
 
   // Check 5: CRC-32 of the data section.
   const std::string& checksum_text = meta_value("dslo_checksum");
-  if (checksum_text.size() != 8 || checksum_text.find_first_not_of("0123456789abcdef") != std::string::npos)
+  if (checksum_text.size() != 8 ||
+      checksum_text.find_first_not_of("0123456789abcdef") != std::string::npos)
     fail(path, "metadata 'dslo_checksum' = '" + checksum_text + "' is not 8 lowercase hex digits");
   const auto stored_crc = static_cast<std::uint32_t>(std::stoul(checksum_text, nullptr, 16));
   const std::uint32_t actual_crc = crc32(raw.data.data(), raw.data.size());
@@ -152,21 +171,24 @@ WeightsFile read_weights_file(const std::string& path) {
     for (auto it = raw.header.begin(); it != raw.header.end(); ++it) {
       const json& entry = it.value();
       if (it.key() != "__metadata__" && entry.is_object() && entry.contains("data_offsets") &&
-          entry["data_offsets"].is_array() && entry["data_offsets"].size() == 2 && entry["data_offsets"][1].is_number_unsigned())
+          entry["data_offsets"].is_array() && entry["data_offsets"].size() == 2 &&
+          entry["data_offsets"][1].is_number_unsigned())
         furthest_end = std::max(furthest_end, entry["data_offsets"][1].get<std::size_t>());
     }
     if (furthest_end > raw.data.size())
-      fail(path, "truncated: the header's tensors need " + std::to_string(furthest_end) + " data bytes, the file has " +
-                     std::to_string(raw.data.size()));
+      fail(path, "truncated: the header's tensors need " + std::to_string(furthest_end) +
+                     " data bytes, the file has " + std::to_string(raw.data.size()));
     char actual_hex[9];
     std::snprintf(actual_hex, sizeof actual_hex, "%08x", actual_crc);
-    fail(path, "checksum mismatch: data section CRC-32 is " + std::string(actual_hex) + ", metadata says " + checksum_text);
+    fail(path, "checksum mismatch: data section CRC-32 is " + std::string(actual_hex) +
+                   ", metadata says " + checksum_text);
   }
 
   // Checks 6 and 7: every entry well formed, byte ranges tiling the data section.
   const std::vector<TensorRecord> records = index_tensors(raw, "F32");
 
-  // Check 8 (the tensor set of the layer graph) belongs to the network: network::check_network_file().
+  // Check 8 (the tensor set of the layer graph) belongs to the network:
+  // network::check_network_file().
 
   // Check 9, its syntax (keys and types); its validity rule is network::check_network_file()'s.
   WeightsFile file;
@@ -176,11 +198,13 @@ WeightsFile read_weights_file(const std::string& path) {
   } catch (const Error& e) {
     fail(path, e.problem());
   }
-  if (const auto it = meta.find("dslo_description"); it != meta.end()) file.description = it->second;
+  if (const auto it = meta.find("dslo_description"); it != meta.end())
+    file.description = it->second;
 
   // Repack into one float buffer (little-endian float32 on a little-endian host: a plain copy).
   static_assert(sizeof(float) == 4, "float32 expected");
-  static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "the loader copies little-endian float32 as is");
+  static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__,
+                "the loader copies little-endian float32 as is");
   std::size_t total = 0;
   for (const TensorRecord& r : records) total += (r.end - r.begin) / 4;
   file.values.resize(total);

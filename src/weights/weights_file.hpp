@@ -35,7 +35,8 @@ struct WeightsFile {
   std::map<std::string, TensorSlice> tensors;  ///< by canonical name
 
   /// The tensor `name` with exactly `shape`, or a dslo::Error naming the file and the mismatch.
-  [[nodiscard]] const float* get(const std::string& name, std::initializer_list<std::int64_t> shape) const;
+  [[nodiscard]] const float* get(const std::string& name,
+                                 std::initializer_list<std::int64_t> shape) const;
 };
 
 /// Reads and validates `path`. Throws dslo::Error naming the file and the first problem found.

@@ -43,12 +43,13 @@ Golden load_scans() {
   g.scans = dslo::test::read_tensors(path);
   const Tensor& tr = g.scans.at("Tr");
   for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 4; ++c) g.Tr.matrix()(r, c) = static_cast<double>(tr.f32[static_cast<std::size_t>(4 * r + c)]);
+    for (int c = 0; c < 4; ++c)
+      g.Tr.matrix()(r, c) = static_cast<double>(tr.f32[static_cast<std::size_t>(4 * r + c)]);
   return g;
 }
 
-StreamRun run_stream(const std::shared_ptr<const dslo::Model>& model, const Golden& g, const dslo::OdometryOptions& options,
-                     bool capture) {
+StreamRun run_stream(const std::shared_ptr<const dslo::Model>& model, const Golden& g,
+                     const dslo::OdometryOptions& options, bool capture) {
   dslo::OdometryImpl odom(model, g.Tr, options);
   StreamRun run;
   for (int t = 0;; ++t) {
@@ -56,10 +57,13 @@ StreamRun run_stream(const std::shared_ptr<const dslo::Model>& model, const Gold
     if (it == g.scans.end()) break;
     FrameCapture cap;
     if (capture)
-      odom.tap = [&cap](const std::string& name, const float* v, const std::int32_t* idx, int rows, int cols) {
+      odom.tap = [&cap](const std::string& name, const float* v, const std::int32_t* idx, int rows,
+                        int cols) {
         const auto count = static_cast<std::size_t>(rows) * static_cast<std::size_t>(cols);
-        if (v != nullptr) cap.floats[name].assign(v, v + count);
-        else cap.indices[name].assign(idx, idx + count);
+        if (v != nullptr)
+          cap.floats[name].assign(v, v + count);
+        else
+          cap.indices[name].assign(idx, idx + count);
       };
     const Tensor& scan = it->second;
     run.results.push_back(odom.push(scan.f32.data(), static_cast<std::size_t>(scan.shape[0]),
@@ -78,12 +82,14 @@ std::map<std::string, double>& worst_errors() {
 struct PrintWorst {
   PrintWorst() { (void)worst_errors(); }  // the map is built first, so it is destroyed after this
   ~PrintWorst() {
-    for (const auto& [what, err] : worst_errors()) std::printf("parity: worst %-34s %.3g\n", what.c_str(), err);
+    for (const auto& [what, err] : worst_errors())
+      std::printf("parity: worst %-34s %.3g\n", what.c_str(), err);
   }
 } print_worst_at_exit;
 
 // |got - want| <= tol * max(1, |want|) for every element; reports the worst element.
-void check_close(const std::string& name, const std::vector<float>& got, const std::vector<float>& want, double tol) {
+void check_close(const std::string& name, const std::vector<float>& got,
+                 const std::vector<float>& want, double tol) {
   INFO(name);
   REQUIRE(got.size() == want.size());
   double worst = 0;
@@ -96,16 +102,19 @@ void check_close(const std::string& name, const std::vector<float>& got, const s
       worst_i = i;
     }
   }
-  INFO("worst element " << worst_i << ": engine " << got[worst_i] << ", reference " << want[worst_i] << ", error "
-                        << worst);
+  INFO("worst element " << worst_i << ": engine " << got[worst_i] << ", reference " << want[worst_i]
+                        << ", error " << worst);
   CHECK(worst <= tol);
-  const std::string what = name.find(".pose.") != std::string::npos
-                               ? (name.back() == 'q' ? "pose quaternion (tol 1e-5)" : "pose translation [m] (tol 1e-4)")
-                           : name.find("T_") != std::string::npos ? "T matrices (tol 1e-4)" : "stage activation (tol 1e-4)";
+  const std::string what =
+      name.find(".pose.") != std::string::npos
+          ? (name.back() == 'q' ? "pose quaternion (tol 1e-5)" : "pose translation [m] (tol 1e-4)")
+      : name.find("T_") != std::string::npos ? "T matrices (tol 1e-4)"
+                                             : "stage activation (tol 1e-4)";
   worst_errors()[what] = std::max(worst_errors()[what], worst);
 }
 
-void check_indices(const std::string& name, const std::vector<std::int32_t>& got, const std::vector<std::int32_t>& want) {
+void check_indices(const std::string& name, const std::vector<std::int32_t>& got,
+                   const std::vector<std::int32_t>& want) {
   INFO(name);
   REQUIRE(got.size() == want.size());
   std::size_t mismatches = 0, first = got.size();
@@ -119,7 +128,8 @@ void check_indices(const std::string& name, const std::vector<std::int32_t>& got
 
 // Compares every golden entry "<prefix>f<t>.<name>" of one variant with the engine's run.
 // Returns how many entries were compared.
-int compare_variant(const std::map<std::string, Tensor>& golden, const std::string& prefix, const StreamRun& run) {
+int compare_variant(const std::map<std::string, Tensor>& golden, const std::string& prefix,
+                    const StreamRun& run) {
   int compared = 0;
   for (const auto& [key, want] : golden) {
     if (key.rfind(prefix + "f", 0) != 0) continue;
@@ -138,10 +148,12 @@ int compare_variant(const std::map<std::string, Tensor>& golden, const std::stri
     } else if (name == "init_coarse") {
       CHECK((r.init == dslo::InitSource::kCoarse) == (want.i32.at(0) == 1));
     } else if (name == "T_prev_cur" || name == "T_world_cur") {
-      const Eigen::Matrix4d& T = name == "T_prev_cur" ? r.T_prev_cur.matrix() : r.T_world_cur.matrix();
+      const Eigen::Matrix4d& T =
+          name == "T_prev_cur" ? r.T_prev_cur.matrix() : r.T_world_cur.matrix();
       std::vector<float> got(16);
       for (int i = 0; i < 4; ++i)
-        for (int j = 0; j < 4; ++j) got[static_cast<std::size_t>(4 * i + j)] = static_cast<float>(T(i, j));
+        for (int j = 0; j < 4; ++j)
+          got[static_cast<std::size_t>(4 * i + j)] = static_cast<float>(T(i, j));
       check_close(key, got, want.f32, 1e-4);
     } else if (name.rfind("pose.", 0) == 0) {
       // Poses: quaternions within 1e-5, translations within 1e-4 m (absolute).
@@ -189,7 +201,8 @@ dslo::OdometryOptions variant_options(const std::string& variant) {
   return o;
 }
 
-const char* const kVariants[] = {"default", "reuse_off", "seqinit_off", "temporal_off", "relay_nearest"};
+const char* const kVariants[] = {"default", "reuse_off", "seqinit_off", "temporal_off",
+                                 "relay_nearest"};
 
 }  // namespace
 
@@ -224,8 +237,10 @@ TEST_CASE("both configs: poses of every switch variant match the reference", "[p
       const std::string prefix = variant == "default" ? "" : variant + ".";
       for (const auto& [key, value] : golden) {
         if (key.rfind(prefix + "f", 0) != 0) continue;
-        const bool pose_like = key.find(".pose.") != std::string::npos || key.find("T_prev_cur") != std::string::npos ||
-                               key.find("T_world_cur") != std::string::npos || key.find("init_coarse") != std::string::npos;
+        const bool pose_like = key.find(".pose.") != std::string::npos ||
+                               key.find("T_prev_cur") != std::string::npos ||
+                               key.find("T_world_cur") != std::string::npos ||
+                               key.find("init_coarse") != std::string::npos;
         if (pose_like) poses[key] = value;
       }
       CHECK(compare_variant(poses, prefix, run) >= 3 * 11);
@@ -233,14 +248,16 @@ TEST_CASE("both configs: poses of every switch variant match the reference", "[p
   }
 }
 
-TEST_CASE("reuse_pyramid off gives identical poses, sequential_init off runs the coarse estimate", "[parity]") {
+TEST_CASE("reuse_pyramid off gives identical poses, sequential_init off runs the coarse estimate",
+          "[parity]") {
   const Golden g = load_scans();
   const auto model = load_golden_model("small");
   const StreamRun full = run_stream(model, g, variant_options("default"), false);
   const StreamRun no_reuse = run_stream(model, g, variant_options("reuse_off"), false);
   const StreamRun no_seq = run_stream(model, g, variant_options("seqinit_off"), false);
   for (std::size_t t = 1; t < full.results.size(); ++t) {
-    CHECK(full.results[t].T_prev_cur.matrix() == no_reuse.results[t].T_prev_cur.matrix());  // bit for bit
+    CHECK(full.results[t].T_prev_cur.matrix() ==
+          no_reuse.results[t].T_prev_cur.matrix());  // bit for bit
     CHECK(no_seq.results[t].init == dslo::InitSource::kCoarse);
   }
 }

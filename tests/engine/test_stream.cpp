@@ -19,7 +19,8 @@ namespace {
 std::atomic<bool> g_counting{false};
 std::atomic<long> g_allocations{0};
 inline void note_allocation() {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (g_counting.load(std::memory_order_relaxed))
+    g_allocations.fetch_add(1, std::memory_order_relaxed);
 }
 }  // namespace
 
@@ -93,12 +94,14 @@ dslo::OdometryOptions threads(int n) {
 }
 
 // T_prev_cur of every frame, as 16 doubles each.
-std::vector<Eigen::Matrix4d> run(const std::shared_ptr<const dslo::Model>& m, const std::vector<std::vector<float>>& in,
+std::vector<Eigen::Matrix4d> run(const std::shared_ptr<const dslo::Model>& m,
+                                 const std::vector<std::vector<float>>& in,
                                  const dslo::OdometryOptions& options) {
   dslo::Odometry odom(m, kTr, options);
   std::vector<Eigen::Matrix4d> poses;
   for (std::size_t t = 0; t < in.size(); ++t) {
-    const dslo::FrameResult r = odom.push(in[t].data(), in[t].size() / 4, 4, static_cast<double>(t));
+    const dslo::FrameResult r =
+        odom.push(in[t].data(), in[t].size() / 4, 4, static_cast<double>(t));
     REQUIRE(r.status == (t == 0 ? dslo::FrameStatus::kFirstFrame : dslo::FrameStatus::kOk));
     poses.push_back(r.T_prev_cur.matrix());
   }
@@ -114,12 +117,14 @@ TEST_CASE("a steady-state frame allocates nothing", "[stream]") {
     const auto in = scans(8);
     for (const int nt : {1, 2}) {
       dslo::Odometry odom(m, kTr, threads(nt));
-      for (int t = 0; t < 4; ++t) REQUIRE(odom.push(in[static_cast<std::size_t>(t)].data(), in[0].size() / 4, 4, t).status !=
-                                          dslo::FrameStatus::kInvalidInput);
+      for (int t = 0; t < 4; ++t)
+        REQUIRE(odom.push(in[static_cast<std::size_t>(t)].data(), in[0].size() / 4, 4, t).status !=
+                dslo::FrameStatus::kInvalidInput);
       g_allocations = 0;
       g_counting = true;
       int ok = 0;
-      for (std::size_t t = 4; t < in.size(); ++t) ok += odom.push(in[t].data(), in[t].size() / 4, 4, 0.1).ok();
+      for (std::size_t t = 4; t < in.size(); ++t)
+        ok += odom.push(in[t].data(), in[t].size() / 4, 4, 0.1).ok();
       g_counting = false;
       INFO(nt << " thread(s)");
       CHECK(ok == 4);
@@ -178,8 +183,10 @@ TEST_CASE("bad input returns a status and leaves the stream as it was", "[stream
   auto check_rejected = [&](int frame) {
     INFO("after frame " << frame);
     CHECK(odom.push(nullptr, 10, 4, 0.0).status == dslo::FrameStatus::kInvalidInput);
-    CHECK(odom.push(in[0].data(), in[0].size() / 4, 2, 0.0).status == dslo::FrameStatus::kInvalidInput);
-    CHECK(odom.push(in[0].data(), in[0].size() / 4, 4, std::nan("")).status == dslo::FrameStatus::kInvalidInput);
+    CHECK(odom.push(in[0].data(), in[0].size() / 4, 2, 0.0).status ==
+          dslo::FrameStatus::kInvalidInput);
+    CHECK(odom.push(in[0].data(), in[0].size() / 4, 4, std::nan("")).status ==
+          dslo::FrameStatus::kInvalidInput);
     CHECK(odom.push(in[0].data(), 0, 4, 0.0).status == dslo::FrameStatus::kEmptyFrame);
     CHECK(odom.push(nullptr, 0, 4, 0.0).status == dslo::FrameStatus::kEmptyFrame);
     CHECK(odom.push(all_nan.data(), 100, 4, 0.0).status == dslo::FrameStatus::kEmptyFrame);
@@ -197,7 +204,8 @@ TEST_CASE("bad input returns a status and leaves the stream as it was", "[stream
                        in[t].begin() + static_cast<std::ptrdiff_t>(i + 4));
       if (i % 40 == 0) with_nans.insert(with_nans.end(), {nan, 1.f, 2.f, 0.f});
     }
-    const dslo::FrameResult r = odom.push(with_nans.data(), with_nans.size() / 4, 4, static_cast<double>(t));
+    const dslo::FrameResult r =
+        odom.push(with_nans.data(), with_nans.size() / 4, 4, static_cast<double>(t));
     CHECK(r.status == (t == 0 ? dslo::FrameStatus::kFirstFrame : dslo::FrameStatus::kOk));
     CHECK(r.T_prev_cur.matrix() == clean[t]);
     CHECK(odom.frames_since_reset() == t + 1);
@@ -217,7 +225,9 @@ TEST_CASE("reset() starts a new sequence", "[stream]") {
   for (std::size_t t = 0; t < in.size(); ++t) {
     const dslo::FrameResult r = odom.push(in[t].data(), in[t].size() / 4, 4, 1.0);
     CHECK(r.status == (t == 0 ? dslo::FrameStatus::kFirstFrame : dslo::FrameStatus::kOk));
-    CHECK(r.init == (t == 0 ? dslo::InitSource::kNone : t == 1 ? dslo::InitSource::kCoarse : dslo::InitSource::kSequential));
+    CHECK(r.init == (t == 0   ? dslo::InitSource::kNone
+                     : t == 1 ? dslo::InitSource::kCoarse
+                              : dslo::InitSource::kSequential));
     CHECK(r.T_prev_cur.matrix() == fresh[t]);
     // Decision 10: the global pose chains the relative ones.
     world = world * r.T_prev_cur;
@@ -226,10 +236,12 @@ TEST_CASE("reset() starts a new sequence", "[stream]") {
   }
 }
 
-TEST_CASE("ball-query grouping (a config alternative) runs allocation-free and thread-independent", "[stream]") {
+TEST_CASE("ball-query grouping (a config alternative) runs allocation-free and thread-independent",
+          "[stream]") {
   // The small golden weights with every level grouped by ball query instead of kNN.
   dslo::test::WeightsWriter w;
-  w.tensors = dslo::test::read_tensors(dslo::test::golden_dir() + "/golden_small_weights.safetensors", &w.metadata);
+  w.tensors = dslo::test::read_tensors(
+      dslo::test::golden_dir() + "/golden_small_weights.safetensors", &w.metadata);
   auto config = nlohmann::json::parse(w.metadata.at("dslo_config"));
   const double radii[4] = {1.0, 2.0, 4.0, 8.0};
   for (int l = 0; l < 4; ++l) {
@@ -252,7 +264,8 @@ TEST_CASE("ball-query grouping (a config alternative) runs allocation-free and t
   for (std::size_t t = 0; t < 3; ++t) (void)odom.push(in[t].data(), in[t].size() / 4, 4, 0.0);
   g_allocations = 0;
   g_counting = true;
-  for (std::size_t t = 3; t < in.size(); ++t) CHECK(odom.push(in[t].data(), in[t].size() / 4, 4, 0.0).ok());
+  for (std::size_t t = 3; t < in.size(); ++t)
+    CHECK(odom.push(in[t].data(), in[t].size() / 4, 4, 0.0).ok());
   g_counting = false;
   CHECK(g_allocations.load() == 0);
 }

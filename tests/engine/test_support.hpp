@@ -25,7 +25,8 @@ struct Tensor {
 };
 
 /// Every tensor of a safetensors file, by name.
-inline std::map<std::string, Tensor> read_tensors(const std::string& path, std::map<std::string, std::string>* meta = nullptr) {
+inline std::map<std::string, Tensor> read_tensors(
+    const std::string& path, std::map<std::string, std::string>* meta = nullptr) {
   const weights::RawSafetensors raw = weights::read_raw(path, 100000000);
   if (meta != nullptr) *meta = weights::read_metadata(raw, false);
   std::map<std::string, Tensor> out;
@@ -83,19 +84,23 @@ struct WeightsWriter {
     h["__metadata__"] = meta;
     std::size_t offset = 0;
     for (const auto& [name, t] : tensors) {
-      h[name] = {{"dtype", t.dtype}, {"shape", t.shape}, {"data_offsets", {offset, offset + 4 * t.f32.size()}}};
+      h[name] = {{"dtype", t.dtype},
+                 {"shape", t.shape},
+                 {"data_offsets", {offset, offset + 4 * t.f32.size()}}};
       offset += 4 * t.f32.size();
     }
     return h.dump();
   }
 
   /// Whole file bytes from a header text and data (pads the header to 64-byte alignment).
-  static std::vector<unsigned char> assemble(std::string header_text, const std::vector<unsigned char>& data) {
+  static std::vector<unsigned char> assemble(std::string header_text,
+                                             const std::vector<unsigned char>& data) {
     while ((8 + header_text.size()) % 64 != 0) header_text.push_back(' ');
     std::vector<unsigned char> file;
     file.reserve(8 + header_text.size() + data.size());
     const std::uint64_t n = header_text.size();
-    for (int i = 0; i < 8; ++i) file.push_back(static_cast<unsigned char>(n >> (8 * i)));  // little-endian N
+    for (int i = 0; i < 8; ++i)
+      file.push_back(static_cast<unsigned char>(n >> (8 * i)));  // little-endian N
     for (const char c : header_text) file.push_back(static_cast<unsigned char>(c));
     file.insert(file.end(), data.begin(), data.end());
     return file;
@@ -109,7 +114,8 @@ struct WeightsWriter {
 
 inline void write_file(const std::string& path, const std::vector<unsigned char>& bytes) {
   std::ofstream out(path, std::ios::binary);
-  out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+  out.write(reinterpret_cast<const char*>(bytes.data()),
+            static_cast<std::streamsize>(bytes.size()));
 }
 
 }  // namespace dslo::test

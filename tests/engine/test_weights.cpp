@@ -80,7 +80,8 @@ TEST_CASE("loader failures name the file and the first problem", "[weights]") {
   SECTION("newer format version names both numbers") {
     WeightsWriter w = valid;
     w.metadata["dslo_format_version"] = "2";
-    CHECK_THAT(load_error(w.bytes(), "version"), Catch::Contains("format version 2 is newer than this library's 1"));
+    CHECK_THAT(load_error(w.bytes(), "version"),
+               Catch::Contains("format version 2 is newer than this library's 1"));
     w.metadata["dslo_format_version"] = "0";
     CHECK_THAT(load_error(w.bytes(), "version0"), Catch::Contains("format version 0 is invalid"));
     w.metadata["dslo_format_version"] = "one";
@@ -96,12 +97,14 @@ TEST_CASE("loader failures name the file and the first problem", "[weights]") {
   SECTION("missing tensor") {
     WeightsWriter w = valid;
     w.tensors.erase("lstm.forget.bias");
-    CHECK_THAT(load_error(w.bytes(), "missing"), Catch::Contains("missing tensor 'lstm.forget.bias'"));
+    CHECK_THAT(load_error(w.bytes(), "missing"),
+               Catch::Contains("missing tensor 'lstm.forget.bias'"));
   }
   SECTION("unexpected extra tensor") {
     WeightsWriter w = valid;
     w.tensors["lstm.peephole.weight"] = w.tensors["lstm.forget.bias"];
-    CHECK_THAT(load_error(w.bytes(), "extra"), Catch::Contains("unexpected tensor 'lstm.peephole.weight'"));
+    CHECK_THAT(load_error(w.bytes(), "extra"),
+               Catch::Contains("unexpected tensor 'lstm.peephole.weight'"));
   }
   SECTION("wrong shape") {
     WeightsWriter w = valid;
@@ -118,7 +121,8 @@ TEST_CASE("loader failures name the file and the first problem", "[weights]") {
     const auto data = valid.data_section();
     std::string header = valid.header(data);
     header[header.size() / 2] = '{';
-    CHECK_THAT(load_error(WeightsWriter::assemble(header, data), "json"), Catch::Contains("bad JSON header"));
+    CHECK_THAT(load_error(WeightsWriter::assemble(header, data), "json"),
+               Catch::Contains("bad JSON header"));
   }
   SECTION("duplicate tensor name") {
     const auto data = valid.data_section();
@@ -128,14 +132,16 @@ TEST_CASE("loader failures name the file and the first problem", "[weights]") {
     std::string header = h.dump();
     header.pop_back();
     header += ",\"" + first.key() + "\":" + first.value().dump() + "}";
-    CHECK_THAT(load_error(WeightsWriter::assemble(header, data), "duplicate"), Catch::Contains("duplicate key"));
+    CHECK_THAT(load_error(WeightsWriter::assemble(header, data), "duplicate"),
+               Catch::Contains("duplicate key"));
   }
   SECTION("misaligned data section") {
     const auto data = valid.data_section();
     std::string header = valid.header(data) + "  ";
     while ((8 + header.size()) % 64 != 1) header.push_back(' ');
     std::vector<unsigned char> file(8);
-    for (int i = 0; i < 8; ++i) file[static_cast<std::size_t>(i)] = static_cast<unsigned char>(header.size() >> (8 * i));
+    for (int i = 0; i < 8; ++i)
+      file[static_cast<std::size_t>(i)] = static_cast<unsigned char>(header.size() >> (8 * i));
     file.insert(file.end(), header.begin(), header.end());
     file.insert(file.end(), data.begin(), data.end());
     CHECK_THAT(load_error(file, "misaligned"), Catch::Contains("not a multiple of 64"));
@@ -158,7 +164,8 @@ TEST_CASE("loader failures name the file and the first problem", "[weights]") {
     char hex[9];
     std::snprintf(hex, sizeof hex, "%08x", dslo::weights::crc32(padded.data(), padded.size()));
     shifted["__metadata__"]["dslo_checksum"] = hex;
-    CHECK_THAT(load_error(WeightsWriter::assemble(shifted.dump(), padded), "hole"), Catch::Contains("hole in the data section"));
+    CHECK_THAT(load_error(WeightsWriter::assemble(shifted.dump(), padded), "hole"),
+               Catch::Contains("hole in the data section"));
 
     auto overlapping = h;
     for (auto it = overlapping.begin(); it != overlapping.end(); ++it)
@@ -168,18 +175,21 @@ TEST_CASE("loader failures name the file and the first problem", "[weights]") {
         off[1] = off[1].get<std::size_t>() - 4;
         break;  // only the second tensor moves back onto the first
       }
-    CHECK_THAT(load_error(WeightsWriter::assemble(overlapping.dump(), data), "overlap"), Catch::Contains("overlaps"));
+    CHECK_THAT(load_error(WeightsWriter::assemble(overlapping.dump(), data), "overlap"),
+               Catch::Contains("overlaps"));
   }
   SECTION("invalid config") {
     WeightsWriter w = valid;
     auto config = nlohmann::json::parse(w.metadata["dslo_config"]);
     config["levels"][0]["points"] = 4096;  // more than num_points (1024)
     w.metadata["dslo_config"] = config.dump();
-    CHECK_THAT(load_error(w.bytes(), "config_points"), Catch::Contains("levels[0].points = 4096 exceeds"));
+    CHECK_THAT(load_error(w.bytes(), "config_points"),
+               Catch::Contains("levels[0].points = 4096 exceeds"));
     config = nlohmann::json::parse(valid.metadata.at("dslo_config"));
     config["relay_k"] = 4.0;  // integers must be JSON integers
     w.metadata["dslo_config"] = config.dump();
-    CHECK_THAT(load_error(w.bytes(), "config_float"), Catch::Contains("'relay_k' must be a JSON integer"));
+    CHECK_THAT(load_error(w.bytes(), "config_float"),
+               Catch::Contains("'relay_k' must be a JSON integer"));
     config = nlohmann::json::parse(valid.metadata.at("dslo_config"));
     config["extra"] = 1;
     w.metadata["dslo_config"] = config.dump();

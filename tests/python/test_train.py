@@ -101,7 +101,7 @@ def test_chain_pairs_are_the_notes_triplet_at_two_and_reject_shorter():
 
 def test_a_longer_chain_draws_the_triplets_augmentation_first():
     """The first three frames of a chain-4 sample are moved exactly as the chain-2 sample's,
-    so a chain only adds frames to what the note's sampler drew."""
+    so a chain only adds frames to what the three-frame sampler of docs/network.md drew."""
     tri = ChainDataset([RigidSequence()], 64, Augmentation(), seed=2, chain=2)[1]
     four = ChainDataset([RigidSequence()], 64, Augmentation(), seed=2, chain=4)[1]
     torch.testing.assert_close(four["points"][:3], tri["points"])

@@ -5,8 +5,8 @@
 #include <filesystem>
 #include <string>
 
-#include <catch2/catch.hpp>
 #include <Eigen/Geometry>
+#include <catch2/catch.hpp>
 
 #include "common/metrics.hpp"
 #include "common/pose_io.hpp"

@@ -4,8 +4,8 @@
 #include <string>
 #include <vector>
 
-#include <catch2/catch.hpp>
 #include <pcl/point_types.h>
+#include <catch2/catch.hpp>
 
 #include "dslo/model.hpp"
 #include "dslo/odometry.hpp"
@@ -60,15 +60,25 @@ TEST_CASE("push_cloud equals the raw-array push", "[tools][pcl]") {
     const auto& scan = scans[f];
     const dslo::FrameResult expected = raw.push(scan.data(), scan.size() / 4, 4, stamp);
 
-    const auto cloud_i = to_cloud<pcl::PointXYZI>(scan, [](auto& p, float x, float y, float z, float i) {
-      p.x = x; p.y = y; p.z = z; p.intensity = i;
-    });
+    const auto cloud_i =
+        to_cloud<pcl::PointXYZI>(scan, [](auto& p, float x, float y, float z, float i) {
+          p.x = x;
+          p.y = y;
+          p.z = z;
+          p.intensity = i;
+        });
     const auto cloud = to_cloud<pcl::PointXYZ>(scan, [](auto& p, float x, float y, float z, float) {
-      p.x = x; p.y = y; p.z = z;
+      p.x = x;
+      p.y = y;
+      p.z = z;
     });
-    const auto cloud_s = to_cloud<ShuffledPoint>(scan, [](auto& p, float x, float y, float z, float) {
-      p.x = x; p.y = y; p.z = z; p.stamp = 1.0;
-    });
+    const auto cloud_s =
+        to_cloud<ShuffledPoint>(scan, [](auto& p, float x, float y, float z, float) {
+          p.x = x;
+          p.y = y;
+          p.z = z;
+          p.stamp = 1.0;
+        });
     REQUIRE(cloud_i.size() == scan.size() / 4);
 
     for (const dslo::FrameResult& got :

@@ -9,9 +9,9 @@
 using namespace dslo::tools;
 
 TEST_CASE("grid steps are 1, 2 or 5 times a power of ten", "[tools][plot]") {
-  CHECK(nice_step(100, 8) == Approx(20));   // 12.5 -> 20
-  CHECK(nice_step(1000, 8) == Approx(200)); // 125 -> 200
-  CHECK(nice_step(35, 8) == Approx(5));     // 4.4 -> 5
+  CHECK(nice_step(100, 8) == Approx(20));    // 12.5 -> 20
+  CHECK(nice_step(1000, 8) == Approx(200));  // 125 -> 200
+  CHECK(nice_step(35, 8) == Approx(5));      // 4.4 -> 5
   CHECK(nice_step(8, 8) == Approx(1));
   CHECK(nice_step(0, 8) == 1.0);
 }
@@ -20,9 +20,9 @@ TEST_CASE("the SVG holds both trajectories, axes, legend and start", "[tools][pl
   PoseList gt, est;
   for (int i = 0; i < 50; ++i) {
     Pose T = Pose::Identity();
-    T(2, 3) = i;          // forward
+    T(2, 3) = i;  // forward
     gt.push_back(T);
-    T(0, 3) = 0.1 * i;    // drifting right
+    T(0, 3) = 0.1 * i;  // drifting right
     est.push_back(T);
   }
   const std::string svg =

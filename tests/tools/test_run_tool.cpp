@@ -39,9 +39,9 @@ TEST_CASE("dslo_run writes the poses dslo::Odometry computes", "[tools][run]") {
 
   // The tool, as a user runs it.
   const std::string out = dir / "est.txt";
-  const std::string command = std::string("\"") + DSLO_RUN_EXE + "\" \"" + seq_dir + "\" --weights \"" +
-                              weights + "\" --out \"" + out + "\" --quiet > \"" + (dir / "log.txt") +
-                              "\" 2>&1";
+  const std::string command = std::string("\"") + DSLO_RUN_EXE + "\" \"" + seq_dir +
+                              "\" --weights \"" + weights + "\" --out \"" + out +
+                              "\" --quiet > \"" + (dir / "log.txt") + "\" 2>&1";
   REQUIRE(std::system(command.c_str()) == 0);
   const PoseList written = read_trajectory(out).poses;
   REQUIRE(written.size() == expected.size());

@@ -83,8 +83,8 @@ TEST_CASE("the schedule decides which parts are counted", "[tools][flops]") {
   nearest.relay = dslo::RelayMode::kNearest;
   const FrameFlops steady = frame_flops(c, full, FrameKind::kSteady);
   const FrameFlops first_pair = frame_flops(c, full, FrameKind::kFirstPair);
-  CHECK(steady.coarse == 0);                 // sequential initialisation skips it
-  CHECK(first_pair.coarse > 0);              // the first pair runs it
+  CHECK(steady.coarse == 0);     // sequential initialisation skips it
+  CHECK(first_pair.coarse > 0);  // the first pair runs it
   CHECK(frame_flops(c, no_seq, FrameKind::kSteady).coarse == first_pair.coarse);
   // The learned relay: 2 paths x 64*4 pairs x (67*64 + 64*64 = 8384) x 2 = 8 585 216 FLOPs,
   // on steady-state frames only.

@@ -43,7 +43,7 @@ TEST_CASE("synthetic scans are deterministic and plausible", "[tools][synth]") {
     if (pa[4 * i + 2] > -1.2f) ++above_ground;  // sensor is 1.73 m above the road
   }
   CHECK(min_range > 0.5);
-  CHECK(max_range <= 80.1);  // 80 m maximum range plus noise
+  CHECK(max_range <= 80.1);      // 80 m maximum range plus noise
   CHECK(above_ground > n / 10);  // walls, cars, poles, not only ground
 
   SynthOptions other = small_options();
@@ -94,7 +94,8 @@ TEST_CASE("a written synthetic sequence opens as a KITTI sequence", "[tools][syn
   CHECK(seq.scan_paths.size() == 6);
   CHECK(seq.timestamps.size() == 6);
   CHECK(seq.timestamps[1] == Approx(0.1));
-  CHECK(dslo::test::max_abs_diff(seq.T_cam_lidar.matrix(), synthetic_T_cam_lidar().matrix()) < 1e-11);
+  CHECK(dslo::test::max_abs_diff(seq.T_cam_lidar.matrix(), synthetic_T_cam_lidar().matrix()) <
+        1e-11);
   std::vector<float> from_file, direct;
   read_velodyne_bin(seq.scan_paths[2], from_file);
   SyntheticSequence(small_options()).scan(2, direct);

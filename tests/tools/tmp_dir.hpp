@@ -8,8 +8,8 @@
 #include <fstream>
 #include <string>
 
-#include <Eigen/Core>
 #include <unistd.h>
+#include <Eigen/Core>
 
 namespace dslo::test {
 
@@ -17,9 +17,9 @@ class TempDir {
  public:
   explicit TempDir(const std::string& tag) {
     static std::atomic<int> counter{0};
-    path_ = std::filesystem::temp_directory_path() /
-            ("dslo_tools_" + tag + "_" + std::to_string(::getpid()) + "_" +
-             std::to_string(counter++));
+    path_ =
+        std::filesystem::temp_directory_path() /
+        ("dslo_tools_" + tag + "_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
     std::filesystem::remove_all(path_);
     std::filesystem::create_directories(path_);
   }

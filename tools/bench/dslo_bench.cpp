@@ -8,9 +8,9 @@
 #include <thread>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 #include <omp.h>
 #include <sys/resource.h>
+#include <nlohmann/json.hpp>
 
 #include "common/cli.hpp"
 #include "common/flops.hpp"
@@ -104,7 +104,9 @@ double load_average() {
 double process_cpu_ms() {
   rusage usage{};
   getrusage(RUSAGE_SELF, &usage);
-  auto ms = [](const timeval& t) { return 1e3 * static_cast<double>(t.tv_sec) + 1e-3 * static_cast<double>(t.tv_usec); };
+  auto ms = [](const timeval& t) {
+    return 1e3 * static_cast<double>(t.tv_sec) + 1e-3 * static_cast<double>(t.tv_usec);
+  };
   return ms(usage.ru_utime) + ms(usage.ru_stime);
 }
 
@@ -159,13 +161,15 @@ CaseResult run_case(const std::shared_ptr<const dslo::Model>& model,
   CaseResult r;
   r.schedule = schedule.name;
   r.threads = threads;
-  r.flops = dslo::tools::frame_flops(model->config(), options, dslo::tools::FrameKind::kSteady).total();
+  r.flops =
+      dslo::tools::frame_flops(model->config(), options, dslo::tools::FrameKind::kSteady).total();
   std::vector<double> wall, cpu;
   for (std::size_t i = 0; i < scans.size(); ++i) {
     const Scan& s = scans[i];
     const double cpu0 = process_cpu_ms();
     const auto t0 = Clock::now();
-    const dslo::FrameResult result = odometry.push(s.points.data(), s.points.size() / 4, 4, s.timestamp);
+    const dslo::FrameResult result =
+        odometry.push(s.points.data(), s.points.size() / 4, 4, s.timestamp);
     const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
     const double cpu_ms = process_cpu_ms() - cpu0;
     if (i < warmup) continue;
@@ -253,7 +257,8 @@ int bench_main(int argc, char** argv) {
     points_mean += static_cast<double>(s.points.size() / 4) / static_cast<double>(scans.size());
   }
 
-  const std::string weights_path = weights.empty() ? find_default_model(DSLO_SOURCE_MODELS_DIR) : weights;
+  const std::string weights_path =
+      weights.empty() ? find_default_model(DSLO_SOURCE_MODELS_DIR) : weights;
   const auto model = dslo::Model::load(weights_path);
 
   const double load_before = load_average();
@@ -274,9 +279,11 @@ int bench_main(int argc, char** argv) {
     std::printf("dslo_bench %s\n", DSLO_VERSION_STRING);
     std::printf("cpu              %s (%u hardware threads)\n", cpu_model().c_str(),
                 std::thread::hardware_concurrency());
-    std::printf("build            -march=native %s, %s\n", DSLO_NATIVE_BUILD ? "on" : "off", __VERSION__);
+    std::printf("build            -march=native %s, %s\n", DSLO_NATIVE_BUILD ? "on" : "off",
+                __VERSION__);
     std::printf("model            %s\n", model->path().c_str());
-    std::printf("description      %s\n", model->description().empty() ? "(none)" : model->description().c_str());
+    std::printf("description      %s\n",
+                model->description().empty() ? "(none)" : model->description().c_str());
     std::printf("input            %s, %.0f points a scan\n", input.c_str(), points_mean);
     std::printf("frames           %zu warm-up + %zu timed per schedule\n", warmup, frames);
     std::printf("load average     %.2f (1 min, before the runs)\n\n", load_before);
@@ -289,11 +296,12 @@ int bench_main(int argc, char** argv) {
       results.push_back(run_case(model, T_cam_lidar, scans, warmup, schedule, threads));
       if (!json) {
         const auto& r = results.back();
-        std::printf("threads %d  %-13s  p50 %7.1f  p90 %7.1f  p99 %7.1f  max %7.1f ms  "
-                    "cpu p50 %7.1f ms  %6.2f GFLOP/s%s\n",
-                    threads, r.schedule.c_str(), r.wall_ms.p50, r.wall_ms.p90, r.wall_ms.p99,
-                    r.wall_ms.max, r.cpu_ms.p50, r.flops / (r.wall_ms.p50 * 1e6),
-                    r.not_ok ? ("  (" + std::to_string(r.not_ok) + " frames not ok)").c_str() : "");
+        std::printf(
+            "threads %d  %-13s  p50 %7.1f  p90 %7.1f  p99 %7.1f  max %7.1f ms  "
+            "cpu p50 %7.1f ms  %6.2f GFLOP/s%s\n",
+            threads, r.schedule.c_str(), r.wall_ms.p50, r.wall_ms.p90, r.wall_ms.p99, r.wall_ms.max,
+            r.cpu_ms.p50, r.flops / (r.wall_ms.p50 * 1e6),
+            r.not_ok ? ("  (" + std::to_string(r.not_ok) + " frames not ok)").c_str() : "");
         std::fflush(stdout);
       }
     }
@@ -311,21 +319,23 @@ int bench_main(int argc, char** argv) {
     nlohmann::json cases = nlohmann::json::array();
     for (const auto& r : results) {
       nlohmann::json stages;
-      for (const auto& [name, samples] : r.stages.named()) stages[name] = stats_json(latency_stats(*samples));
+      for (const auto& [name, samples] : r.stages.named())
+        stages[name] = stats_json(latency_stats(*samples));
       const double base = full_p50(r.threads);
-      cases.push_back({{"schedule", r.schedule},
-                       {"threads", r.threads},
-                       {"latency_ms", stats_json(r.wall_ms)},
-                       {"cpu_ms", stats_json(r.cpu_ms)},
-                       {"stages_ms", stages},
-                       {"frames_not_ok", r.not_ok},
-                       {"flops_per_frame", r.flops},
-                       {"gflop_per_s", r.flops / (r.wall_ms.p50 * 1e6)},
-                       {"p50_over_full", base > 0 ? nlohmann::json(r.wall_ms.p50 / base) : nlohmann::json()}});
+      cases.push_back(
+          {{"schedule", r.schedule},
+           {"threads", r.threads},
+           {"latency_ms", stats_json(r.wall_ms)},
+           {"cpu_ms", stats_json(r.cpu_ms)},
+           {"stages_ms", stages},
+           {"frames_not_ok", r.not_ok},
+           {"flops_per_frame", r.flops},
+           {"gflop_per_s", r.flops / (r.wall_ms.p50 * 1e6)},
+           {"p50_over_full", base > 0 ? nlohmann::json(r.wall_ms.p50 / base) : nlohmann::json()}});
     }
     env["load_average_1min_after"] = load_average();
-    const nlohmann::json out = {{"environment", env}, {"cases", cases},
-                                {"peak_rss_mb", rss}, {"scan_cache_mb", cache_mb}};
+    const nlohmann::json out = {
+        {"environment", env}, {"cases", cases}, {"peak_rss_mb", rss}, {"scan_cache_mb", cache_mb}};
     std::printf("%s\n", out.dump(2).c_str());
     return 0;
   }
@@ -341,7 +351,9 @@ int bench_main(int argc, char** argv) {
   std::printf("\nschedule ratios (p50 / p50 of full, same thread count)\n");
   for (const auto& r : results) {
     const double base = full_p50(r.threads);
-    if (base > 0) std::printf("  threads %d  %-13s %.3f\n", r.threads, r.schedule.c_str(), r.wall_ms.p50 / base);
+    if (base > 0)
+      std::printf("  threads %d  %-13s %.3f\n", r.threads, r.schedule.c_str(),
+                  r.wall_ms.p50 / base);
   }
   std::printf("\nFLOPs per steady-state frame (analytic): ");
   for (const auto& s : schedules) {

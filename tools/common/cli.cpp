@@ -51,10 +51,10 @@ bool ArgParser::parse(int argc, const char* const* argv, std::vector<std::string
     positional.push_back(arg);
   }
   if (positional.size() < min_positional || positional.size() > max_positional) {
-    const std::string expected = min_positional == max_positional
-                                     ? std::to_string(min_positional)
-                                     : std::to_string(min_positional) + " to " +
-                                           std::to_string(max_positional);
+    const std::string expected =
+        min_positional == max_positional
+            ? std::to_string(min_positional)
+            : std::to_string(min_positional) + " to " + std::to_string(max_positional);
     throw UsageError("expected " + expected + " argument(s), got " +
                      std::to_string(positional.size()));
   }

@@ -17,7 +17,8 @@ namespace {
 
 constexpr std::array<int, 4> kFeatureWidth = {16, 32, 64, 128};  // C_l, layer_graph.md
 
-/// CV(S, R; k_q, k_s) on n source points with C-wide features (network.md, "Attentive cost volume").
+/// CV(S, R; k_q, k_s) on n source points with C-wide features (docs/network.md, "Attentive cost
+/// volume").
 double cost_volume_flops(double n, int C, int k_query, int k_self) {
   const double pairs_q = n * k_query, pairs_s = n * k_self;
   return chain_flops(pairs_q, {10 + 2 * C, 128, 64, 64})  // CV.embed
@@ -60,24 +61,26 @@ FrameFlops frame_flops(const ModelConfig& c, const OdometryOptions& options, Fra
 
   const bool coarse = kind == FrameKind::kFirstPair || !options.sequential_init;
   if (coarse) {
-    f.coarse = cost_volume_flops(c.levels[2].points, 64, c.coarse_k_query, c.coarse_k_self)  // cv.coarse
-               + chain_flops(n3 * c.coarse_sa_k, {67, 128, 64, 64})  // coarse.sa
-               + chain_flops(n3, {192, 128, 64})                     // coarse.mask
-               + head_flops();                                       // head.coarse
+    f.coarse =
+        cost_volume_flops(c.levels[2].points, 64, c.coarse_k_query, c.coarse_k_self)  // cv.coarse
+        + chain_flops(n3 * c.coarse_sa_k, {67, 128, 64, 64})                          // coarse.sa
+        + chain_flops(n3, {192, 128, 64})                                             // coarse.mask
+        + head_flops();                                                               // head.coarse
   }
 
   // Level 3: refinement cost volume, relay, peephole LSTM, mask, head.
   f.level3 = cost_volume_flops(n3, 128, c.refine_k_query, c.refine_k_self);  // cv.l3
-  const bool relay = kind == FrameKind::kSteady && options.temporal &&
-                     options.relay == RelayMode::kLearned;
+  const bool relay =
+      kind == FrameKind::kSteady && options.temporal && options.relay == RelayMode::kLearned;
   if (relay) {
     const double pairs = n3 * c.relay_k;
-    f.level3 += 2 * (chain_flops(pairs, {67, 64}) + chain_flops(pairs, {64, 64}));  // relay.{cell,hidden}
+    f.level3 +=
+        2 * (chain_flops(pairs, {67, 64}) + chain_flops(pairs, {64, 64}));  // relay.{cell,hidden}
   }
-  f.level3 += 3 * chain_flops(n3, {320, 64})    // lstm.{forget, input, output}
-              + chain_flops(n3, {256, 64})      // lstm.candidate
-              + chain_flops(n3, {192, 128, 64}) // mask.l3
-              + head_flops();                   // head.l3
+  f.level3 += 3 * chain_flops(n3, {320, 64})     // lstm.{forget, input, output}
+              + chain_flops(n3, {256, 64})       // lstm.candidate
+              + chain_flops(n3, {192, 128, 64})  // mask.l3
+              + head_flops();                    // head.l3
 
   // Levels 2, 1, 0: cost volume, set upconv (embedding and mask paths), GRU, mask, head.
   double* per_level[3] = {&f.level0, &f.level1, &f.level2};

@@ -34,7 +34,8 @@ void read_velodyne_bin(const std::string& path, std::vector<float>& points) {
   points.resize(static_cast<std::size_t>(bytes / sizeof(float)));
   File in = open_file(path, "rb");
   if (!in) throw Error(path + ": cannot open scan");
-  if (bytes > 0 && std::fread(points.data(), 1, static_cast<std::size_t>(bytes), in.get()) != bytes) {
+  if (bytes > 0 &&
+      std::fread(points.data(), 1, static_cast<std::size_t>(bytes), in.get()) != bytes) {
     throw Error(path + ": short read");
   }
 }
@@ -90,13 +91,14 @@ void write_calib(const std::string& path, const Eigen::Isometry3d& T) {
   File out = open_file(path, "w");
   if (!out) throw Error(path + ": cannot open for writing");
   // KITTI sequence 00 rectified projection matrices (only Tr matters to libdslo).
-  std::fprintf(out.get(),
-               "P0: 7.188560e+02 0 6.071928e+02 0 0 7.188560e+02 1.852157e+02 0 0 0 1 0\n"
-               "P1: 7.188560e+02 0 6.071928e+02 -3.861448e+02 0 7.188560e+02 1.852157e+02 0 0 0 1 0\n"
-               "P2: 7.188560e+02 0 6.071928e+02 4.538225e+01 0 7.188560e+02 1.852157e+02 "
-               "-1.130887e-01 0 0 1 3.779761e-03\n"
-               "P3: 7.188560e+02 0 6.071928e+02 -3.372877e+02 0 7.188560e+02 1.852157e+02 "
-               "2.369057e+00 0 0 1 4.915215e-03\n");
+  std::fprintf(
+      out.get(),
+      "P0: 7.188560e+02 0 6.071928e+02 0 0 7.188560e+02 1.852157e+02 0 0 0 1 0\n"
+      "P1: 7.188560e+02 0 6.071928e+02 -3.861448e+02 0 7.188560e+02 1.852157e+02 0 0 0 1 0\n"
+      "P2: 7.188560e+02 0 6.071928e+02 4.538225e+01 0 7.188560e+02 1.852157e+02 "
+      "-1.130887e-01 0 0 1 3.779761e-03\n"
+      "P3: 7.188560e+02 0 6.071928e+02 -3.372877e+02 0 7.188560e+02 1.852157e+02 "
+      "2.369057e+00 0 0 1 4.915215e-03\n");
   const Eigen::Matrix4d& M = T.matrix();
   std::fprintf(out.get(), "Tr:");
   for (int r = 0; r < 3; ++r)

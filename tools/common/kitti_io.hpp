@@ -16,7 +16,7 @@ struct KittiSequence {
   std::string dir;
   std::vector<std::string> scan_paths;  ///< velodyne/*.bin, sorted by file name
   Eigen::Isometry3d T_cam_lidar = Eigen::Isometry3d::Identity();  ///< calib.txt `Tr` [m]
-  std::vector<double> timestamps;       ///< times.txt [s]; empty when the file is absent
+  std::vector<double> timestamps;  ///< times.txt [s]; empty when the file is absent
 };
 
 /// Opens a sequence: the folder must exist, hold velodyne/ with at least one .bin, and a

@@ -124,7 +124,8 @@ AteRpe ate_rpe(const PoseList& est, const PoseList& gt) {
                   (est[i].topRightCorner<3, 1>() - mean_est).transpose();
   }
   covariance /= n;
-  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(covariance, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(covariance,
+                                              Eigen::ComputeFullU | Eigen::ComputeFullV);
   Eigen::Matrix3d S = Eigen::Matrix3d::Identity();
   if (svd.matrixU().determinant() * svd.matrixV().determinant() < 0) S(2, 2) = -1;
   const Eigen::Matrix3d R = svd.matrixU() * S * svd.matrixV().transpose();
@@ -132,7 +133,8 @@ AteRpe ate_rpe(const PoseList& est, const PoseList& gt) {
   r.T_gt_est.topRightCorner<3, 1>() = mean_gt - R * mean_est;
   double sum_sq = 0;
   for (std::size_t i = 0; i < gt.size(); ++i) {
-    const Eigen::Vector3d aligned = R * est[i].topRightCorner<3, 1>() + r.T_gt_est.topRightCorner<3, 1>();
+    const Eigen::Vector3d aligned =
+        R * est[i].topRightCorner<3, 1>() + r.T_gt_est.topRightCorner<3, 1>();
     sum_sq += (aligned - gt[i].topRightCorner<3, 1>()).squaredNorm();
   }
   r.ate_rmse_m = std::sqrt(sum_sq / n);

@@ -20,9 +20,9 @@ namespace dslo::tools {
 struct SegmentError {
   std::size_t first_frame = 0;
   std::size_t last_frame = 0;
-  double length_m = 0;       ///< nominal segment length L [m]
-  double t_err = 0;          ///< translational error / L [m/m]
-  double r_err = 0;          ///< rotational error / L [rad/m]
+  double length_m = 0;  ///< nominal segment length L [m]
+  double t_err = 0;     ///< translational error / L [m/m]
+  double r_err = 0;     ///< rotational error / L [rad/m]
 };
 
 struct LengthRow {
@@ -33,11 +33,11 @@ struct LengthRow {
 };
 
 struct KittiMetrics {
-  double trajectory_length_m = 0;   ///< ground-truth path length [m]
+  double trajectory_length_m = 0;  ///< ground-truth path length [m]
   std::vector<SegmentError> segments;
   std::vector<LengthRow> per_length;  ///< one row per nominal length, even with 0 segments
-  double t_err_pct = 0;             ///< RTE: mean over all segments [%]
-  double r_err_deg_per_100m = 0;    ///< RRE: mean over all segments [deg/100 m]
+  double t_err_pct = 0;               ///< RTE: mean over all segments [%]
+  double r_err_deg_per_100m = 0;      ///< RRE: mean over all segments [deg/100 m]
   [[nodiscard]] bool has_segments() const noexcept { return !segments.empty(); }
 };
 
@@ -63,10 +63,10 @@ KittiMetrics kitti_metrics(const PoseList& est, const PoseList& gt,
                            const KittiMetricOptions& options = {});
 
 struct AteRpe {
-  double ate_rmse_m = 0;       ///< RMSE of positions after the rigid (no scale) alignment [m]
+  double ate_rmse_m = 0;             ///< RMSE of positions after the rigid (no scale) alignment [m]
   Pose T_gt_est = Pose::Identity();  ///< the alignment: gt ~= T_gt_est * est (positions)
-  double rpe_trans_rmse_m = 0; ///< frame-to-frame relative translation error, RMSE [m]
-  double rpe_rot_rmse_deg = 0; ///< frame-to-frame relative rotation error, RMSE [deg]
+  double rpe_trans_rmse_m = 0;       ///< frame-to-frame relative translation error, RMSE [m]
+  double rpe_rot_rmse_deg = 0;       ///< frame-to-frame relative rotation error, RMSE [deg]
 };
 
 /// ATE (Umeyama/Horn alignment without scale) and frame-to-frame RPE.

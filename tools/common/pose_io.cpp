@@ -94,10 +94,9 @@ Trajectory read_trajectory(const std::string& path) {
 
 void write_pose_line(std::FILE* out, PoseFormat format, const Pose& T, double timestamp) {
   if (format == PoseFormat::kKitti) {
-    std::fprintf(out,
-                 "%.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e\n",
-                 T(0, 0), T(0, 1), T(0, 2), T(0, 3), T(1, 0), T(1, 1), T(1, 2), T(1, 3),
-                 T(2, 0), T(2, 1), T(2, 2), T(2, 3));
+    std::fprintf(out, "%.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e\n", T(0, 0),
+                 T(0, 1), T(0, 2), T(0, 3), T(1, 0), T(1, 1), T(1, 2), T(1, 3), T(2, 0), T(2, 1),
+                 T(2, 2), T(2, 3));
   } else {
     const Eigen::Quaterniond q(Eigen::Matrix3d(T.topLeftCorner<3, 3>()));
     std::fprintf(out, "%.6f %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", timestamp, T(0, 3), T(1, 3),

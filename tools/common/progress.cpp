@@ -36,9 +36,8 @@ std::string format_progress(std::size_t done, std::size_t total, double frames_p
     std::snprintf(buf, sizeof buf, "%zu", done);
   }
   line += buf;
-  const double eta = frames_per_s > 0 && total >= done
-                         ? static_cast<double>(total - done) / frames_per_s
-                         : -1.0;
+  const double eta =
+      frames_per_s > 0 && total >= done ? static_cast<double>(total - done) / frames_per_s : -1.0;
   std::snprintf(buf, sizeof buf, "  %.1f frames/s", frames_per_s);
   line += buf;
   if (total > 0) line += "  ETA " + format_duration(eta);

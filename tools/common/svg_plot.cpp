@@ -27,11 +27,20 @@ std::string escape_xml(const std::string& s) {
   std::string out;
   for (char c : s) {
     switch (c) {
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '&': out += "&amp;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '&':
+        out += "&amp;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      default:
+        out += c;
     }
   }
   return out;
@@ -71,7 +80,7 @@ std::string trajectory_svg(const std::vector<PlotSeries>& series, const std::str
   const double x_mid = 0.5 * (x_min + x_max), z_mid = 0.5 * (z_min + z_max);
   const double vx0 = x_mid - span / 2, vz0 = z_mid - span / 2;
 
-  constexpr double kPlot = 640;                 // plot area side [px]
+  constexpr double kPlot = 640;  // plot area side [px]
   constexpr double kLeft = 70, kTop = 50, kRight = 30, kBottom = 60;
   const double width = kLeft + kPlot + kRight, height = kTop + kPlot + kBottom;
   const double px_per_m = kPlot / span;
@@ -102,8 +111,8 @@ std::string trajectory_svg(const std::vector<PlotSeries>& series, const std::str
         << "\" text-anchor=\"middle\">" << tick_label(x, step) << "</text>\n";
   }
   for (double z = std::ceil(vz0 / step) * step; z <= vz0 + span; z += step) {
-    svg << "<text x=\"" << kLeft - 8 << "\" y=\"" << fmt(sy(z) + 4)
-        << "\" text-anchor=\"end\">" << tick_label(z, step) << "</text>\n";
+    svg << "<text x=\"" << kLeft - 8 << "\" y=\"" << fmt(sy(z) + 4) << "\" text-anchor=\"end\">"
+        << tick_label(z, step) << "</text>\n";
   }
   svg << "</g>\n";
   svg << "<rect x=\"" << kLeft << "\" y=\"" << kTop << "\" width=\"" << kPlot << "\" height=\""

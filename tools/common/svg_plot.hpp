@@ -11,7 +11,7 @@ namespace dslo::tools {
 
 struct PlotSeries {
   std::string label;
-  std::string color;   ///< any SVG colour, e.g. "#1f77b4"
+  std::string color;  ///< any SVG colour, e.g. "#1f77b4"
   const PoseList* poses = nullptr;
 };
 

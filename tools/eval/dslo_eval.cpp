@@ -106,10 +106,9 @@ int eval_main(int argc, char** argv) {
   }
   const AteRpe ate = ate_rpe(est.poses, gt.poses);
   if (!plot_path.empty()) {
-    write_trajectory_svg(plot_path,
-                         {{"ground truth", "#222222", &gt.poses},
-                          {"estimate", "#d62728", &est.poses}},
-                         est_path + " vs " + gt_path);
+    write_trajectory_svg(
+        plot_path, {{"ground truth", "#222222", &gt.poses}, {"estimate", "#d62728", &est.poses}},
+        est_path + " vs " + gt_path);
   }
   if (json) {
     std::printf("%s\n", to_json(kitti, ate, gt.poses.size()).dump(2).c_str());

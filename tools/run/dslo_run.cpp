@@ -65,10 +65,10 @@ std::string resolve_weights(const std::string& weights) {
 }
 
 struct RunReport {
-  dslo::tools::PoseList poses;           ///< T_world_cur, one a frame run
-  std::vector<double> timestamps;        ///< [s]
-  std::vector<double> latency_ms;        ///< wall clock of push(), frames after the first
-  std::size_t frames_without_pose = 0;   ///< empty/invalid frames (previous pose repeated)
+  dslo::tools::PoseList poses;          ///< T_world_cur, one a frame run
+  std::vector<double> timestamps;       ///< [s]
+  std::vector<double> latency_ms;       ///< wall clock of push(), frames after the first
+  std::size_t frames_without_pose = 0;  ///< empty/invalid frames (previous pose repeated)
 };
 
 RunReport run_frames(const dslo::tools::KittiSequence& seq, dslo::Odometry& odometry,
@@ -83,7 +83,8 @@ RunReport run_frames(const dslo::tools::KittiSequence& seq, dslo::Odometry& odom
   const auto start = Clock::now();
   for (std::size_t i = first; i <= last; ++i) {
     dslo::tools::read_velodyne_bin(seq.scan_paths[i], scan);
-    const double timestamp = i < seq.timestamps.size() ? seq.timestamps[i] : 0.1 * static_cast<double>(i);
+    const double timestamp =
+        i < seq.timestamps.size() ? seq.timestamps[i] : 0.1 * static_cast<double>(i);
     const auto t0 = Clock::now();
     const dslo::FrameResult result = odometry.push(scan.data(), scan.size() / 4, 4, timestamp);
     const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
@@ -133,8 +134,9 @@ void print_accuracy(std::FILE* log, const std::string& gt_path, bool gt_explicit
                  k.segments.size());
     std::fprintf(log, "RRE            %.3f deg/100 m\n", k.r_err_deg_per_100m);
   } else {
-    std::fprintf(log, "RTE/RRE        n/a: %.1f m travelled, shorter than the shortest segment (100 m)\n",
-                 k.trajectory_length_m);
+    std::fprintf(
+        log, "RTE/RRE        n/a: %.1f m travelled, shorter than the shortest segment (100 m)\n",
+        k.trajectory_length_m);
   }
   if (report.poses.size() >= 2) {
     const AteRpe a = ate_rpe(report.poses, gt_run);
@@ -190,9 +192,9 @@ int run_main(int argc, char** argv) {
   const std::size_t last =
       last_arg < 0 ? seq.scan_paths.size() - 1 : static_cast<std::size_t>(last_arg);
   if (last >= seq.scan_paths.size()) {
-    throw dslo::Error(a.sequence_dir + ": frame " + std::to_string(last) + " asked, the sequence has " +
-                      std::to_string(seq.scan_paths.size()) + " scans (0.." +
-                      std::to_string(seq.scan_paths.size() - 1) + ")");
+    throw dslo::Error(a.sequence_dir + ": frame " + std::to_string(last) +
+                      " asked, the sequence has " + std::to_string(seq.scan_paths.size()) +
+                      " scans (0.." + std::to_string(seq.scan_paths.size() - 1) + ")");
   }
 
   std::unique_ptr<std::FILE, int (*)(std::FILE*)> out_file(nullptr, &std::fclose);

@@ -9,7 +9,8 @@
 
 namespace {
 
-constexpr const char* kHelp = R"(usage: dslo_synth OUTDIR [--frames N] [--columns C] [--speed V] [--seed S]
+constexpr const char* kHelp =
+    R"(usage: dslo_synth OUTDIR [--frames N] [--columns C] [--speed V] [--seed S]
 
 Writes a synthetic KITTI-format sequence: a street of building facades, parked cars and poles
 seen by a 64-beam spinning LiDAR (+2 to -24.8 deg) driving an S-curve at 10 Hz.

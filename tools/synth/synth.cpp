@@ -67,7 +67,8 @@ Eigen::Isometry3d synthetic_T_cam_lidar() {
 SyntheticSequence::SyntheticSequence(const SynthOptions& options) : options_(options) {
   const auto& o = options_;
   if (o.frames < 1) throw Error("synthetic sequence: frames must be >= 1");
-  if (o.beams < 1 || o.columns < 8) throw Error("synthetic sequence: need >= 1 beam and >= 8 columns");
+  if (o.beams < 1 || o.columns < 8)
+    throw Error("synthetic sequence: need >= 1 beam and >= 8 columns");
   if (!(o.rate_hz > 0) || !(o.speed_mps >= 0) || !(o.max_range_m > 1) || !(o.range_noise_m >= 0)) {
     throw Error("synthetic sequence: rate, speed, range and noise must be positive");
   }
@@ -187,7 +188,8 @@ void SyntheticSequence::scan(int frame, std::vector<float>& points) const {
   }
   std::vector<const Pole*> poles;
   for (const auto& p : poles_) {
-    if ((p.center - origin.head<2>()).squaredNorm() < (max_t + 1) * (max_t + 1)) poles.push_back(&p);
+    if ((p.center - origin.head<2>()).squaredNorm() < (max_t + 1) * (max_t + 1))
+      poles.push_back(&p);
   }
 
   SplitMix64 noise(o.seed * 0x9E3779B97F4A7C15ull + static_cast<std::uint64_t>(frame) + 1);

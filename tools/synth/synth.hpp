@@ -24,14 +24,14 @@ namespace dslo::tools {
 struct SynthOptions {
   int frames = 20;
   int beams = 64;
-  int columns = 1800;            ///< azimuth steps a revolution
+  int columns = 1800;  ///< azimuth steps a revolution
   double elevation_max_deg = 2.0;
   double elevation_min_deg = -24.8;
-  double rate_hz = 10.0;         ///< scans a second
-  double speed_mps = 10.0;       ///< vehicle speed [m/s]
-  double max_range_m = 80.0;     ///< no return beyond this [m]
-  double range_noise_m = 0.01;   ///< standard deviation of the range noise [m]
-  std::uint64_t seed = 1;        ///< scene layout and noise
+  double rate_hz = 10.0;        ///< scans a second
+  double speed_mps = 10.0;      ///< vehicle speed [m/s]
+  double max_range_m = 80.0;    ///< no return beyond this [m]
+  double range_noise_m = 0.01;  ///< standard deviation of the range noise [m]
+  std::uint64_t seed = 1;       ///< scene layout and noise
 };
 
 /// The KITTI-like calibration the generator uses: Velodyne -> camera 0 (axis permutation,
@@ -57,10 +57,12 @@ class SyntheticSequence {
   [[nodiscard]] Pose ground_truth(int frame) const;
 
   [[nodiscard]] double timestamp(int frame) const { return frame / options_.rate_hz; }
-  [[nodiscard]] std::size_t primitive_count() const noexcept { return boxes_.size() + poles_.size(); }
+  [[nodiscard]] std::size_t primitive_count() const noexcept {
+    return boxes_.size() + poles_.size();
+  }
 
  private:
-  struct Box {  // a box standing on the ground, yawed about z
+  struct Box {               // a box standing on the ground, yawed about z
     Eigen::Vector2d center;  ///< [m]
     double yaw = 0, half_length = 0, half_width = 0, height = 0;  ///< [rad], [m]
     float intensity = 0.5f;

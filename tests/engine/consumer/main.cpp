@@ -11,8 +11,9 @@ int main(int argc, char** argv) {
   dslo::Odometry odometry(model, T_cam_lidar);
   std::vector<float> points;  // x, y, z in the camera frame (y down): a patch 1 m below the sensor
   for (int i = 0; i < 6000; ++i)
-    for (const float v : {0.25f * static_cast<float>(i % 60) - 7.f, 0.9f - 0.001f * static_cast<float>(i % 7),
-                          0.25f * static_cast<float>(i / 60) - 12.f})
+    for (const float v :
+         {0.25f * static_cast<float>(i % 60) - 7.f, 0.9f - 0.001f * static_cast<float>(i % 7),
+          0.25f * static_cast<float>(i / 60) - 12.f})
       points.push_back(v);
   int ok = 0;
   for (int t = 0; t < 3; ++t) {
