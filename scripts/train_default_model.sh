@@ -6,7 +6,7 @@
 #   BUDGET=3600 scripts/train_default_model.sh   training time budget [s] (default 5400)
 #   LR=3e-4 scripts/train_default_model.sh       learning rate of this run (default 1e-3)
 #   CHAIN=6 scripts/train_default_model.sh       consecutive pairs a sample, the LSTM state relayed
-#                                                through them (default 2: network.md's three frames;
+#                                                through them (default 2: docs/network.md's three frames;
 #                                                layer_graph.md A10). Memory grows with it:
 #                                                MAX_RSS_MB (default 3500 a process) stops cleanly.
 #   NPROC=1 scripts/train_default_model.sh       processes (default 2: torchrun, one thread and a

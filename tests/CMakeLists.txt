@@ -13,3 +13,4 @@ endforeach()
 
 # Style: the line width of .clang-format holds everywhere.
 add_test(NAME style.line_width COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/style/line_width.sh ${PROJECT_SOURCE_DIR})
+add_test(NAME style.include_graph COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/style/include_graph.sh ${PROJECT_SOURCE_DIR})

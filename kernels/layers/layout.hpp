@@ -15,7 +15,7 @@ using kernels::Index;
 using kernels::sz;
 
 /// Width of every embedding, mask, cost-volume output, recurrent state and relayed state
-/// (docs/network.md "Shapes"). The feature widths C_l of the pyramid vary by level.
+/// (docs/network.md "Tensor shapes"). The feature widths C_l of the pyramid vary by level.
 constexpr int kWidth = 64;
 /// Width of the pair geometry G_ij of the cost volume.
 constexpr int kGeometryWidth = 10;

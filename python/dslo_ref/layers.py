@@ -34,7 +34,7 @@ class MLPLayer(nn.Module):
 
 
 class MLP(nn.Sequential):
-    """docs/network.md "MLP [a, b, ...]": layers named 0, 1, ..., each followed by ReLU."""
+    """docs/network.md "MLP": layers named 0, 1, ..., each followed by ReLU."""
 
     def __init__(self, c_in: int, widths, folded: bool):
         layers = []
@@ -195,7 +195,7 @@ class PeepholeLSTM(nn.Module):
 
 
 class GRULevel(nn.Module):
-    """docs/network.md "gated hierarchical pose refinement": z, r gates and candidate on [CE, x]."""
+    """docs/network.md "Gated hierarchical pose refinement": z, r gates and candidate on [CE, x]."""
 
     def __init__(self, c_level: int):
         super().__init__()

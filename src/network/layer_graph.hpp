@@ -19,7 +19,7 @@
 
 namespace dslo::network {
 
-/// Feature width C_l of pyramid level l (0..3): 16, 32, 64, 128 (docs/network.md "Shapes").
+/// Feature width C_l of pyramid level l (0..3): 16, 32, 64, 128 (docs/network.md "Tensor shapes").
 constexpr int feature_width(int level) { return 16 << level; }
 
 /// The network's weights as the composite layers take them, one field per block of the graph.
