@@ -11,8 +11,12 @@ namespace dslo::kernels {
 
 inline float exp_nonpositive(float x) {
   x = x < -87.f ? -87.f : x;  // a select, not a branch
+  // The integer part from a copy clamped to <= 0: NaN (from a non-finite input upstream) or a
+  // large x > 0 (outside the contract) would overflow the float -> int conversion (undefined
+  // behaviour). The result still follows x, so NaN stays NaN.
+  const float xn = x <= 0.f ? x : 0.f;
   const float n = static_cast<float>(
-      static_cast<int>(x * 1.44269504088896341f - 0.5f));        // floor(x / ln2 + 0.5)
+      static_cast<int>(xn * 1.44269504088896341f - 0.5f));       // floor(x / ln2 + 0.5)
   const float r = (x - n * 0.693359375f) - n * -2.12194440e-4f;  // ln2 split into hi + lo
   float p = 1.9875691500e-4f;
   p = p * r + 1.3981999507e-3f;

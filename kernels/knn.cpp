@@ -28,7 +28,12 @@ void GridKnn::reserve(int max_n) {
 }
 
 int GridKnn::bin(const float* p, int axis) const {
-  return std::clamp(static_cast<int>(std::floor((p[axis] - min_[axis]) / cell_)), 0, g_[axis] - 1);
+  // Clamped before the conversion: a coordinate far outside the grid (a warp by an absurd pose)
+  // would overflow the int, and NaN has no cell (both undefined behaviour); NaN goes to cell 0.
+  const float f = std::floor((p[axis] - min_[axis]) / cell_);
+  const int last = g_[axis] - 1;
+  if (!(f > 0.f)) return 0;
+  return f < static_cast<float>(last) ? static_cast<int>(f) : last;
 }
 
 void GridKnn::layout(float cell, const float* max) {
@@ -38,7 +43,12 @@ void GridKnn::layout(float cell, const float* max) {
     long long total = 1;
     for (int a = 0; a < 3; ++a) {
       const double extent = static_cast<double>(max[a]) - static_cast<double>(min_[a]);
-      g_[a] = std::max(1, static_cast<int>(std::floor(extent / static_cast<double>(cell))) + 1);
+      // Capped before the conversion (a huge extent would overflow the int); an infinite one
+      // gets one cell, which every search then scans whole (still exact).
+      const double cells = std::floor(extent / static_cast<double>(cell)) + 1;
+      g_[a] = !std::isfinite(extent) ? 1
+              : cells > kMaxCells    ? kMaxCells + 1
+                                     : std::max(1, static_cast<int>(cells));
       total *= g_[a];
     }
     if (total <= kMaxCells) return;
@@ -108,6 +118,13 @@ void GridKnn::set_points(const float* xyz, int n) {
 }
 
 void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k, float* d2) const {
+  if (!std::isfinite(q[0]) || !std::isfinite(q[1]) || !std::isfinite(q[2])) {
+    // A non-finite query (warped by a non-finite pose) has no nearest points, and the shell
+    // search below would stop early with part of the row unwritten: the first points in index
+    // order instead, so every index stays in range (the stream reports such a frame non-finite).
+    for (int j = 0; j < k; ++j) out_idx[j] = j < n_ ? j : 0;
+    return;
+  }
   const int kk = std::min(k, n_);
   int count = 0;
   // Insert (d, i) into the sorted buffer of the kk best by (d2, index).
