@@ -1,5 +1,9 @@
 #include "network/layer_graph.hpp"
 
+#include <cmath>
+#include <cstdio>
+#include <utility>
+
 #include "dslo/error.hpp"
 #include "kernels/layers/layout.hpp"
 
@@ -108,6 +112,49 @@ std::vector<LayerSpec> layer_specs(const ModelConfig& /*config*/) {
 
 void validate_config(const ModelConfig& c) {
   auto bad = [](const std::string& what) { throw Error("config: " + what); };
+  auto text = [](float v) {
+    char s[32];
+    std::snprintf(s, sizeof s, "%g", static_cast<double>(v));
+    return std::string(s);
+  };
+  // The limits first: nothing below may then overflow or allocate without bound.
+  if (c.num_points < 1 || c.num_points > kMaxNumPoints)
+    bad("num_points = " + std::to_string(c.num_points) + " must be in [1, " +
+        std::to_string(kMaxNumPoints) + "]");
+  if (c.levels[0].points > kMaxLevel0Points)
+    bad("levels[0].points = " + std::to_string(c.levels[0].points) + " exceeds the limit of " +
+        std::to_string(kMaxLevel0Points));
+  for (const auto& [name, v] :
+       {std::pair<const char*, float>{"crop_abs_x", c.crop_abs_x}, {"crop_abs_z", c.crop_abs_z}})
+    if (!(v > 0.f && v <= kMaxCropAbs))
+      bad(std::string("preprocess.") + name + " = " + text(v) + " must be in (0, " +
+          text(kMaxCropAbs) + "] m");
+  if (!(std::fabs(c.ground_y_max) <= kMaxGroundYAbs))
+    bad("preprocess.ground_y_max = " + text(c.ground_y_max) + " must be in [-" +
+        text(kMaxGroundYAbs) + ", " + text(kMaxGroundYAbs) + "] m");
+  for (int l = 0; l < 4; ++l) {
+    const LevelConfig& level = c.levels[static_cast<std::size_t>(l)];
+    if (!(level.radius >= 0.f && level.radius <= kMaxRadius))
+      bad("levels[" + std::to_string(l) + "].radius = " + text(level.radius) + " must be in [0, " +
+          text(kMaxRadius) + "] m");
+  }
+  const std::pair<const char*, int> neighbour_counts[] = {{"levels[0].k", c.levels[0].k},
+                                                          {"levels[1].k", c.levels[1].k},
+                                                          {"levels[2].k", c.levels[2].k},
+                                                          {"levels[3].k", c.levels[3].k},
+                                                          {"coarse_cv.k_query", c.coarse_k_query},
+                                                          {"coarse_cv.k_self", c.coarse_k_self},
+                                                          {"refine_cv.k_query", c.refine_k_query},
+                                                          {"refine_cv.k_self", c.refine_k_self},
+                                                          {"coarse_sa_k", c.coarse_sa_k},
+                                                          {"upconv_k", c.upconv_k},
+                                                          {"relay_k", c.relay_k}};
+  for (const auto& [name, k] : neighbour_counts)
+    if (k > kMaxNeighbours)
+      bad(std::string(name) + " = " + std::to_string(k) + " exceeds the limit of " +
+          std::to_string(kMaxNeighbours));
+
+  // The validity rule.
   if (c.levels[3].points < 1) bad("levels[3].points must be >= 1");
   int set_size = c.num_points;  // points of level l-1 (level -1 = num_points)
   for (int l = 0; l < 4; ++l) {

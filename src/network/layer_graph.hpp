@@ -54,8 +54,17 @@ void for_each_layer(NetworkWeights& weights, const LayerVisitor& visit);
 /// config (channel widths are fixed by the design), but the config is taken so that it could.
 std::vector<LayerSpec> layer_specs(const ModelConfig& config);
 
+/// The limits of a config (docs/layer_graph.md "Model config", weights_format.md check 11): 4x
+/// the paper's sizes, so that a file cannot make a stream allocate or compute without bound.
+constexpr int kMaxNumPoints = 32768;      ///< num_points (the paper: 8192)
+constexpr int kMaxLevel0Points = 8192;    ///< levels[0].points (the paper: 2048)
+constexpr int kMaxNeighbours = 64;        ///< every k (the paper: at most 32)
+constexpr float kMaxRadius = 100.f;       ///< levels[l].radius [m]
+constexpr float kMaxCropAbs = 1000.f;     ///< crop_abs_x, crop_abs_z [m]: (0, this]
+constexpr float kMaxGroundYAbs = 1000.f;  ///< |ground_y_max| [m]
+
 /// Throws dslo::Error ("config: ...") when the config breaks the validity rule of
-/// docs/layer_graph.md ("Model config").
+/// docs/layer_graph.md ("Model config") or one of the limits above.
 void validate_config(const ModelConfig& config);
 
 }  // namespace dslo::network

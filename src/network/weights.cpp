@@ -9,7 +9,7 @@
 namespace dslo::network {
 
 void check_network_file(const weights::WeightsFile& file) {
-  // Check 8: exactly the canonical names, each with its shape. In format version 1 the set does
+  // Check 10: exactly the canonical names, each with its shape. In format version 1 the set does
   // not depend on the config.
   std::map<std::string, std::vector<std::int64_t>> expected;
   for (const LayerSpec& s : layer_specs(file.config)) {
@@ -29,7 +29,7 @@ void check_network_file(const weights::WeightsFile& file) {
   for (const auto& [name, slice] : file.tensors)
     if (!expected.count(name))
       weights::fail(file.path, "unexpected tensor '" + name + "' (not in the layer graph)");
-  // Check 9: the config's validity rule.
+  // Check 11: the config's validity rule and limits.
   try {
     validate_config(file.config);
   } catch (const Error& e) {

@@ -7,7 +7,8 @@
 namespace dslo::network {
 
 /// Checks that `file` is a DSLO network: exactly the tensors of the layer graph, each with its
-/// shape (weights_format.md check 8), and a config that keeps the validity rule (check 9).
+/// shape (weights_format.md check 10), and a config that keeps the validity rule and the limits
+/// (check 11).
 /// Throws dslo::Error naming the file and the first problem.
 void check_network_file(const weights::WeightsFile& file);
 

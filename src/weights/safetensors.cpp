@@ -1,7 +1,9 @@
 #include "weights/safetensors.hpp"
 
 #include <algorithm>
+#include <filesystem>
 #include <fstream>
+#include <istream>
 #include <limits>
 #include <set>
 
@@ -92,23 +94,23 @@ std::size_t dtype_size(const std::string& dtype) noexcept {
   return 0;
 }
 
-RawSafetensors read_raw(const std::string& path, std::uint64_t max_header_len) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) fail(path, "cannot open the file");
-  in.seekg(0, std::ios::end);
-  const auto file_size = static_cast<std::uint64_t>(in.tellg());
-  in.seekg(0, std::ios::beg);
-  if (file_size < 8)
-    fail(path, "truncated: " + std::to_string(file_size) +
-                   " bytes, too short for the 8-byte header length");
-
+RawSafetensors read_raw(std::istream& in, const std::string& path, std::uint64_t max_header_len,
+                        std::uint64_t max_data_bytes) {
+  // Read front to back, each step checked: the same messages for a regular file, a FIFO or a
+  // /proc file, and nothing read past what a step needs (no size from seeking, which a stream
+  // does not have).
+  auto read_up_to = [&](char* out, std::uint64_t count) -> std::uint64_t {
+    in.read(out, static_cast<std::streamsize>(count));
+    if (in.bad()) fail(path, "read error");
+    return static_cast<std::uint64_t>(in.gcount());
+  };
   unsigned char len_bytes[8];
-  in.read(reinterpret_cast<char*>(len_bytes), 8);
+  const std::uint64_t got = read_up_to(reinterpret_cast<char*>(len_bytes), 8);
+  if (got < 8)
+    fail(path,
+         "truncated: " + std::to_string(got) + " bytes, too short for the 8-byte header length");
   std::uint64_t header_len = 0;  // little-endian, whatever the host order
   for (int i = 7; i >= 0; --i) header_len = (header_len << 8) | len_bytes[i];
-  if (header_len > file_size - 8)
-    fail(path, "truncated: header length " + std::to_string(header_len) + " exceeds the " +
-                   std::to_string(file_size - 8) + " bytes after it");
   if (header_len > max_header_len)
     fail(path, "header length " + std::to_string(header_len) + " exceeds the limit of " +
                    std::to_string(max_header_len) + " bytes");
@@ -117,12 +119,37 @@ RawSafetensors read_raw(const std::string& path, std::uint64_t max_header_len) {
   raw.path = path;
   raw.header_len = header_len;
   std::string header_text(static_cast<std::size_t>(header_len), '\0');
-  in.read(header_text.data(), static_cast<std::streamsize>(header_len));
-  raw.data.resize(static_cast<std::size_t>(file_size - 8 - header_len));
-  in.read(reinterpret_cast<char*>(raw.data.data()), static_cast<std::streamsize>(raw.data.size()));
-  if (!in) fail(path, "read error");
+  const std::uint64_t header_got = read_up_to(header_text.data(), header_len);
+  if (header_got < header_len)
+    fail(path, "truncated: header length " + std::to_string(header_len) + " exceeds the " +
+                   std::to_string(header_got) + " bytes after it");
   raw.header = parse_header(path, header_text);
+
+  // The data section, to the end of the stream, in chunks (its size is not known in advance).
+  constexpr std::size_t kChunk = std::size_t{1} << 20;
+  for (;;) {
+    const std::size_t size = raw.data.size();
+    if (size > max_data_bytes)
+      fail(path, "data section exceeds the limit of " + std::to_string(max_data_bytes) + " bytes");
+    raw.data.resize(size + kChunk);
+    const std::uint64_t n = read_up_to(reinterpret_cast<char*>(raw.data.data() + size), kChunk);
+    raw.data.resize(size + static_cast<std::size_t>(n));
+    if (n < kChunk) break;  // end of the stream (a read error has thrown)
+  }
+  if (raw.data.size() > max_data_bytes)
+    fail(path, "data section exceeds the limit of " + std::to_string(max_data_bytes) + " bytes");
+  raw.data.shrink_to_fit();
   return raw;
+}
+
+RawSafetensors read_raw(const std::string& path, std::uint64_t max_header_len,
+                        std::uint64_t max_data_bytes) {
+  std::error_code ec;
+  const std::filesystem::file_status status = std::filesystem::status(path, ec);
+  if (std::filesystem::is_directory(status)) fail(path, "is a directory, not a weights file");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) fail(path, "cannot open the file");
+  return read_raw(in, path, max_header_len, max_data_bytes);
 }
 
 std::map<std::string, std::string> read_metadata(const RawSafetensors& raw, bool required) {

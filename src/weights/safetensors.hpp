@@ -6,6 +6,7 @@
 // Every function throws dslo::Error naming the file and the problem.
 #include <cstddef>
 #include <cstdint>
+#include <istream>
 #include <map>
 #include <string>
 #include <vector>
@@ -28,9 +29,18 @@ struct RawSafetensors {
   std::vector<unsigned char> data;  ///< the whole data section, file bytes 8 + N to the end
 };
 
-/// Reads `path`: size >= 8, N <= file size - 8, N <= max_header_len, the header parses as a JSON
-/// object without duplicate top-level keys.
-RawSafetensors read_raw(const std::string& path, std::uint64_t max_header_len);
+/// Largest data section read_raw() accepts by default [bytes] (weights_format.md check 1).
+constexpr std::uint64_t kMaxDataBytes = std::uint64_t{256} << 20;
+
+/// Reads `path` front to back: size >= 8, N <= max_header_len, N <= size - 8, the header parses
+/// as a JSON object without duplicate top-level keys, the data section (the rest) is at most
+/// max_data_bytes. Every read is checked, and the file is streamed to its end rather than sized
+/// by seeking, so a FIFO or a /proc file is read like a regular file; a directory is refused.
+RawSafetensors read_raw(const std::string& path, std::uint64_t max_header_len,
+                        std::uint64_t max_data_bytes = kMaxDataBytes);
+/// The same from an open stream; `path` names it in the messages.
+RawSafetensors read_raw(std::istream& in, const std::string& path, std::uint64_t max_header_len,
+                        std::uint64_t max_data_bytes = kMaxDataBytes);
 
 /// "__metadata__": must exist (when `required`), be an object, and hold only string values.
 std::map<std::string, std::string> read_metadata(const RawSafetensors& raw, bool required);

@@ -48,6 +48,13 @@ float get_float(const json& object, const std::string& where, const char* key) {
   return static_cast<float>(value);  // nearest float32 (weights_format.md)
 }
 
+// " (row r, column c)" of flat element i of a 2-D tensor, "" otherwise.
+std::string element_position(const std::vector<std::int64_t>& shape, std::size_t i) {
+  if (shape.size() != 2 || shape[1] <= 0) return "";
+  const auto cols = static_cast<std::size_t>(shape[1]);
+  return " (row " + std::to_string(i / cols) + ", column " + std::to_string(i % cols) + ")";
+}
+
 }  // namespace
 
 void fail(const std::string& path, const std::string& what) { throw Error(path + ": " + what); }
@@ -130,9 +137,11 @@ const float* WeightsFile::get(const std::string& name,
   return values.data() + it->second.offset;
 }
 
-WeightsFile read_weights_file(const std::string& path) {
-  // Checks 1 and 3 (container): size, header length, JSON object without duplicate keys.
-  const RawSafetensors raw = read_raw(path, kMaxHeaderBytes);
+namespace {
+
+// The checks after the container's structure (weights_format.md 2-9), on a file read by read_raw.
+WeightsFile from_raw(const RawSafetensors& raw) {
+  const std::string& path = raw.path;
   // Check 2: the data section is 64-byte aligned.
   if ((8 + raw.header_len) % kDataAlignment != 0)
     fail(path, "data section starts at byte " + std::to_string(8 + raw.header_len) +
@@ -187,10 +196,24 @@ WeightsFile read_weights_file(const std::string& path) {
   // Checks 6 and 7: every entry well formed, byte ranges tiling the data section.
   const std::vector<TensorRecord> records = index_tensors(raw, "F32");
 
-  // Check 8 (the tensor set of the layer graph) belongs to the network:
-  // network::check_network_file().
+  // Check 8: every value finite and within kMaxAbsWeight, the first offender in file order named.
+  for (const TensorRecord& r : records) {
+    const std::size_t count = (r.end - r.begin) / 4;
+    for (std::size_t i = 0; i < count; ++i) {
+      float v;
+      std::memcpy(&v, raw.data.data() + r.begin + 4 * i, sizeof v);
+      if (std::isfinite(v) && std::fabs(v) <= kMaxAbsWeight) continue;
+      char text[64];
+      std::snprintf(text, sizeof text, "%.9g", static_cast<double>(v));
+      fail(path, "tensor '" + r.name + "' " + shape_string(r.shape) + ": element " +
+                     std::to_string(i) + element_position(r.shape, i) + " = " + text +
+                     (std::isfinite(v) ? " exceeds the limit |value| <= 1e6" : " is not finite"));
+    }
+  }
 
-  // Check 9, its syntax (keys and types); its validity rule is network::check_network_file()'s.
+  // Check 9, the config's syntax (keys and types). Checks 10 (the tensor set of the layer graph)
+  // and 11 (the config's validity rule and limits) belong to the network:
+  // network::check_network_file().
   WeightsFile file;
   file.path = path;
   try {
@@ -215,6 +238,17 @@ WeightsFile read_weights_file(const std::string& path) {
     offset += (r.end - r.begin) / 4;
   }
   return file;
+}
+
+}  // namespace
+
+WeightsFile read_weights_file(const std::string& path) {
+  // Checks 1 and 3 (container): size, header length, JSON object without duplicate keys.
+  return from_raw(read_raw(path, kMaxHeaderBytes));
+}
+
+WeightsFile read_weights(std::istream& in, const std::string& name) {
+  return from_raw(read_raw(in, name, kMaxHeaderBytes));
 }
 
 }  // namespace dslo::weights

@@ -2,7 +2,12 @@
 // gives a dslo::Error naming the file and the first problem.
 #include <catch2/catch.hpp>
 
+#include <sys/stat.h>
+
 #include <cstdio>
+#include <functional>
+#include <limits>
+#include <thread>
 
 #include "dslo/error.hpp"
 #include "dslo/model.hpp"
@@ -199,4 +204,122 @@ TEST_CASE("loader failures name the file and the first problem", "[weights]") {
     w.metadata["dslo_config"] = config.dump();
     CHECK_THAT(load_error(w.bytes(), "config_missing"), Catch::Contains("missing key 'upconv_k'"));
   }
+}
+
+TEST_CASE("non-finite and absurd values are refused, naming the tensor and the element",
+          "[weights]") {
+  // Issue 10, defect 2: a file whose checksum matches but holds a NaN, an Inf or 1e38 loaded and
+  // gave NaN poses reported as ok.
+  const WeightsWriter valid = valid_writer();
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const float inf = std::numeric_limits<float>::infinity();
+  struct Case {
+    const char* tensor;
+    std::size_t index;
+    float value;
+    const char* message;
+  };
+  const Case cases[] = {
+      {"pyramid.l1.mlp.0.weight", 21, nan,
+       "tensor 'pyramid.l1.mlp.0.weight' [16, 19]: element 21 (row 1, column 2) = nan is not "
+       "finite"},
+      {"head.l0.rotation.bias", 2, -inf,
+       "tensor 'head.l0.rotation.bias' [4]: element 2 = -inf is not finite"},
+      {"cv.l2.embed.0.weight", 0, 1e38f, "element 0 (row 0, column 0) = 9.99999968e+37 exceeds"},
+      {"lstm.forget.weight", 319, -2e6f, "element 319 (row 0, column 319) = -2000000 exceeds"}};
+  for (const Case& c : cases) {
+    INFO(c.tensor);
+    WeightsWriter w = valid;
+    w.tensors[c.tensor].f32[c.index] = c.value;
+    CHECK_THAT(load_error(w.bytes(), "values"), Catch::Contains(c.message));
+  }
+  // The limit itself loads.
+  WeightsWriter w = valid;
+  w.tensors["head.l0.translation.bias"].f32[0] = -1e6f;
+  CHECK(load_error(w.bytes(), "values_limit").empty());
+}
+
+TEST_CASE("a config beyond the stated limits is refused by name", "[weights]") {
+  // Issue 10, defect 3: num_points = 1e9 passed validation, then a stream grew past 8 GB.
+  const WeightsWriter valid = valid_writer();
+  auto with = [&](const std::function<void(nlohmann::json&)>& edit) {
+    WeightsWriter w = valid;
+    auto config = nlohmann::json::parse(w.metadata.at("dslo_config"));
+    edit(config);
+    w.metadata["dslo_config"] = config.dump();
+    return load_error(w.bytes(), "config_limits");
+  };
+  CHECK_THAT(with([](auto& c) { c["num_points"] = 1000000000; }),
+             Catch::Contains("num_points = 1000000000 must be in [1, 32768]"));
+  CHECK_THAT(with([](auto& c) {
+               c["num_points"] = 32768;
+               c["levels"][0]["points"] = 16384;
+             }),
+             Catch::Contains("levels[0].points = 16384 exceeds the limit of 8192"));
+  // A k above the kNN kernel's stack buffer (GridKnn::kMaxK = 256) used to pass the rule.
+  CHECK_THAT(with([](auto& c) {
+               c["num_points"] = 8192;
+               c["levels"][0]["points"] = 4096;
+               c["levels"][0]["k"] = 300;
+             }),
+             Catch::Contains("levels[0].k = 300 exceeds the limit of 64"));
+  CHECK_THAT(with([](auto& c) { c["relay_k"] = 65; }),
+             Catch::Contains("relay_k = 65 exceeds the limit of 64"));
+  CHECK_THAT(with([](auto& c) {
+               c["levels"][1]["grouping"] = "ball";
+               c["levels"][1]["radius"] = 1e30;
+             }),
+             Catch::Contains("levels[1].radius = 1e+30 must be in [0, 100] m"));
+  CHECK_THAT(with([](auto& c) { c["preprocess"]["crop_abs_x"] = 0.0; }),
+             Catch::Contains("preprocess.crop_abs_x = 0 must be in (0, 1000] m"));
+  CHECK_THAT(with([](auto& c) { c["preprocess"]["crop_abs_z"] = 1e30; }),
+             Catch::Contains("preprocess.crop_abs_z = 1e+30 must be in (0, 1000] m"));
+  CHECK_THAT(with([](auto& c) { c["preprocess"]["ground_y_max"] = -5000.0; }),
+             Catch::Contains("preprocess.ground_y_max = -5000 must be in [-1000, 1000] m"));
+  // At the limits (with the small config's levels) it loads.
+  CHECK(with([](auto& c) {
+          c["num_points"] = 32768;
+          c["preprocess"]["crop_abs_x"] = 1000.0;
+          c["relay_k"] = 32;
+        }).empty());
+}
+
+TEST_CASE("non-regular files: a directory is refused, a FIFO and /proc are read as streams",
+          "[weights]") {
+  // Issue 10, defect 4: tellg() and the 8-byte read were unchecked, so a directory, a FIFO or a
+  // /proc file gave a size of 2^64-1 and a header length that varied from build to build.
+  auto error_of = [](const std::string& path) -> std::string {
+    try {
+      (void)dslo::Model::load(path);
+    } catch (const dslo::Error& e) {
+      return e.what();
+    }
+    return "";
+  };
+  CHECK_THAT(error_of(kScratch), Catch::Contains(kScratch + ": is a directory"));
+  // /proc/self/status begins with "Name:\t" and the process name, read as a little-endian
+  // length: far beyond the limit, and the same message every time.
+  const std::string proc = error_of("/proc/self/status");
+  CHECK_THAT(proc, Catch::Matches(".*/proc/self/status: header length [0-9]+ exceeds the limit of "
+                                  "100000000 bytes"));
+  CHECK(error_of("/proc/self/status") == proc);
+  // /dev/zero: a zero header length, then an empty header; the endless data is never read.
+  CHECK_THAT(error_of("/dev/zero"), Catch::Contains("/dev/zero: bad JSON header"));
+
+  // A valid file through a FIFO loads.
+  const std::string fifo = kScratch + "/weights.fifo";
+  std::remove(fifo.c_str());
+  REQUIRE(mkfifo(fifo.c_str(), 0600) == 0);
+  const std::vector<unsigned char> bytes = valid_writer().bytes();
+  std::thread writer([&] { dslo::test::write_file(fifo, bytes); });
+  std::string error;
+  try {
+    const auto model = dslo::Model::load(fifo);
+    CHECK(model->config().num_points == 1024);
+  } catch (const dslo::Error& e) {
+    error = e.what();
+  }
+  writer.join();
+  CHECK(error.empty());
+  std::remove(fifo.c_str());
 }
