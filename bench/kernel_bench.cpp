@@ -1,9 +1,12 @@
-// Micro-benchmarks of the hand-written kernels at the shapes the DSLO engine runs
-// (network.md, default model config of docs/layer_graph.md).
+// Micro-benchmarks of the kernels the DSLO engine runs, at the shapes it runs them (network.md,
+// default model config of docs/layer_graph.md: 8192 points, levels 2048 / 1024 / 256 / 64 with
+// k 32 / 32 / 16 / 16, refinement cost volume k_q = 6 / k_s = 4, coarse cost volume at level 2
+// with k_q = 32, coarse set abstraction k = 16, set upconv k = 8). The plain references run as
+// baselines where they are cheap enough to time.
 //
 //   dslo_kernel_bench                 every case at 1 and 2 threads (~1 minute)
 //   dslo_kernel_bench --threads N     only at N threads
-//   dslo_kernel_bench --quick         fewer repetitions and a shorter crossover sweep
+//   dslo_kernel_bench --quick         fewer repetitions, no slow reference baselines
 //   dslo_kernel_bench --budget S      seconds of timed runs per case (default 0.3)
 //
 // Each case: two warm-up runs (not timed), then repeated timed runs until the budget is spent
@@ -26,14 +29,12 @@
 #include <thread>
 #include <vector>
 
+#include "kernels/ball_query.hpp"
+#include "kernels/dense.hpp"
 #include "kernels/fps.hpp"
 #include "kernels/gather.hpp"
 #include "kernels/knn.hpp"
-#include "kernels/mlp.hpp"
 #include "kernels/reduce.hpp"
-#if defined(DSLO_BENCH_HAVE_GRID_KNN)
-#include "kernels/layers/grid_knn.hpp"
-#endif
 
 namespace k = dslo::kernels;
 
@@ -47,7 +48,7 @@ struct Options {
 
 struct Timing {
   double min_ms = 0.0, median_ms = 0.0, p90_ms = 0.0;  // wall clock
-  double cpu_median_ms = 0.0;            // process CPU time (all threads): shows a loaded machine
+  double cpu_median_ms = 0.0;  // process CPU time (all threads): shows a loaded machine
   int reps = 0;
 };
 
@@ -63,8 +64,9 @@ Timing measure(const std::function<void()>& run, double budget_s) {
   run();  // warm-up: caches, page faults, OpenMP thread pool
   std::vector<double> ms, cpu;
   const auto start = clock::now();
-  while (ms.size() < 5 ||
-         (ms.size() < 40 && std::chrono::duration<double>(clock::now() - start).count() < budget_s)) {
+  while (
+      ms.size() < 5 ||
+      (ms.size() < 40 && std::chrono::duration<double>(clock::now() - start).count() < budget_s)) {
     const double c0 = cpu_ms();
     const auto t0 = clock::now();
     run();
@@ -78,7 +80,8 @@ Timing measure(const std::function<void()>& run, double budget_s) {
   t.min_ms = ms.front();
   t.median_ms = ms[ms.size() / 2];
   t.cpu_median_ms = cpu[cpu.size() / 2];
-  t.p90_ms = ms[std::min(ms.size() - 1, static_cast<std::size_t>(0.9 * static_cast<double>(ms.size())))];
+  t.p90_ms =
+      ms[std::min(ms.size() - 1, static_cast<std::size_t>(0.9 * static_cast<double>(ms.size())))];
   return t;
 }
 
@@ -88,12 +91,19 @@ void report(const std::string& name, int threads, const Timing& t) {
   std::fflush(stdout);
 }
 
+void line(const Options& o, int threads, const std::string& name,
+          const std::function<void()>& run) {
+  report(name, threads, measure(run, o.budget_s));
+}
+
+std::size_t u(int v) { return static_cast<std::size_t>(v); }
+
 std::vector<float> uniform_points(int n, unsigned seed) {
   // A LiDAR-like box: 60 m x 3 m x 60 m (the default crop), uniform.
   std::mt19937 rng(seed);
   std::uniform_real_distribution<float> xz(-30.f, 30.f), y(-2.f, 1.1f);
-  std::vector<float> p(3 * static_cast<std::size_t>(n));
-  for (int i = 0; i < n; ++i) {
+  std::vector<float> p(3 * u(n));
+  for (std::size_t i = 0; i < u(n); ++i) {
     p[3 * i] = xz(rng);
     p[3 * i + 1] = y(rng);
     p[3 * i + 2] = xz(rng);
@@ -109,174 +119,221 @@ std::vector<float> normal_values(std::size_t count, unsigned seed, float scale) 
   return v;
 }
 
-void bench_fps(const Options& o, int threads) {
-  const auto xyz = uniform_points(8192, 1u);
+// The FPS sample of a set: its first m picks, as the engine's pyramid levels are.
+std::vector<float> fps_sample(const std::vector<float>& xyz, int m) {
+  const int n = static_cast<int>(xyz.size() / 3);
+  std::vector<float> ws(k::fps_workspace_floats(n)), out(3 * u(m));
+  std::vector<k::Index> idx(u(m));
+  k::fps(idx.data(), xyz.data(), n, m, ws.data(), 1);
+  k::gather_rows(out.data(), 3, xyz.data(), 3, idx.data(), m);
+  return out;
+}
+
+// Random weights of an MLP (in, w0, w1, ...), owned.
+struct Weights {
+  std::vector<std::vector<float>> w, b;
+  k::Mlp mlp;
+  Weights(const std::vector<int>& widths, unsigned seed) {
+    for (std::size_t l = 1; l < widths.size(); ++l) {
+      w.push_back(
+          normal_values(u(widths[l]) * u(widths[l - 1]), seed + static_cast<unsigned>(l), 0.1f));
+      b.push_back(normal_values(u(widths[l]), seed + 100u + static_cast<unsigned>(l), 0.1f));
+    }
+    mlp.depth = static_cast<int>(w.size());
+    for (std::size_t l = 0; l < w.size(); ++l)
+      mlp.layer[l] = {w[l].data(), b[l].data(), widths[l + 1], widths[l], 0};
+  }
+};
+
+// The engine's point sets: the scan and its pyramid levels (FPS samples of one another).
+struct Sets {
+  std::vector<float> scan = uniform_points(8192, 1u);
+  std::vector<float> l0 = fps_sample(scan, 2048);
+  std::vector<float> l1 = fps_sample(l0, 1024);
+  std::vector<float> l2 = fps_sample(l1, 256);
+  std::vector<float> l3 = fps_sample(l2, 64);
+};
+
+void bench_fps(const Options& o, int threads, const Sets& s) {
   std::vector<float> ws(k::fps_workspace_floats(8192));
   std::vector<k::Index> out(2048);
-  report("fps 8192 -> 2048", threads,
-         measure([&] { k::fps(out.data(), xyz.data(), 8192, 2048, ws.data(), threads); }, o.budget_s));
+  line(o, threads, "fps 8192 -> 2048",
+       [&] { k::fps(out.data(), s.scan.data(), 8192, 2048, ws.data(), threads); });
+  line(o, threads, "fps 2048 -> 1024",
+       [&] { k::fps(out.data(), s.l0.data(), 2048, 1024, ws.data(), threads); });
+  if (threads == 1)  // serial by definition
+    line(o, threads, "fps_reference 8192 -> 2048 (baseline)",
+         [&] { k::fps_reference(out.data(), s.scan.data(), 8192, 2048); });
 }
 
-// One kNN shape: brute force; our KD tree and FLANN's, each as search alone (tree prebuilt) and
-// as build + search (the per-frame cost when a set is searched once); the auto choice.
-void bench_knn_shape(const Options& o, int threads, int m, int n, int kk, const char* label) {
-  const auto pts = uniform_points(n, 2u);
-  const auto q = m == n ? pts : uniform_points(m, 3u);
-  std::vector<k::Index> idx(static_cast<std::size_t>(m) * kk);
-  k::KnnIndex built;
-  built.set_points(pts.data(), n, true);
-  built.build_flann_tree();
-  k::KnnIndex fresh;
-  fresh.reserve(n);
-  char name[128];
-  auto line = [&](const char* what, const std::function<void()>& run) {
-    std::snprintf(name, sizeof name, "knn %s %s", label, what);
-    report(name, threads, measure(run, o.budget_s));
-  };
-  line("brute force", [&] { built.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kBruteForce); });
-  line("KD tree (search)", [&] { built.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kKdTree); });
-  line("KD tree (build + search)", [&] {
-    fresh.set_points(pts.data(), n, true);
-    fresh.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kKdTree);
-  });
-  line("FLANN (search)", [&] { built.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kFlann); });
-  line("FLANN (build + search)", [&] {
-    fresh.set_points(pts.data(), n, false);
-    fresh.build_flann_tree();
-    fresh.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kFlann);
-  });
-#if defined(DSLO_BENCH_HAVE_GRID_KNN)
-  dslo::layers::GridKnn grid;  // the engine's exact grid kNN (kernels/layers), as a competitor
+// One kNN shape of the engine: GridKnn set_points alone ("build"), search alone, both (a set
+// searched once per frame pays both), and knn_reference as a baseline when asked.
+void bench_knn_shape(const Options& o, int threads, const std::vector<float>& queries,
+                     const std::vector<float>& points, int kk, const char* label, bool reference) {
+  const int m = static_cast<int>(queries.size() / 3), n = static_cast<int>(points.size() / 3);
+  std::vector<k::Index> idx(u(m) * u(kk));
+  k::GridKnn grid;
   grid.reserve(n);
-  line("layers::GridKnn (build + search)", [&] {
-    grid.set_points(pts.data(), n);
-    grid.search(idx.data(), q.data(), m, kk, threads);
+  grid.set_points(points.data(), n);
+  const std::string name = std::string("knn ") + label;
+  line(o, threads, name + " build", [&] { grid.set_points(points.data(), n); });
+  line(o, threads, name + " search",
+       [&] { grid.search(idx.data(), queries.data(), m, kk, threads); });
+  line(o, threads, name + " build+search", [&] {
+    grid.set_points(points.data(), n);
+    grid.search(idx.data(), queries.data(), m, kk, threads);
   });
-#endif
-  line("ball query (r = 2 m)", [&] { built.ball_query(idx.data(), q.data(), m, 2.f, kk, threads); });
-  const bool use_tree = k::choose_knn_backend(m, n, kk) == k::KnnBackend::kKdTree;
-  line(use_tree ? "auto = KD tree (build + search)" : "auto = brute force", [&] {
-    fresh.set_points(pts.data(), n, use_tree);
-    fresh.search(idx.data(), nullptr, q.data(), m, kk, threads);
-  });
+  if (reference && threads == 1)
+    line(o, threads, name + " knn_reference",
+         [&] { k::knn_reference(idx.data(), nullptr, queries.data(), m, points.data(), n, kk); });
 }
 
-// Level-0 refinement cost volume embedding: 2048 queries, k = 6, input [G_ij (10), f_i (16),
-// g_j (16)] = 42, MLP [128, 64, 64], then the max over the 6 neighbours (as a consumer would).
-void bench_grouping_mlp(const Options& o, int threads) {
-  const int m = 2048, n = 2048, kk = 6, C = 16;
-  const auto p = uniform_points(m, 4u), qxyz = uniform_points(n, 5u);
-  k::KnnIndex index;
-  index.set_points(qxyz.data(), n, false);
-  std::vector<k::Index> idx(static_cast<std::size_t>(m) * kk);
-  index.search(idx.data(), nullptr, p.data(), m, kk, 1);
-  const auto f = normal_values(static_cast<std::size_t>(m) * C, 6u, 1.f);
-  const auto g = normal_values(static_cast<std::size_t>(n) * C, 7u, 1.f);
-  const std::vector<int> widths = {42, 128, 64, 64};
-  std::vector<std::vector<float>> w, b;
-  std::vector<k::DenseLayer> layers;
-  for (std::size_t l = 1; l < widths.size(); ++l) {
-    w.push_back(normal_values(static_cast<std::size_t>(widths[l]) * widths[l - 1], 8u + static_cast<unsigned>(l), 0.1f));
-    b.push_back(normal_values(static_cast<std::size_t>(widths[l]), 20u + static_cast<unsigned>(l), 0.1f));
+void bench_knn(const Options& o, int threads, const Sets& s) {
+  bench_knn_shape(o, threads, s.l0, s.scan, 32, "2048 in 8192 k=32 (l0 groups)", !o.quick);
+  bench_knn_shape(o, threads, s.l1, s.l0, 32, "1024 in 2048 k=32 (l1 groups)", false);
+  bench_knn_shape(o, threads, uniform_points(2048, 2u), s.l0, 6, "2048 in 2048 k=6 (CV l0 query)",
+                  !o.quick);
+  bench_knn_shape(o, threads, s.l0, s.l0, 4, "2048 in 2048 k=4 (CV l0 self)", false);
+  bench_knn_shape(o, threads, s.l0, s.l1, 8, "2048 in 1024 k=8 (upconv l0)", false);
+  bench_knn_shape(o, threads, uniform_points(256, 3u), s.l2, 32,
+                  "256 in 256 k=32 (coarse CV query)", true);
+  bench_knn_shape(o, threads, s.l3, s.l2, 16, "64 in 256 k=16 (coarse SA groups)", true);
+}
+
+// Ball query grouping (a level configured with grouping "ball"), pyramid level 0's shape.
+void bench_ball(const Options& o, int threads, const Sets& s) {
+  std::vector<k::Index> idx(2048 * 32);
+  k::BallQuery ball;
+  ball.reserve(8192);
+  ball.set_points(s.scan.data(), 8192);
+  line(o, threads, "ball 2048 in 8192 k=32 set_points",
+       [&] { ball.set_points(s.scan.data(), 8192); });
+  line(o, threads, "ball 2048 in 8192 k=32 r=1 m search",
+       [&] { ball.search(idx.data(), s.l0.data(), 2048, 1.f, 32, threads); });
+  line(o, threads, "ball 2048 in 8192 k=32 r=2 m search",
+       [&] { ball.search(idx.data(), s.l0.data(), 2048, 2.f, 32, threads); });
+  if (threads == 1)
+    line(o, threads, "ball 2048 in 8192 k=32 r=1 m ball_query_reference", [&] {
+      k::ball_query_reference(idx.data(), s.l0.data(), 2048, s.scan.data(), 8192, 1.f, 32);
+    });
+}
+
+// The layers' dense work at the engine's shapes.
+void bench_dense(const Options& o, int threads) {
+  // Cost volume level 0, step 1: the embed MLP [128, 64, 64] over 2048 x 6 pair rows of
+  // [G (10), f (16), g (16)] (the concatenated form; the layer splits the first layer).
+  const int pairs = 2048 * 6;
+  const Weights embed({42, 128, 64, 64}, 10u), mask({144, 128, 64}, 20u),
+      pyramid({6, 8, 8, 16}, 30u);
+  const auto cat = normal_values(u(pairs) * 42, 11u, 1.f);
+  std::vector<float> out(u(pairs) * 128),
+      ws(std::max(k::mlp_parallel_scratch_floats(embed.mlp, threads),
+                  k::mlp_parallel_scratch_floats(mask.mlp, threads)));
+  line(o, threads, "mlp_parallel CV l0 embed 12288 x 42 -> 128-64-64", [&] {
+    k::mlp_parallel(out.data(), 64, cat.data(), 42, pairs, embed.mlp, k::Activation::kRelu,
+                    ws.data(), threads);
+  });
+  if (threads == 1 && !o.quick) {
+    std::vector<float> h1(u(pairs) * 128), h2(u(pairs) * 64);
+    line(o, threads, "  the same, dense_reference x 3", [&] {
+      k::dense_reference(h1.data(), cat.data(), 42, pairs, embed.mlp.layer[0],
+                         k::Activation::kRelu);
+      k::dense_reference(h2.data(), h1.data(), 128, pairs, embed.mlp.layer[1],
+                         k::Activation::kRelu);
+      k::dense_reference(out.data(), h2.data(), 64, pairs, embed.mlp.layer[2],
+                         k::Activation::kRelu);
+    });
   }
-  for (std::size_t l = 0; l + 1 < widths.size(); ++l) layers.push_back({w[l].data(), b[l].data(), widths[l + 1], widths[l]});
-  std::vector<float> geo(static_cast<std::size_t>(m) * kk * 10), concat(static_cast<std::size_t>(m) * kk * 42);
-  std::vector<float> out(static_cast<std::size_t>(m) * kk * 64), pooled(static_cast<std::size_t>(m) * 64);
-  const k::InputPart parts[] = {{k::PartSource::kPerPair, geo.data(), 10, 0, 0},
-                                {k::PartSource::kPerQuery, f.data(), C, 10, 0},
-                                {k::PartSource::kPerNeighbour, g.data(), C, 26, 0}};
-  std::vector<float> ws_concat(k::mlp_workspace_floats(layers.data(), 3, threads));
-  std::vector<float> ws_split(k::pair_mlp_workspace_floats(parts, 3, m, n, layers.data(), 3, threads));
-  report("group+MLP L0 CV (2048x6, 42->128-64-64) concat + mlp_forward", threads, measure([&] {
-           k::pair_geometry(geo.data(), p.data(), qxyz.data(), idx.data(), m, kk);
-           k::concat_pair_input(concat.data(), 42, parts, 3, idx.data(), m, kk, threads);
-           k::mlp_forward(out.data(), concat.data(), 0, m * kk, layers.data(), 3, k::LastActivation::kRelu, ws_concat.data(), threads);
-           k::max_over_neighbours(pooled.data(), out.data(), m, kk, 64, threads);
-         }, o.budget_s));
-  report("group+MLP L0 CV (2048x6, 42->128-64-64) split pair_mlp", threads, measure([&] {
-           k::pair_geometry(geo.data(), p.data(), qxyz.data(), idx.data(), m, kk);
-           k::pair_mlp_forward(out.data(), parts, 3, idx.data(), m, kk, n, layers.data(), 3, k::LastActivation::kRelu, ws_split.data(), threads);
-           k::max_over_neighbours(pooled.data(), out.data(), m, kk, 64, threads);
-         }, o.budget_s));
+  // The split first layer of the same: the f part once per point, the G part per pair.
+  const auto f = normal_values(2048u * 16u, 12u, 1.f), geo = normal_values(u(pairs) * 10, 13u, 1.f);
+  line(o, threads, "dense_parallel CV l0 embed.0 f part 2048 x 16 -> 128", [&] {
+    k::dense_parallel(out.data(), 128, f.data(), 16, 2048, embed.mlp.layer[0].columns(10, 16),
+                      k::Activation::kNone, false, threads);
+  });
+  line(o, threads, "dense_parallel CV l0 embed.0 G part += 12288 x 10 -> 128", [&] {
+    k::dense_parallel(out.data(), 128, geo.data(), 10, pairs, embed.mlp.layer[0].columns(0, 10),
+                      k::Activation::kRelu, true, threads);
+  });
+  // A mask MLP [128, 64] over [E_0, F_0, CM] = 144 inputs, 2048 points.
+  const auto mask_in = normal_values(2048u * 144u, 14u, 1.f);
+  line(o, threads, "mlp_parallel mask l0 2048 x 144 -> 128-64", [&] {
+    k::mlp_parallel(out.data(), 64, mask_in.data(), 144, 2048, mask.mlp, k::Activation::kRelu,
+                    ws.data(), threads);
+  });
+  // Pyramid level 0: MLP [8, 8, 16] over 2048 x 32 pair rows [x_j - x_c, x_j].
+  const auto pyr_in = normal_values(2048u * 32u * 6u, 15u, 1.f);
+  std::vector<float> pyr_out(2048u * 32u * 16u),
+      pyr_ws(k::mlp_parallel_scratch_floats(pyramid.mlp, threads));
+  line(o, threads, "mlp_parallel pyramid l0 65536 x 6 -> 8-8-16", [&] {
+    k::mlp_parallel(pyr_out.data(), 16, pyr_in.data(), 6, 2048 * 32, pyramid.mlp,
+                    k::Activation::kRelu, pyr_ws.data(), threads);
+  });
 }
 
-// Level-0 set abstraction of the pyramid end to end (network.md "Point feature pyramid"): FPS
-// 8192 -> 2048, kNN k = 32 of the centroids in the 8192 points (auto backend, tree built),
-// pair input [x_j - x_c (3, per pair), x_j (3, per neighbour point)], MLP [8, 8, 16], max over j.
-void bench_pyramid_l0(const Options& o, int threads) {
+// Cost volume reductions and pair inputs at level 0 (2048 points, k_q = 6, k_s = 4, 64 channels).
+void bench_reduce_gather(const Options& o, int threads, const Sets& s) {
+  const int m = 2048, kq = 6, ks = 4, c = 64;
+  k::GridKnn grid;
+  grid.set_points(s.l0.data(), m);
+  std::vector<k::Index> query(u(m) * u(kq)), self(u(m) * u(ks)), groups(u(m) * 32);
+  const auto warped = uniform_points(m, 4u);
+  grid.search(query.data(), warped.data(), m, kq, 1);
+  grid.search(self.data(), s.l0.data(), m, ks, 1);
+  k::GridKnn scan_grid;
+  scan_grid.set_points(s.scan.data(), 8192);
+  scan_grid.search(groups.data(), s.l0.data(), m, 32, 1);
+  const auto a = normal_values(u(m) * u(kq) * u(c), 5u, 2.f),
+             e = normal_values(u(m) * u(kq) * u(c), 6u, 1.f);
+  const auto e_pt = normal_values(u(m) * u(c), 7u, 1.f);
+  std::vector<float> out(u(m) * u(c));
+  // The reductions are serial (the layers call them inside their own blocks): threads unused.
+  line(o, threads, "softmax_weighted_sum CV l0 step 1 2048x6x64 per pair", [&] {
+    k::softmax_weighted_sum(out.data(), c, a.data(), c, e.data(), c, nullptr, m, kq, c);
+  });
+  line(o, threads, "softmax_weighted_sum CV l0 step 2 2048x4x64 gathered", [&] {
+    k::softmax_weighted_sum(out.data(), c, a.data(), c, e_pt.data(), c, self.data(), m, ks, c);
+  });
+  if (threads == 1)
+    line(o, threads, "  step 1, softmax_weighted_sum_reference", [&] {
+      k::softmax_weighted_sum_reference(out.data(), a.data(), e.data(), nullptr, m, kq, c);
+    });
+  std::vector<float> pooled(u(c));
+  line(o, threads, "softmax_points_weighted_sum pose head l0 2048x64",
+       [&] { k::softmax_points_weighted_sum(pooled.data(), e_pt.data(), out.data(), m, c); });
+  std::vector<float> geo(u(m) * u(kq) * 10), pair_in(u(m) * 32 * 6), pair_out(u(m) * 32 * 16);
+  line(o, threads, "pair_geometry CV l0 2048x6",
+       [&] { k::pair_geometry(geo.data(), warped.data(), s.l0.data(), query.data(), m, kq); });
+  line(o, threads, "relative_xyz + gather_rows pyramid l0 2048x32", [&] {
+    k::relative_xyz(pair_in.data(), 6, s.scan.data(), groups.data(), s.l0.data(), m, 32);
+    k::gather_rows(pair_in.data() + 3, 6, s.scan.data(), 3, groups.data(), m * 32);
+  });
+  const auto pair_vals = normal_values(u(m) * 32 * 16, 8u, 1.f);
+  line(o, threads, "max_over_neighbours pyramid l0 2048x32x16",
+       [&] { k::max_over_neighbours(out.data(), 16, pair_vals.data(), 16, m, 32, 16); });
+}
+
+// Pyramid level 0 end to end, as the engine runs it with these kernels: FPS 8192 -> 2048, GridKnn
+// of the centroids in the scan (k = 32), pair inputs [x_j - x_c, x_j], MLP [8, 8, 16], max over j.
+void bench_pyramid_l0(const Options& o, int threads, const Sets& s) {
   const int n = 8192, m = 2048, kk = 32;
-  const auto xyz = uniform_points(n, 50u);
-  std::vector<float> fps_ws(k::fps_workspace_floats(n)), centres(3 * static_cast<std::size_t>(m));
-  std::vector<k::Index> picks(static_cast<std::size_t>(m)), idx(static_cast<std::size_t>(m) * kk);
-  std::vector<float> rel(idx.size() * 3), pairs(idx.size() * 16), features(static_cast<std::size_t>(m) * 16);
-  const std::vector<int> widths = {6, 8, 8, 16};
-  std::vector<std::vector<float>> w, b;
-  std::vector<k::DenseLayer> layers;
-  for (std::size_t l = 1; l < widths.size(); ++l) {
-    w.push_back(normal_values(static_cast<std::size_t>(widths[l]) * widths[l - 1], 60u + static_cast<unsigned>(l), 0.3f));
-    b.push_back(normal_values(static_cast<std::size_t>(widths[l]), 70u + static_cast<unsigned>(l), 0.1f));
-  }
-  for (std::size_t l = 0; l + 1 < widths.size(); ++l) layers.push_back({w[l].data(), b[l].data(), widths[l + 1], widths[l]});
-  const k::InputPart parts[] = {{k::PartSource::kPerPair, rel.data(), 3, 0, 0},
-                                {k::PartSource::kPerNeighbour, xyz.data(), 3, 3, 0}};
-  std::vector<float> ws(k::pair_mlp_workspace_floats(parts, 2, m, n, layers.data(), 3, threads));
-  k::KnnIndex index;
-  index.reserve(n);
-  const bool tree = k::choose_knn_backend(m, n, kk) == k::KnnBackend::kKdTree;
-  report("pyramid L0: FPS + kNN(32) + [8,8,16] split MLP + max", threads, measure([&] {
-           k::fps(picks.data(), xyz.data(), n, m, fps_ws.data(), threads);
-           for (int i = 0; i < m; ++i)
-             for (int c = 0; c < 3; ++c) centres[3 * i + c] = xyz[3 * static_cast<std::size_t>(picks[i]) + c];
-           index.set_points(xyz.data(), n, tree);
-           index.search(idx.data(), nullptr, centres.data(), m, kk, threads);
-           k::relative_xyz(rel.data(), xyz.data(), idx.data(), centres.data(), m, kk);
-           k::pair_mlp_forward(pairs.data(), parts, 2, idx.data(), m, kk, n, layers.data(), 3,
-                               k::LastActivation::kRelu, ws.data(), threads);
-           k::max_over_neighbours(features.data(), pairs.data(), m, kk, 16, threads);
-         }, o.budget_s));
-  report("pyramid L0: of which [8,8,16] split MLP + max", threads, measure([&] {
-           k::pair_mlp_forward(pairs.data(), parts, 2, idx.data(), m, kk, n, layers.data(), 3,
-                               k::LastActivation::kRelu, ws.data(), threads);
-           k::max_over_neighbours(features.data(), pairs.data(), m, kk, 16, threads);
-         }, o.budget_s));
-}
-
-// Brute force vs the KD trees (build included: the cost of a set searched once) over a sweep.
-void bench_crossover(const Options& o, int threads) {
-  const std::vector<int> sizes = o.quick ? std::vector<int>{256, 1024, 4096, 8192}
-                                         : std::vector<int>{128, 256, 512, 1024, 2048, 4096, 8192, 16384};
-  std::printf("  %-6s %-5s %-3s %9s %9s %9s %9s  %s\n", "n", "m", "k", "brute", "kd+build", "kd", "flann+b",
-              "faster (brute vs kd+build) / auto");
-  for (const int kk : {6, 32}) {
-    for (const int n : sizes) {
-      for (const int m : {64, 2048}) {
-        if (kk > n) continue;
-        const auto pts = uniform_points(n, 30u + static_cast<unsigned>(n));
-        const auto q = uniform_points(m, 40u + static_cast<unsigned>(m));
-        std::vector<k::Index> idx(static_cast<std::size_t>(m) * kk);
-        k::KnnIndex index, fresh;
-        index.set_points(pts.data(), n, true);
-        fresh.reserve(n);
-        const double budget = o.budget_s / 3;
-        const Timing brute = measure([&] { index.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kBruteForce); }, budget);
-        const Timing kd = measure([&] { index.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kKdTree); }, budget);
-        const Timing kd_build = measure([&] {
-          fresh.set_points(pts.data(), n, true);
-          fresh.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kKdTree);
-        }, budget);
-        const Timing flann_build = measure([&] {
-          fresh.set_points(pts.data(), n, false);
-          fresh.build_flann_tree();
-          fresh.search(idx.data(), nullptr, q.data(), m, kk, threads, k::KnnBackend::kFlann);
-        }, budget);
-        const bool auto_kd = k::choose_knn_backend(m, n, kk) == k::KnnBackend::kKdTree;
-        std::printf("  %-6d %-5d %-3d %9.3f %9.3f %9.3f %9.3f  %s / %s\n", n, m, kk, brute.median_ms,
-                    kd_build.median_ms, kd.median_ms, flann_build.median_ms,
-                    kd_build.median_ms < brute.median_ms ? "kd" : "brute", auto_kd ? "kd" : "brute");
-        std::fflush(stdout);
-      }
-    }
-  }
+  const Weights pyramid({6, 8, 8, 16}, 30u);
+  std::vector<float> fps_ws(k::fps_workspace_floats(n)), centres(3 * u(m)), features(u(m) * 16);
+  std::vector<k::Index> picks(u(m)), idx(u(m) * u(kk));
+  std::vector<float> pair_in(idx.size() * 6), pair_out(idx.size() * 16);
+  std::vector<float> ws(k::mlp_parallel_scratch_floats(pyramid.mlp, threads));
+  k::GridKnn grid;
+  grid.reserve(n);
+  line(o, threads, "pyramid l0: fps + GridKnn(32) + pairs + [8,8,16] + max", [&] {
+    k::fps(picks.data(), s.scan.data(), n, m, fps_ws.data(), threads);
+    k::gather_rows(centres.data(), 3, s.scan.data(), 3, picks.data(), m);
+    grid.set_points(s.scan.data(), n);
+    grid.search(idx.data(), centres.data(), m, kk, threads);
+    k::relative_xyz(pair_in.data(), 6, s.scan.data(), idx.data(), centres.data(), m, kk);
+    k::gather_rows(pair_in.data() + 3, 6, s.scan.data(), 3, idx.data(), m * kk);
+    k::mlp_parallel(pair_out.data(), 16, pair_in.data(), 6, m * kk, pyramid.mlp,
+                    k::Activation::kRelu, ws.data(), threads);
+    k::max_over_neighbours(features.data(), 16, pair_out.data(), 16, m, kk, 16);
+  });
 }
 
 Options parse(int argc, char** argv) {
@@ -307,21 +364,27 @@ int main(int argc, char** argv) {
               DSLO_NATIVE_BUILD ? "yes" : "no", DSLO_NATIVE_BUILD ? 1 : 0);
   std::printf("  Eigen %d.%d.%d; hardware threads: %u; omp_get_max_threads: %d; SIMD: %s\n",
               EIGEN_WORLD_VERSION, EIGEN_MAJOR_VERSION, EIGEN_MINOR_VERSION,
-              std::thread::hardware_concurrency(), omp_get_max_threads(), Eigen::SimdInstructionSetsInUse());
-  std::printf("  timing: 2 warm-up runs, then >= 5 runs for %.2f s per case; milliseconds\n\n", o.budget_s);
+              std::thread::hardware_concurrency(), omp_get_max_threads(),
+              Eigen::SimdInstructionSetsInUse());
+  double load[3] = {0, 0, 0};
+  if (getloadavg(load, 3) == 3)
+    std::printf("  load average at start: %.2f %.2f %.2f\n", load[0], load[1], load[2]);
+  std::printf("  timing: 2 warm-up runs, then >= 5 runs for %.2f s per case; milliseconds\n\n",
+              o.budget_s);
+  const Sets sets;
   for (const int t : o.threads) {
     std::printf("== %d thread%s ==\n", t, t == 1 ? "" : "s");
-    std::printf("  %-62s %2s %9s %9s %9s %9s %4s\n", "case", "th", "median", "p90", "min", "cpu med",
-                "reps");
-    bench_fps(o, t);
-    bench_knn_shape(o, t, 2048, 2048, 6, "2048 in 2048, k=6");
-    bench_knn_shape(o, t, 2048, 1024, 8, "2048 in 1024, k=8");
-    bench_knn_shape(o, t, 2048, 8192, 32, "2048 in 8192, k=32");
-    bench_grouping_mlp(o, t);
-    bench_pyramid_l0(o, t);
-    std::printf("  kNN crossover (medians, %d thread%s):\n", t, t == 1 ? "" : "s");
-    bench_crossover(o, t);
+    std::printf("  %-62s %2s %9s %9s %9s %9s %4s\n", "case", "th", "median", "p90", "min",
+                "cpu med", "reps");
+    bench_fps(o, t, sets);
+    bench_knn(o, t, sets);
+    bench_ball(o, t, sets);
+    bench_dense(o, t);
+    bench_reduce_gather(o, t, sets);
+    bench_pyramid_l0(o, t, sets);
     std::printf("\n");
   }
+  if (getloadavg(load, 3) == 3)
+    std::printf("load average at end: %.2f %.2f %.2f\n", load[0], load[1], load[2]);
   return 0;
 }

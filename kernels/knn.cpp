@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <string>
 #include <utility>
 
 #include "kernels/distance.hpp"
@@ -189,6 +190,11 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k, float* d2
 
 void GridKnn::search(std::int32_t* out_idx, const float* queries, int m, int k,
                      int num_threads) const {
+  if (n_ < 1) throw std::invalid_argument("dslo::kernels::GridKnn::search: no points bound");
+  if (m < 0 || k < 1 || k > kMaxK)
+    throw std::invalid_argument(
+        "dslo::kernels::GridKnn::search: need m >= 0 and 1 <= k <= " + std::to_string(kMaxK) +
+        ", got m = " + std::to_string(m) + ", k = " + std::to_string(k));
   // Small searches stay on the calling thread: a parallel region costs more than they do.
   const int threads = m * k >= 2048 ? num_threads : 1;
   parallel_for(m, threads, [&](int i, int /*thread*/) {

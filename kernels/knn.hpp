@@ -38,7 +38,8 @@ class GridKnn {
   [[nodiscard]] const float* xyz() const { return xyz_.data(); }
 
   /// k nearest points of each of m queries (m, 3): out_idx (m, k) int32, nearest first, ties by
-  /// lower index; k > size() pads with the nearest. 1 <= k <= kMaxK.
+  /// lower index; k > size() pads with the nearest. 1 <= k <= kMaxK and a bound set, else
+  /// std::invalid_argument.
   /// Threads: OpenMP over queries (parallel_for), each query's result independent of the others,
   /// so identical for any num_threads. Searches smaller than 2048 pair rows stay on the calling
   /// thread. Allocates nothing. Thread-safe: search() is const; set_points() must not overlap it.

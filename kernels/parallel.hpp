@@ -13,7 +13,13 @@
 //
 // Results must not depend on the thread count: `body` writes only what iteration i owns, and
 // per-thread scratch is indexed by `thread` (< resolve_threads(num_threads)).
+//
+// Exceptions: an exception that left an OpenMP region would terminate the program, so each
+// iteration's exception is caught inside the region and the first one (lowest i among those
+// caught; every iteration still runs) is rethrown on the calling thread after it.
 #include <omp.h>
+
+#include <exception>
 
 #include "kernels/types.hpp"
 
@@ -26,8 +32,21 @@ void parallel_for(int count, int num_threads, Body&& body) {
     for (int i = 0; i < count; ++i) body(i, 0);
     return;
   }
+  std::exception_ptr first_error;
+  int first_failed = count;
 #pragma omp parallel for num_threads(threads) schedule(static)
-  for (int i = 0; i < count; ++i) body(i, omp_get_thread_num());
+  for (int i = 0; i < count; ++i) {
+    try {
+      body(i, omp_get_thread_num());
+    } catch (...) {
+#pragma omp critical(dslo_parallel_for_error)
+      if (i < first_failed) {
+        first_failed = i;
+        first_error = std::current_exception();
+      }
+    }
+  }
+  if (first_error) std::rethrow_exception(first_error);
 }
 
 }  // namespace dslo::kernels

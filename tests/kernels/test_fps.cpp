@@ -27,8 +27,8 @@ std::vector<k::Index> run_reference(const std::vector<float>& xyz, int m) {
 }  // namespace
 
 TEST_CASE("fps matches the reference on random sets of several sizes") {
-  const auto [n, m] = GENERATE(table<int, int>({{1, 1}, {2, 2}, {17, 5}, {100, 100}, {1000, 250},
-                                                {4099, 1024}, {8192, 2048}}));
+  const auto [n, m] = GENERATE(table<int, int>(
+      {{1, 1}, {2, 2}, {17, 5}, {100, 100}, {1000, 250}, {4099, 1024}, {8192, 2048}}));
   const auto xyz = k::test::random_points(n, 100u + static_cast<unsigned>(n));
   const auto ref = run_reference(xyz, m);
   CHECK(ref[0] == 0);

@@ -1,6 +1,8 @@
 // Bit-exact parity of the selecting kernels with the PyTorch reference, on its golden vectors
-// (tests/data/README.md): FPS picks, kNN groups of every stage, and the warps that feed them.
-// Every kNN backend is checked, at 1 and 2 threads.
+// (tests/data/README.md): FPS picks, the neighbour tables of every stage, and the warps that feed
+// them. Each kNN table is checked with GridKnn (the engine's search) at 1 and 2 threads and with
+// knn_reference; a pyramid level whose config grouping is "ball" is checked with BallQuery and
+// ball_query_reference instead (the golden configs in tests/data group every level by kNN).
 #include <catch2/catch.hpp>
 
 #include <cstdint>
@@ -13,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "kernels/ball_query.hpp"
 #include "kernels/fps.hpp"
 #include "kernels/knn.hpp"
 #include "kernels/quaternion.hpp"
@@ -38,7 +41,11 @@ class Golden {
     for (auto it = table.begin(); it != table.end(); ++it) {
       const std::string& name = it.key();
       const nlohmann::json& t = it.value();
-      if (name == "__metadata__") continue;
+      if (name == "__metadata__") {
+        for (auto m = t.begin(); m != t.end(); ++m)
+          metadata_[m.key()] = m.value().get<std::string>();
+        continue;
+      }
       Entry e;
       e.dtype = t.at("dtype").get<std::string>();
       e.shape = t.at("shape").get<std::vector<int>>();
@@ -54,6 +61,8 @@ class Golden {
     return out;
   }
   const std::vector<int>& shape(const std::string& name) const { return entries_.at(name).shape; }
+  /// A string of the file's __metadata__ (safetensors metadata values are strings).
+  const std::string& metadata(const std::string& key) const { return metadata_.at(key); }
   std::vector<float> f32(const std::string& name) const { return read<float>(name, "F32"); }
   std::vector<k::Index> i32(const std::string& name) const { return read<k::Index>(name, "I32"); }
 
@@ -73,6 +82,7 @@ class Golden {
   }
   std::string data_;
   std::map<std::string, Entry> entries_;
+  std::map<std::string, std::string> metadata_;
 };
 
 std::string data_path(const char* file) { return std::string(DSLO_TEST_DATA_DIR) + "/" + file; }
@@ -80,7 +90,9 @@ std::string data_path(const char* file) { return std::string(DSLO_TEST_DATA_DIR)
 std::vector<float> gather_xyz(const std::vector<float>& xyz, const std::vector<k::Index>& idx) {
   std::vector<float> out;
   out.reserve(idx.size() * 3);
-  for (const k::Index i : idx) out.insert(out.end(), &xyz[3 * static_cast<std::size_t>(i)], &xyz[3 * static_cast<std::size_t>(i)] + 3);
+  for (const k::Index i : idx)
+    out.insert(out.end(), &xyz[3 * static_cast<std::size_t>(i)],
+               &xyz[3 * static_cast<std::size_t>(i)] + 3);
   return out;
 }
 
@@ -107,22 +119,45 @@ std::vector<std::vector<float>> check_pyramid(const Golden& g, const std::string
   return xyz;
 }
 
-// kNN of queries into points against a golden (m, k) table, on every backend and 1, 2 threads.
+// kNN of queries into points against a golden (m, k) table: GridKnn at 1 and 2 threads, and
+// the plain reference.
 void check_knn(const std::string& name, const std::vector<float>& queries,
                const std::vector<float>& points, const std::vector<k::Index>& expected, int kk) {
   const int m = static_cast<int>(queries.size() / 3), n = static_cast<int>(points.size() / 3);
   REQUIRE(expected.size() == static_cast<std::size_t>(m) * kk);
-  k::KnnIndex index;
-  index.set_points(points.data(), n, true);
-  index.build_flann_tree();
-  for (const auto backend : {k::KnnBackend::kBruteForce, k::KnnBackend::kKdTree, k::KnnBackend::kFlann}) {
-    for (const int threads : {1, 2}) {
-      std::vector<k::Index> got(expected.size(), -1);
-      index.search(got.data(), nullptr, queries.data(), m, kk, threads, backend);
-      INFO(name << ": backend " << static_cast<int>(backend) << ", threads " << threads);
-      CHECK(got == expected);
-    }
+  k::GridKnn grid;
+  grid.reserve(n);
+  grid.set_points(points.data(), n);
+  for (const int threads : {1, 2}) {
+    std::vector<k::Index> got(expected.size(), -1);
+    grid.search(got.data(), queries.data(), m, kk, threads);
+    INFO(name << ": GridKnn, threads " << threads);
+    CHECK(got == expected);
   }
+  std::vector<k::Index> ref(expected.size(), -1);
+  k::knn_reference(ref.data(), nullptr, queries.data(), m, points.data(), n, kk);
+  INFO(name << ": knn_reference");
+  CHECK(ref == expected);
+}
+
+// Ball query grouping against a golden (m, k) table: BallQuery at 1 and 2 threads, the reference.
+void check_ball(const std::string& name, const std::vector<float>& queries,
+                const std::vector<float>& points, float radius,
+                const std::vector<k::Index>& expected, int kk) {
+  const int m = static_cast<int>(queries.size() / 3), n = static_cast<int>(points.size() / 3);
+  REQUIRE(expected.size() == static_cast<std::size_t>(m) * kk);
+  k::BallQuery ball;
+  ball.set_points(points.data(), n);
+  for (const int threads : {1, 2}) {
+    std::vector<k::Index> got(expected.size(), -1);
+    ball.search(got.data(), queries.data(), m, radius, kk, threads);
+    INFO(name << ": BallQuery, threads " << threads);
+    CHECK(got == expected);
+  }
+  std::vector<k::Index> ref(expected.size(), -1);
+  k::ball_query_reference(ref.data(), queries.data(), m, points.data(), n, radius, kk);
+  INFO(name << ": ball_query_reference");
+  CHECK(ref == expected);
 }
 
 k::Pose pose_of(const Golden& g, const std::string& prefix) {
@@ -147,7 +182,12 @@ TEST_CASE("golden small config: FPS, every kNN table and the warps match PyTorch
   const Golden g(data_path("golden_small.safetensors"));
   std::map<int, std::vector<std::vector<float>>> pyramid;  // frame -> xyz of levels -1..3
   for (int t = 0; t < 3; ++t) pyramid[t] = check_pyramid(g, "f" + std::to_string(t) + ".");
-  auto lvl = [&](int t, int l) -> const std::vector<float>& { return pyramid.at(t)[static_cast<std::size_t>(l + 1)]; };
+  auto lvl = [&](int t, int l) -> const std::vector<float>& {
+    return pyramid.at(t)[static_cast<std::size_t>(l + 1)];
+  };
+  // The grouping of each pyramid level, from the config the file was written with.
+  const nlohmann::json levels = nlohmann::json::parse(g.metadata("config")).at("levels");
+  REQUIRE(levels.size() == 4);
   int tables = 0;
   for (int t = 0; t < 3; ++t) {
     const std::string f = "f" + std::to_string(t) + ".";
@@ -155,14 +195,27 @@ TEST_CASE("golden small config: FPS, every kNN table and the warps match PyTorch
       const std::string L = std::to_string(l);
       // Pyramid grouping: centroids of level l into level l-1.
       const std::string group = f + "pyramid.l" + L + ".group_idx";
-      check_knn(group, lvl(t, l), lvl(t, l - 1), g.i32(group), g.shape(group)[1]);
+      const nlohmann::json& level = levels.at(static_cast<std::size_t>(l));
+      if (level.at("grouping").get<std::string>() == "ball") {
+        check_ball(group, lvl(t, l), lvl(t, l - 1), level.at("radius").get<float>(), g.i32(group),
+                   g.shape(group)[1]);
+      } else {
+        REQUIRE(level.at("grouping").get<std::string>() == "knn");
+        check_knn(group, lvl(t, l), lvl(t, l - 1), g.i32(group), g.shape(group)[1]);
+      }
       ++tables;
       // Cost volume step 2: the source level into itself, unwarped (decision 5).
       const std::string self = f + "cv.l" + L + ".self_idx";
-      if (g.has(self)) { check_knn(self, lvl(t, l), lvl(t, l), g.i32(self), g.shape(self)[1]); ++tables; }
+      if (g.has(self)) {
+        check_knn(self, lvl(t, l), lvl(t, l), g.i32(self), g.shape(self)[1]);
+        ++tables;
+      }
       // Set upconv: level l into level l+1 of the same frame (decision 6).
       const std::string up = f + "up.l" + L + ".idx";
-      if (g.has(up)) { check_knn(up, lvl(t, l), lvl(t, l + 1), g.i32(up), g.shape(up)[1]); ++tables; }
+      if (g.has(up)) {
+        check_knn(up, lvl(t, l), lvl(t, l + 1), g.i32(up), g.shape(up)[1]);
+        ++tables;
+      }
       // Cost volume step 1: the warped source level into the reference level (frame t-1).
       const std::string warped = f + "warped.l" + L, query = f + "cv.l" + L + ".query_idx";
       if (g.has(warped) && g.has(query)) {
@@ -178,6 +231,12 @@ TEST_CASE("golden small config: FPS, every kNN table and the warps match PyTorch
         }
       }
     }
+    // Coarse set abstraction: level-3 centroids into source level 2 (frame 1).
+    if (g.has(f + "coarse.sa_idx")) {
+      const std::string sa = f + "coarse.sa_idx";
+      check_knn(sa, lvl(t, 3), lvl(t, 2), g.i32(sa), g.shape(sa)[1]);
+      ++tables;
+    }
     // Coarse cost volume (unwarped level 2) and relay (warped level 3 into reference level 3).
     if (g.has(f + "cv.coarse.query_idx")) {
       const std::string q = f + "cv.coarse.query_idx", s = f + "cv.coarse.self_idx";
@@ -186,7 +245,8 @@ TEST_CASE("golden small config: FPS, every kNN table and the warps match PyTorch
       tables += 2;
     }
     if (g.has(f + "relay.idx")) {
-      check_knn(f + "relay.idx", g.f32(f + "warped.l3"), lvl(t - 1, 3), g.i32(f + "relay.idx"), g.shape(f + "relay.idx")[1]);
+      check_knn(f + "relay.idx", g.f32(f + "warped.l3"), lvl(t - 1, 3), g.i32(f + "relay.idx"),
+                g.shape(f + "relay.idx")[1]);
       ++tables;
     }
   }

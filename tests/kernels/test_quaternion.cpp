@@ -94,10 +94,12 @@ TEST_CASE("warp_points in place equals R x + t") {
   auto pts = k::test::random_points(100, 4u);
   const auto orig = pts;
   k::warp_points(pts.data(), pts.data(), 100, pose);
-  const Eigen::Matrix3f R = Eigen::Quaternionf(pose.q.w, pose.q.x, pose.q.y, pose.q.z).toRotationMatrix();
+  const Eigen::Matrix3f R =
+      Eigen::Quaternionf(pose.q.w, pose.q.x, pose.q.y, pose.q.z).toRotationMatrix();
   for (int i = 0; i < 100; ++i) {
-    const Eigen::Vector3f expected = R * Eigen::Vector3f(orig[3 * i], orig[3 * i + 1], orig[3 * i + 2]) +
-                                     Eigen::Vector3f(pose.t[0], pose.t[1], pose.t[2]);
+    const Eigen::Vector3f expected =
+        R * Eigen::Vector3f(orig[3 * i], orig[3 * i + 1], orig[3 * i + 2]) +
+        Eigen::Vector3f(pose.t[0], pose.t[1], pose.t[2]);
     for (int c = 0; c < 3; ++c) CHECK(pts[3 * i + c] == Approx(expected[c]).margin(1e-4));
   }
 }
@@ -107,7 +109,8 @@ TEST_CASE("compose_pose equals warping by the current pose, then by the residual
     const auto residual = random_pose(20u + s), current = random_pose(40u + s);
     const auto composed = k::compose_pose(residual, current);
     CHECK(composed.q.w * composed.q.w + composed.q.x * composed.q.x + composed.q.y * composed.q.y +
-              composed.q.z * composed.q.z == Approx(1.f));
+              composed.q.z * composed.q.z ==
+          Approx(1.f));
     const auto pts = k::test::random_points(20, 60u + s);
     std::vector<float> twice(pts.size()), once(pts.size());
     k::warp_points(twice.data(), pts.data(), 20, current);

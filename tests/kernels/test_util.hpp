@@ -1,8 +1,13 @@
 #pragma once
-// Random inputs for the kernel tests (fixed seeds: every run sees the same data).
+// Random inputs and comparisons for the kernel tests (fixed seeds: every run sees the same data).
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
+#include <limits>
 #include <random>
 #include <vector>
+
+#include "kernels/types.hpp"
 
 namespace dslo::kernels::test {
 
@@ -54,6 +59,40 @@ inline std::vector<float> random_values(std::size_t count, std::uint32_t seed, f
   std::vector<float> v(count);
   for (auto& x : v) x = g(rng);
   return v;
+}
+
+/// n points of a LiDAR-like scan volume: uniform over 60 m x 3 m x 60 m (the default crop,
+/// y up to the ground filter), the shape of the engine's sets.
+inline std::vector<float> scan_points(int n, std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> xz(-30.f, 30.f), y(-2.f, 1.1f);
+  std::vector<float> p(3 * static_cast<std::size_t>(n));
+  for (std::size_t i = 0; i < static_cast<std::size_t>(n); ++i) {
+    p[3 * i] = xz(rng);
+    p[3 * i + 1] = y(rng);
+    p[3 * i + 2] = xz(rng);
+  }
+  return p;
+}
+
+/// count indices uniform in [0, n).
+inline std::vector<Index> random_indices(std::size_t count, int n, std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> u(0, n - 1);
+  std::vector<Index> idx(count);
+  for (auto& i : idx) i = u(rng);
+  return idx;
+}
+
+/// max_i |a_i - b_i| / (1 + |b_i|): the error measure of the float-vs-reference checks.
+inline double max_rel_error(const std::vector<float>& a, const std::vector<float>& b) {
+  double worst = a.size() == b.size() ? 0.0 : std::numeric_limits<double>::infinity();
+  for (std::size_t i = 0; i < std::min(a.size(), b.size()); ++i) {
+    const double d = std::fabs(static_cast<double>(a[i]) - static_cast<double>(b[i])) /
+                     (1.0 + std::fabs(static_cast<double>(b[i])));
+    worst = std::isnan(d) ? std::numeric_limits<double>::infinity() : std::max(worst, d);
+  }
+  return worst;
 }
 
 }  // namespace dslo::kernels::test

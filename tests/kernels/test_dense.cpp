@@ -1,0 +1,392 @@
+// Dense layers and MLP chains against dense_reference (double accumulation, naive loops).
+//
+// Tolerance: max |got - ref| / (1 + |ref|) <= 1e-5. Weights are scaled by 1/sqrt(in) so every
+// activation stays O(1); a float dot product of `in` terms then errs by ~sqrt(in) * 6e-8, and a
+// chain of three layers by a few times that (worst seen 1.8e-6, AVX-512 build, in = 1024).
+// Thread counts: every parallel result must be bit-identical for 1, 2 and 3 threads.
+#include <catch2/catch.hpp>
+
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <vector>
+
+#include "kernels/dense.hpp"
+#include "test_util.hpp"
+
+namespace k = dslo::kernels;
+using k::Activation;
+
+namespace {
+
+std::size_t u(int v) { return static_cast<std::size_t>(v); }
+
+constexpr double kTol = 1e-5;
+constexpr float kUntouched = -12345.f;
+
+// Owns the weights of one random layer (out, in), optionally stored with a row stride ld > in.
+struct Layer {
+  std::vector<float> w, b;
+  k::Dense view;
+  Layer(int out, int in, std::uint32_t seed, bool bias = true, int ld = 0)
+      : w(k::test::random_values(u(out) * u(ld > 0 ? ld : in), seed,
+                                 1.f / std::sqrt(static_cast<float>(in)))),
+        b(bias ? k::test::random_values(u(out), seed + 1000u, 0.1f) : std::vector<float>()) {
+    view = {w.data(), bias ? b.data() : nullptr, out, in, ld};
+  }
+};
+
+// Owns an MLP with the given widths (in, w0, w1, ...).
+struct Chain {
+  std::vector<Layer> layers;
+  k::Mlp mlp;
+  Chain(const std::vector<int>& widths, std::uint32_t seed) {
+    layers.reserve(widths.size());
+    for (std::size_t l = 1; l < widths.size(); ++l)
+      layers.emplace_back(widths[l], widths[l - 1], seed + 17u * static_cast<std::uint32_t>(l));
+    mlp.depth = static_cast<int>(layers.size());
+    for (std::size_t l = 0; l < layers.size(); ++l) mlp.layer[l] = layers[l].view;
+  }
+};
+
+std::vector<float> reference(const std::vector<float>& x, int ld_x, int rows, const k::Dense& w,
+                             Activation act) {
+  std::vector<float> y(u(rows) * u(w.out));
+  k::dense_reference(y.data(), x.data(), ld_x, rows, w, act);
+  return y;
+}
+
+std::vector<float> reference(const std::vector<float>& x, int rows, const k::Mlp& m,
+                             Activation act) {
+  std::vector<float> y = x;
+  int ld = m.in();
+  for (int l = 0; l < m.depth; ++l) {
+    y = reference(y, ld, rows, m.layer[l], act);
+    ld = m.layer[l].out;
+  }
+  return y;
+}
+
+// Columns [first, first + cols) of rows of width ld.
+std::vector<float> columns(const std::vector<float>& a, int ld, int first, int cols) {
+  std::vector<float> out(a.size() / u(ld) * u(cols));
+  for (std::size_t r = 0; r < a.size() / u(ld); ++r)
+    for (std::size_t c = 0; c < u(cols); ++c) out[r * u(cols) + c] = a[r * u(ld) + u(first) + c];
+  return out;
+}
+
+void check_close(const std::vector<float>& got, const std::vector<float>& want, double tol = kTol) {
+  const double err = k::test::max_rel_error(got, want);
+  INFO("worst error " << err << " (tolerance " << tol << ")");
+  CHECK(err <= tol);
+}
+
+const Activation kAll[] = {Activation::kNone, Activation::kRelu, Activation::kSigmoid,
+                           Activation::kTanh};
+
+}  // namespace
+
+TEST_CASE("dense_reference is the plain formula") {
+  // y = act(W x + b), W (2, 3) row-major with a row stride of 4.
+  const std::vector<float> w = {1, 2, 3, 99, -1, 0, 1, 99}, b = {0.5f, -10.f},
+                           x = {1, 1, 2, 3, 0, 1};
+  const k::Dense d{w.data(), b.data(), 2, 3, 4};
+  std::vector<float> y(4);
+  k::dense_reference(y.data(), x.data(), 3, 2, d, Activation::kNone);
+  CHECK(y == std::vector<float>{9.5f, -9.f, 6.5f, -12.f});
+  k::dense_reference(y.data(), x.data(), 3, 2, d, Activation::kRelu);
+  CHECK(y == std::vector<float>{9.5f, 0.f, 6.5f, 0.f});
+}
+
+TEST_CASE("linear matches dense_reference, with and without bias, and accumulates") {
+  const auto [rows, out, in] =
+      GENERATE(table<int, int, int>({{1, 1, 1}, {300, 70, 45}, {512, 64, 10}, {129, 128, 128}}));
+  for (const bool bias : {true, false}) {
+    const Layer layer(out, in, 3u, bias);
+    const auto x = k::test::random_values(u(rows) * u(in), 4u);
+    const auto want = reference(x, in, rows, layer.view, Activation::kNone);
+    std::vector<float> y(u(rows) * u(out), kUntouched);
+    k::linear(y.data(), out, x.data(), in, rows, layer.view, false);
+    INFO("rows " << rows << ", " << out << " x " << in << ", bias " << bias);
+    check_close(y, want);
+    // accumulate: y0 + x W^T + b.
+    const auto y0 = k::test::random_values(y.size(), 5u);
+    std::vector<float> acc = y0, want_acc(y0.size());
+    k::linear(acc.data(), out, x.data(), in, rows, layer.view, true);
+    for (std::size_t e = 0; e < acc.size(); ++e) want_acc[e] = y0[e] + want[e];
+    check_close(acc, want_acc);
+  }
+}
+
+TEST_CASE("activate applies ReLU, sigmoid and tanh in place on a strided block") {
+  const int rows = 40, cols = 13, ld = 20;
+  const auto v = k::test::random_values(u(rows) * u(ld), 6u, 4.f);
+  for (const Activation act : kAll) {
+    auto y = v;
+    k::activate(y.data(), ld, rows, cols, act);
+    double worst = 0.0;
+    std::size_t outside_changed = 0;
+    for (std::size_t e = 0; e < y.size(); ++e) {
+      if (static_cast<int>(e % u(ld)) >= cols) {
+        outside_changed += y[e] != v[e];
+        continue;
+      }
+      const double x = v[e];
+      const double want = act == Activation::kRelu      ? std::max(x, 0.0)
+                          : act == Activation::kSigmoid ? 1.0 / (1.0 + std::exp(-x))
+                          : act == Activation::kTanh    ? std::tanh(x)
+                                                        : x;
+      worst = std::max(worst, std::fabs(static_cast<double>(y[e]) - want));
+    }
+    INFO("activation " << static_cast<int>(act));
+    CHECK(worst <= 1e-6);
+    CHECK(outside_changed == 0);
+  }
+}
+
+TEST_CASE("dense matches dense_reference for every activation, strided input, output and weight") {
+  const int rows = 333, out = 50, in = 37;
+  const int ld_x = 41, ld_y = 58, ld_w = 40;
+  const auto x = k::test::random_values(u(rows) * u(ld_x), 7u);
+  for (const bool bias : {true, false}) {
+    const Layer strided(out, in, 8u, bias, ld_w);
+    for (const Activation act : kAll) {
+      const auto want = reference(x, ld_x, rows, strided.view, act);
+      std::vector<float> y(u(rows) * u(ld_y), kUntouched);
+      k::dense(y.data() + 3, ld_y, x.data(), ld_x, rows, strided.view, act);
+      INFO("activation " << static_cast<int>(act) << ", bias " << bias);
+      check_close(columns(y, ld_y, 3, out), want);
+      CHECK(columns(y, ld_y, 0, 3) == std::vector<float>(u(rows) * 3, kUntouched));
+      CHECK(columns(y, ld_y, 3 + out, ld_y - 3 - out) ==
+            std::vector<float>(u(rows) * u(ld_y - 3 - out), kUntouched));
+    }
+  }
+}
+
+TEST_CASE("a product bigger than one chunk (rows * in > kMaxProductFloats) still matches") {
+  // Chunks of kMaxProductFloats / in rows: 128 rows for in = 256, 8 rows for in = 4096, one row
+  // for in = kMaxProductFloats (the widest weight linear() takes with out = 1).
+  const auto [rows, out, in] = GENERATE(table<int, int, int>({{300, 128, 256},
+                                                              {1000, 32, 1024},
+                                                              {37, 8, 4096},
+                                                              {5, 1, k::kMaxProductFloats},
+                                                              {2049, 64, 64}}));
+  REQUIRE(static_cast<long long>(out) * in <= k::kMaxProductFloats);
+  const Layer layer(out, in, 9u);
+  const auto x = k::test::random_values(u(rows) * u(in), 10u);
+  INFO("rows " << rows << ", " << out << " x " << in);
+  for (const Activation act : {Activation::kNone, Activation::kRelu}) {
+    const auto want = reference(x, in, rows, layer.view, act);
+    std::vector<float> y(want.size(), kUntouched);
+    k::dense(y.data(), out, x.data(), in, rows, layer.view, act);
+    check_close(y, want);
+    std::vector<float> one(want.size()), two(want.size());
+    k::dense_parallel(one.data(), out, x.data(), in, rows, layer.view, act, false, 1);
+    k::dense_parallel(two.data(), out, x.data(), in, rows, layer.view, act, false, 2);
+    check_close(one, want);
+    CHECK(two == one);
+  }
+}
+
+TEST_CASE("linear refuses a weight larger than kMaxProductFloats") {
+  const Layer big(129, 256, 11u);   // 33024 floats
+  const Layer edge(128, 256, 12u);  // 32768: allowed
+  const auto x = k::test::random_values(u(4) * 256, 13u);
+  std::vector<float> y(4 * 129);
+  CHECK_THROWS_AS(k::linear(y.data(), 129, x.data(), 256, 4, big.view, false),
+                  std::invalid_argument);
+  CHECK_THROWS_AS(k::dense(y.data(), 129, x.data(), 256, 4, big.view, Activation::kRelu),
+                  std::invalid_argument);
+  CHECK_THROWS_AS(k::dense(y.data(), 129, x.data(), 256, 4, big.view, Activation::kNone),
+                  std::invalid_argument);
+  k::Mlp one_layer;
+  one_layer.depth = 1;
+  one_layer.layer[0] = big.view;
+  CHECK_THROWS_AS(k::mlp(y.data(), 129, x.data(), 256, 4, one_layer, Activation::kRelu, nullptr),
+                  std::invalid_argument);
+  // One row block: the parallel kernels run it on the calling thread (more blocks: below).
+  CHECK_THROWS_AS(
+      k::dense_parallel(y.data(), 129, x.data(), 256, 4, big.view, Activation::kNone, false, 2),
+      std::invalid_argument);
+  CHECK_THROWS_AS(
+      k::dense_parallel(y.data(), 129, x.data(), 256, 4, big.view, Activation::kNone, false, 1),
+      std::invalid_argument);
+  CHECK_NOTHROW(k::linear(y.data(), 128, x.data(), 256, 4, edge.view, false));
+  // A column slice is its own, smaller weight (the split first layers rely on this).
+  CHECK_NOTHROW(k::linear(y.data(), 129, x.data(), 256, 4, big.view.columns(0, 128), false));
+}
+
+// An exception inside a parallel region of two threads reaches the caller (kernels/parallel.hpp);
+// it used to leave the OpenMP region and terminate the program.
+TEST_CASE(
+    "dense_parallel and mlp_parallel throw invalid_argument for an oversized weight at 2 threads",
+    "[dense]") {
+  const Layer big(129, 256, 11u);
+  const int rows = 2 * k::kRowBlock;  // two row blocks: a real parallel region at 2 threads
+  const auto x = k::test::random_values(u(rows) * 256, 13u);
+  std::vector<float> y(u(rows) * 129);
+  CHECK_THROWS_AS(
+      k::dense_parallel(y.data(), 129, x.data(), 256, rows, big.view, Activation::kNone, false, 2),
+      std::invalid_argument);
+  k::Mlp one_layer;
+  one_layer.depth = 1;
+  one_layer.layer[0] = big.view;
+  CHECK_THROWS_AS(
+      k::mlp_parallel(y.data(), 129, x.data(), 256, rows, one_layer, Activation::kRelu, nullptr, 2),
+      std::invalid_argument);
+}
+
+TEST_CASE("dense_parallel matches the reference, is thread-count independent, and accumulates") {
+  const auto [rows, out, in] = GENERATE(table<int, int, int>(
+      {{1, 64, 64}, {127, 64, 144}, {128, 64, 192}, {2049, 128, 42}, {8192, 8, 6}}));
+  const Layer layer(out, in, 14u);
+  const auto x = k::test::random_values(u(rows) * u(in), 15u);
+  const auto y0 = k::test::random_values(u(rows) * u(out), 16u);
+  INFO("rows " << rows << ", " << out << " x " << in);
+  for (const Activation act : kAll) {
+    const auto want = reference(x, in, rows, layer.view, act);
+    std::vector<float> first;
+    for (const int threads : {1, 2, 3}) {
+      std::vector<float> y(want.size(), kUntouched);
+      k::dense_parallel(y.data(), out, x.data(), in, rows, layer.view, act, false, threads);
+      if (threads == 1) {
+        check_close(y, want);
+        first = y;
+      } else {
+        CHECK(y == first);
+      }
+    }
+    // accumulate: act(y0 + x W^T + b).
+    const auto lin = reference(x, in, rows, layer.view, Activation::kNone);
+    std::vector<float> want_acc(y0.size());
+    for (std::size_t e = 0; e < y0.size(); ++e) want_acc[e] = y0[e] + lin[e];
+    k::activate(want_acc.data(), out, rows, out, act);
+    std::vector<float> acc1 = y0, acc2 = y0;
+    k::dense_parallel(acc1.data(), out, x.data(), in, rows, layer.view, act, true, 1);
+    k::dense_parallel(acc2.data(), out, x.data(), in, rows, layer.view, act, true, 2);
+    check_close(acc1, want_acc);
+    CHECK(acc2 == acc1);
+  }
+}
+
+TEST_CASE("mlp and mlp_parallel match the chained reference, thread-count independent") {
+  // Shapes of the network: pyramid level 0 [8, 8, 16] over 6, the coarse set abstraction
+  // [128, 64, 64] over 67, a mask [128, 64] over 144, a relay [64] over 67.
+  const auto [rows, widths] = GENERATE(table<int, std::vector<int>>({{1, {6, 8, 8, 16}},
+                                                                     {255, {6, 8, 8, 16}},
+                                                                     {2048, {67, 128, 64, 64}},
+                                                                     {777, {144, 128, 64}},
+                                                                     {300, {67, 64}}}));
+  const Chain chain(widths, 17u);
+  const k::Mlp& m = chain.mlp;
+  CHECK(m.in() == widths.front());
+  CHECK(m.out() == widths.back());
+  CHECK(m.max_width() == *std::max_element(widths.begin() + 1, widths.end()));
+  const auto x = k::test::random_values(u(rows) * u(m.in()), 18u);
+  INFO("rows " << rows << ", depth " << m.depth);
+  for (const Activation act : {Activation::kRelu, Activation::kNone}) {
+    const auto want = reference(x, rows, m, act);
+    std::vector<float> scratch(k::mlp_scratch_floats(m, rows)), serial(want.size(), kUntouched);
+    k::mlp(serial.data(), m.out(), x.data(), m.in(), rows, m, act, scratch.data());
+    check_close(serial, want);
+    std::vector<float> first;
+    for (const int threads : {1, 2, 3}) {
+      std::vector<float> ws(k::mlp_parallel_scratch_floats(m, threads)), y(want.size(), kUntouched);
+      k::mlp_parallel(y.data(), m.out(), x.data(), m.in(), rows, m, act, ws.data(), threads);
+      if (threads == 1) {
+        check_close(y, want);
+        first = y;
+      } else {
+        CHECK(y == first);
+      }
+    }
+  }
+}
+
+TEST_CASE("mlp reads a strided input and writes a strided output, depth 1 needs no scratch") {
+  const Chain chain({3, 5}, 8u);
+  CHECK(k::mlp_scratch_floats(chain.mlp, 100) == 0);
+  const auto wide = k::test::random_values(10 * 7, 9u);  // rows of 7, the first 3 used
+  std::vector<float> y(10 * 9, kUntouched);
+  k::mlp(y.data() + 2, 9, wide.data(), 7, 10, chain.mlp, Activation::kRelu, nullptr);
+  check_close(columns(y, 9, 2, 5),
+              reference(columns(wide, 7, 0, 3), 10, chain.mlp, Activation::kRelu));
+  CHECK(columns(y, 9, 0, 2) == std::vector<float>(20, kUntouched));
+  CHECK(columns(y, 9, 7, 2) == std::vector<float>(20, kUntouched));
+  const Chain deep({3, 16, 4, 8}, 10u);
+  CHECK(k::mlp_scratch_floats(deep.mlp, 100) == 2 * 100 * 16);
+  CHECK(k::mlp_parallel_scratch_floats(deep.mlp, 3) ==
+        3 * k::mlp_scratch_floats(deep.mlp, k::kRowBlock));
+}
+
+TEST_CASE("a split first layer via Dense::columns equals the layer on the concatenation") {
+  // The cost-volume embedding's first layer: W [G (10), f (C), g (C)] with C = 16, 128 outputs.
+  // Sum of the three column slices (bias on one of them), then ReLU, against dense() and the
+  // reference on the concatenated rows.
+  const int rows = 1000, C = 16, in = 10 + 2 * C, out = 128;
+  const Layer layer(out, in, 19u);
+  const auto cat = k::test::random_values(u(rows) * u(in), 20u);
+  const auto geo = columns(cat, in, 0, 10), f = columns(cat, in, 10, C),
+             g = columns(cat, in, 10 + C, C);
+  const auto want = reference(cat, in, rows, layer.view, Activation::kRelu);
+  std::vector<float> whole(want.size());
+  k::dense(whole.data(), out, cat.data(), in, rows, layer.view, Activation::kRelu);
+  check_close(whole, want);
+
+  k::Dense f_cols = layer.view.columns(10, C);
+  CHECK(f_cols.out == out);
+  CHECK(f_cols.in == C);
+  CHECK(f_cols.stride() == in);
+  CHECK(f_cols.bias == nullptr);
+  f_cols.bias = layer.view.bias;
+  std::vector<float> split(want.size(), kUntouched);
+  k::linear(split.data(), out, f.data(), C, rows, f_cols, false);
+  k::linear(split.data(), out, g.data(), C, rows, layer.view.columns(10 + C, C), true);
+  k::linear(split.data(), out, geo.data(), 10, rows, layer.view.columns(0, 10), true);
+  k::activate(split.data(), out, rows, out, Activation::kRelu);
+  check_close(split, want);
+  check_close(split, whole);
+  // The same with dense_parallel accumulating the last slice (how the layers combine parts).
+  std::vector<float> par(want.size());
+  k::dense_parallel(par.data(), out, f.data(), C, rows, f_cols, Activation::kNone, false, 2);
+  k::dense_parallel(par.data(), out, g.data(), C, rows, layer.view.columns(10 + C, C),
+                    Activation::kNone, true, 2);
+  k::dense_parallel(par.data(), out, geo.data(), 10, rows, layer.view.columns(0, 10),
+                    Activation::kRelu, true, 2);
+  check_close(par, want);
+  // A slice read with the reference directly (ld of the full weight).
+  std::vector<float> f_only(u(rows) * u(out));
+  k::dense_reference(f_only.data(), f.data(), C, rows, layer.view.columns(10, C),
+                     Activation::kNone);
+  std::vector<float> f_only_kernel(f_only.size());
+  k::linear(f_only_kernel.data(), out, f.data(), C, rows, layer.view.columns(10, C), false);
+  check_close(f_only_kernel, f_only);
+}
+
+TEST_CASE("dense kernels with zero rows write nothing") {
+  const Layer layer(8, 4, 21u);
+  const Chain chain({4, 8, 8}, 22u);
+  std::vector<float> x(4, 1.f), y(8, kUntouched);
+  k::linear(y.data(), 8, x.data(), 4, 0, layer.view, false);
+  k::dense(y.data(), 8, x.data(), 4, 0, layer.view, Activation::kRelu);
+  k::dense_parallel(y.data(), 8, x.data(), 4, 0, layer.view, Activation::kRelu, false, 2);
+  std::vector<float> ws(k::mlp_parallel_scratch_floats(chain.mlp, 2));
+  k::mlp_parallel(y.data(), 8, x.data(), 4, 0, chain.mlp, Activation::kRelu, ws.data(), 2);
+  CHECK(y == std::vector<float>(8, kUntouched));
+}
+
+TEST_CASE("dense kernels leave the caller's OpenMP thread count alone") {
+  const Chain chain({8, 16}, 3u);
+  const auto in = k::test::random_values(8 * 600, 4u);
+  std::vector<float> y(16 * 600), ws(k::mlp_parallel_scratch_floats(chain.mlp, 2));
+  const int before = omp_get_max_threads();
+  for (const int threads : {1, 2}) {
+    k::dense_parallel(y.data(), 16, in.data(), 8, 600, chain.mlp.layer[0], Activation::kRelu, false,
+                      threads);
+    k::mlp_parallel(y.data(), 16, in.data(), 8, 600, chain.mlp, Activation::kRelu, ws.data(),
+                    threads);
+    CHECK(omp_get_max_threads() == before);
+  }
+}
