@@ -15,7 +15,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 option(DSLO_NATIVE "Compile for this machine's CPU (-march=native)" ON)
 option(DSLO_BUILD_TESTS "Build the Catch2 tests" ON)
 option(DSLO_BUILD_TOOLS "Build dslo_run, dslo_bench, dslo_eval" ON)
-option(DSLO_BUILD_BENCH "Build the kernel micro-benchmarks" ON)
+option(DSLO_BUILD_BENCH "Build the benchmarks (dslo_bench, dslo_kernel_bench)" ON)
 option(DSLO_WITH_PCL "Build the PCL adapter (never needed by the core)" ON)
 option(DSLO_WERROR "Treat warnings on our own targets as errors" OFF)
 

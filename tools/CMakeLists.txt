@@ -4,8 +4,7 @@
 #   dslo_cli      argument parsing and the exit-code policy (0 ok, 1 runtime, 2 usage)
 #   dslo_tool_util latency statistics, the progress bar, the analytic FLOP count
 #   dslo_synth_lib the synthetic KITTI-format sequence generator (CLI: dslo_synth)
-# dslo_run, dslo_bench and the PCL adapter need the engine (target dslo) and are skipped
-# until it exists, so the project always configures and builds.
+# dslo_bench (the stream benchmark) lives with the other benchmarks in bench/.
 
 add_library(dslo_io STATIC common/pose_io.cpp common/kitti_io.cpp common/model_path.cpp)
 target_include_directories(dslo_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/../include)
@@ -39,32 +38,21 @@ add_executable(dslo_synth synth/dslo_synth.cpp)
 target_link_libraries(dslo_synth PRIVATE dslo_synth_lib dslo_cli dslo_warnings)
 
 # ---- Tools on the engine -------------------------------------------------------------------
-if(TARGET dslo)
-  add_executable(dslo_run run/dslo_run.cpp)
-  target_link_libraries(dslo_run PRIVATE dslo dslo_metrics dslo_tool_util dslo_cli dslo_arch
-                                         dslo_warnings)
-  # The default model of this source tree (see dslo_run --help).
-  get_filename_component(DSLO_SOURCE_MODELS_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../models ABSOLUTE)
-  target_compile_definitions(dslo_run PRIVATE DSLO_SOURCE_MODELS_DIR="${DSLO_SOURCE_MODELS_DIR}")
+add_executable(dslo_run run/dslo_run.cpp)
+target_link_libraries(dslo_run PRIVATE dslo dslo_metrics dslo_tool_util dslo_cli dslo_arch
+                                       dslo_warnings)
+# The default model of this source tree (see dslo_run --help).
+get_filename_component(DSLO_SOURCE_MODELS_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../models ABSOLUTE)
+target_compile_definitions(dslo_run PRIVATE DSLO_SOURCE_MODELS_DIR="${DSLO_SOURCE_MODELS_DIR}")
 
-  add_executable(dslo_bench bench/dslo_bench.cpp)
-  target_link_libraries(dslo_bench PRIVATE dslo dslo_synth_lib dslo_tool_util dslo_cli
-                                           nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX
-                                           dslo_arch dslo_warnings)
-  target_include_directories(dslo_bench PRIVATE ${PROJECT_BINARY_DIR}/include)  # dslo/version.hpp
-  target_compile_definitions(dslo_bench PRIVATE DSLO_SOURCE_MODELS_DIR="${DSLO_SOURCE_MODELS_DIR}")
-
-  # The PCL adapter (include/dslo/pcl.hpp): header-only, PCL only here, never in the core.
-  if(DSLO_WITH_PCL)
-    find_package(PCL 1.10 QUIET COMPONENTS common)
-    if(PCL_FOUND)
-      add_library(dslo_pcl INTERFACE)
-      target_include_directories(dslo_pcl SYSTEM INTERFACE ${PCL_INCLUDE_DIRS})
-      target_link_libraries(dslo_pcl INTERFACE dslo ${PCL_COMMON_LIBRARIES})
-    else()
-      message(STATUS "tools: PCL (common) not found; dslo_pcl skipped")
-    endif()
+# The PCL adapter (include/dslo/pcl.hpp): header-only, PCL only here, never in the core.
+if(DSLO_WITH_PCL)
+  find_package(PCL 1.10 QUIET COMPONENTS common)
+  if(PCL_FOUND)
+    add_library(dslo_pcl INTERFACE)
+    target_include_directories(dslo_pcl SYSTEM INTERFACE ${PCL_INCLUDE_DIRS})
+    target_link_libraries(dslo_pcl INTERFACE dslo ${PCL_COMMON_LIBRARIES})
+  else()
+    message(STATUS "tools: PCL (common) not found; dslo_pcl skipped")
   endif()
-else()
-  message(STATUS "tools: engine target 'dslo' not found; dslo_run, dslo_bench, dslo_pcl skipped")
 endif()
