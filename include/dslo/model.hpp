@@ -8,7 +8,8 @@
 
 namespace dslo {
 
-class ModelImpl;  // weights bound to the layer graph (src/network/)
+// The loaded file and its weights bound to the layer graph (src/model/model_impl.hpp).
+class ModelImpl;
 
 class Model {
  public:
