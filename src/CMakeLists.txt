@@ -10,6 +10,7 @@ add_library(dslo SHARED
   network/preprocess.cpp
   network/network.cpp
   model/model.cpp
+  odometry/health.cpp
   odometry/odometry.cpp)
 add_library(dslo::dslo ALIAS dslo)
 set_target_properties(dslo PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})

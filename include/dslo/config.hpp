@@ -42,6 +42,33 @@ struct OdometryOptions {
   /// every parallel region as a num_threads clause: no process-wide OpenMP setting is changed.
   /// Results are bit-identical for any value.
   int num_threads = 0;
+
+  // The per-frame health check (dslo/odometry.hpp, "Frame health"). A frame that fails it gets
+  // its own FrameStatus and the constant-velocity guess, and never seeds the next frame.
+  /// [m/s] a pose that translates faster over the frame interval is kImplausibleMotion (100 m/s
+  /// = 360 km/h: no road vehicle is that fast). The interval is the timestamps' difference to the
+  /// frame the pose is relative to; `frame_interval` a frame when they do not increase.
+  double max_speed = 100.0;
+  /// [rad/s] a pose that turns faster is kImplausibleMotion (pi rad/s = 180 deg/s: a car at full
+  /// lock turns at about 1 rad/s).
+  double max_turn_rate = 3.14159265358979;
+  /// [s] the interval a frame stands for when the timestamps are equal, absent (all 0) or go
+  /// back: the bounds above are then max_speed * frame_interval (10 m) and max_turn_rate *
+  /// frame_interval (18 deg) a frame (10 Hz, the KITTI rate).
+  double frame_interval = 0.1;
+  /// Fewer points surviving preprocessing is kTooFewPoints; and fewer distinct points among the
+  /// sampled ones than min(min_points, num_points) is kDegenerate. 0: the model's
+  /// levels[0].points (FPS of level 0 then never picks a point twice).
+  int min_points = 0;
+  /// [m] sampled points spanning less than this along every axis are kDegenerate.
+  double min_extent = 1.0;
+  /// [m] a sampled point with a camera-frame coordinate beyond +-this is kDegenerate (no LiDAR
+  /// return is that far; the crop bounds only x and z, and a 1e37 passes y <= ground_y_max).
+  double max_coordinate = 1000.0;
+  /// After this many pairs in a row failed against one reference frame, the last of them
+  /// becomes the reference (the stream restarts from it; the global pose goes on from the
+  /// guess), so that a reference the world no longer matches cannot stall the stream. >= 1.
+  int max_rejections = 3;
 };
 
 }  // namespace dslo

@@ -1,7 +1,10 @@
 #include "dslo/odometry.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <string>
 
 #include <omp.h>
 
@@ -34,6 +37,42 @@ Isometry3 to_isometry(const kernels::Pose& pose) {
   return T;
 }
 
+std::string number(double v) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%g", v);
+  return text;
+}
+
+void check_T_cam_lidar(const Isometry3& T) {
+  // Preprocessing uses Tr in float32 (docs/layer_graph.md A1): a value finite as a double but
+  // not as a float (1e300) would turn every point into inf or NaN and every frame empty.
+  const Eigen::Matrix4d& M = T.matrix();
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c)
+      if (!std::isfinite(static_cast<float>(M(r, c))))
+        throw Error("Odometry: T_cam_lidar(" + std::to_string(r) + ", " + std::to_string(c) +
+                    ") = " + number(M(r, c)) + " is not finite in float32");
+  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+  if (!((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() <= 1e-3))
+    throw Error(
+        "Odometry: T_cam_lidar's 3x3 part is not a rotation (R^T R differs from I by "
+        "more than 1e-3)");
+  if (!(M.topRightCorner<3, 1>().norm() <= 1000.0))
+    throw Error("Odometry: T_cam_lidar's translation is " +
+                number(M.topRightCorner<3, 1>().norm()) +
+                " m long, beyond 1000 m (not a sensor mounting)");
+}
+
+void check_options(const OdometryOptions& o) {
+  auto positive = [](double v) { return std::isfinite(v) && v > 0; };
+  if (!positive(o.max_speed) || !positive(o.max_turn_rate) || !positive(o.frame_interval))
+    throw Error("Odometry: max_speed, max_turn_rate and frame_interval must be finite and > 0");
+  if (o.min_points < 0) throw Error("Odometry: min_points must be >= 0");
+  if (!(o.min_extent >= 0) || !positive(o.max_coordinate))
+    throw Error("Odometry: min_extent must be >= 0 and max_coordinate finite and > 0");
+  if (o.max_rejections < 1) throw Error("Odometry: max_rejections must be >= 1");
+}
+
 }  // namespace
 
 const char* to_string(FrameStatus s) noexcept {
@@ -46,6 +85,14 @@ const char* to_string(FrameStatus s) noexcept {
       return "empty_frame";
     case FrameStatus::kInvalidInput:
       return "invalid_input";
+    case FrameStatus::kTooFewPoints:
+      return "too_few_points";
+    case FrameStatus::kDegenerate:
+      return "degenerate";
+    case FrameStatus::kNonFinite:
+      return "non_finite";
+    case FrameStatus::kImplausibleMotion:
+      return "implausible_motion";
   }
   return "unknown";
 }
@@ -54,13 +101,17 @@ OdometryImpl::OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& 
                            const OdometryOptions& options)
     : model_(std::move(model)), options_(options) {
   if (!model_) throw Error("Odometry: null model");
-  if (!T_cam_lidar.matrix().allFinite()) throw Error("Odometry: T_cam_lidar is not finite");
+  check_T_cam_lidar(T_cam_lidar);
+  check_options(options_);
   // omp_get_max_threads() is read, never set: the thread count travels as an explicit argument.
   threads_ = options_.num_threads > 0 ? options_.num_threads : omp_get_max_threads();
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 4; ++c)
       T_cam_lidar_[4 * r + c] = static_cast<float>(T_cam_lidar.matrix()(r, c));
   const ModelConfig& config = model_->config();
+  min_points_ = static_cast<std::size_t>(options_.min_points > 0 ? options_.min_points
+                                                                 : config.levels[0].points);
+  distinct_.reserve(std::min(min_points_, static_cast<std::size_t>(config.num_points)));
   for (auto& f : frames_) f.allocate(config);
   for (auto& s : states_) s.allocate(config);
   ws_.allocate(config, model_->impl().weights(), threads_);
@@ -71,9 +122,32 @@ void OdometryImpl::reset() {
   frames_since_reset_ = 0;
   have_prev_pose_ = false;
   prev_pose_ = kernels::Pose{};
-  T_world_prev_ = Isometry3::Identity();
+  T_world_ref_ = T_world_last_ = motion_ = Isometry3::Identity();
+  ref_timestamp_ = 0;
+  gap_ = 1;
+  rejections_ = 0;
   for (auto& f : frames_) f.valid = false;
   for (auto& s : states_) s.valid = false;
+}
+
+// A frame that failed a check: the constant-velocity guess, and one more frame interval to the
+// reference. Nothing else of the stream changes.
+FrameResult& OdometryImpl::guess(FrameResult& result, FrameStatus status) {
+  result.status = status;
+  result.T_prev_cur = motion_;
+  result.T_world_cur = T_world_last_ = T_world_last_ * motion_;
+  ++gap_;
+  return result;
+}
+
+bool OdometryImpl::plausible(const Isometry3& T, double timestamp) const {
+  const double dt = timestamp > ref_timestamp_
+                        ? timestamp - ref_timestamp_
+                        : options_.frame_interval * static_cast<double>(gap_);
+  const Eigen::Matrix4d& M = T.matrix();
+  const double cos_angle = (M(0, 0) + M(1, 1) + M(2, 2) - 1) / 2;  // the trace of R
+  const double angle = std::acos(std::clamp(cos_angle, -1.0, 1.0));
+  return T.translation().norm() <= options_.max_speed * dt && angle <= options_.max_turn_rate * dt;
 }
 
 FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size_t stride,
@@ -101,11 +175,22 @@ FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size
                                        config, frames_since_reset_, preprocess_);
   result.points_kept = kept;
   result.timings.preprocess = ms_since(clock);
-  if (kept == 0) {
-    result.status = FrameStatus::kEmptyFrame;
+  auto done = [&](FrameStatus status) -> FrameResult {
+    guess(result, status);
     result.timings.total = ms_since(start);
     return result;
-  }
+  };
+  // Frame health, the frame's own part (include/dslo/odometry.hpp "Frame health"): before the
+  // pyramid, so a frame that fails costs little.
+  if (kept == 0) return done(FrameStatus::kEmptyFrame);
+  if (kept < min_points_) return done(FrameStatus::kTooFewPoints);
+  const auto n_sampled = static_cast<std::size_t>(config.num_points);
+  const health::Spread spread = health::spread(cur.points.data(), n_sampled);
+  if (!(static_cast<double>(spread.extent) >= options_.min_extent) ||
+      !(static_cast<double>(spread.max_abs) <= options_.max_coordinate) ||
+      distinct_.count(cur.points.data(), n_sampled, std::min(min_points_, n_sampled)) <
+          std::min(min_points_, n_sampled))
+    return done(FrameStatus::kDegenerate);
   if (hook != nullptr) (*hook)("preprocessed", cur.points.data(), nullptr, config.num_points, 3);
 
   // Point feature pyramid of frame t (spatial reuse: it serves as the reference of the next pair).
@@ -115,10 +200,14 @@ FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size
   if (!first && !options_.reuse_pyramid)
     network::build_pyramid(prev, weights, config, /*source_neighbourhoods=*/false, ws_, nullptr);
   result.timings.pyramid = ms_since(clock);
+  for (std::size_t l = 0; l < 4; ++l)
+    if (!health::all_finite(cur.feat[l].data(), cur.feat[l].size()))
+      return done(FrameStatus::kNonFinite);  // never cached: it would poison every later pair
 
   if (first) {
     // First frame after a reset: it only fills the cache; P_0 = I.
     result.status = FrameStatus::kFirstFrame;
+    T_world_ref_ = T_world_last_ = Isometry3::Identity();
   } else {
     const bool sequential = options_.sequential_init && have_prev_pose_;
     const network::PairState* state_in =
@@ -128,20 +217,49 @@ FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size
     const kernels::Pose pose =
         network::run_pair(cur, prev, sequential ? &prev_pose_ : nullptr, state_in, options_.relay,
                           weights, config, state_out, ws_, pair_timings, hook);
-    state_ = 1 - state_;
-    prev_pose_ = pose;
-    have_prev_pose_ = true;
-    result.status = FrameStatus::kOk;
     result.init = sequential ? InitSource::kSequential : InitSource::kCoarse;
-    result.T_prev_cur = to_isometry(pose);
-    T_world_prev_ = T_world_prev_ * result.T_prev_cur;
     result.timings.coarse = pair_timings.coarse;
     result.timings.level3 = pair_timings.level3;
     result.timings.level2 = pair_timings.level2;
     result.timings.level1 = pair_timings.level1;
     result.timings.level0 = pair_timings.level0;
+
+    // Frame health, the pair's part: the pose and the state that would seed the next pair.
+    const Isometry3 T = to_isometry(pose);
+    FrameStatus verdict = FrameStatus::kOk;
+    if (!T.matrix().allFinite() ||
+        !health::all_finite(state_out.cell.data(), state_out.cell.size()) ||
+        !health::all_finite(state_out.hidden.data(), state_out.hidden.size()))
+      verdict = FrameStatus::kNonFinite;
+    else if (!plausible(T, timestamp))
+      verdict = FrameStatus::kImplausibleMotion;
+    if (verdict != FrameStatus::kOk) {
+      if (++rejections_ < options_.max_rejections) return done(verdict);
+      // The reference has failed max_rejections pairs in a row: restart from this frame (its
+      // own checks passed), keeping the global pose of the guess.
+      done(verdict);
+      T_world_ref_ = T_world_last_;
+      ref_timestamp_ = timestamp;
+      gap_ = 1;
+      rejections_ = 0;
+      have_prev_pose_ = false;
+      states_[static_cast<std::size_t>(state_)].valid = false;
+      newest_ = 1 - newest_;
+      ++frames_since_reset_;
+      return result;
+    }
+    state_ = 1 - state_;
+    prev_pose_ = pose;
+    have_prev_pose_ = true;
+    if (gap_ == 1) motion_ = T;  // the guess is a one-frame motion
+    result.status = FrameStatus::kOk;
+    result.T_prev_cur = T;
+    T_world_ref_ = T_world_last_ = T_world_ref_ * T;
   }
-  result.T_world_cur = T_world_prev_;
+  result.T_world_cur = T_world_last_;
+  ref_timestamp_ = timestamp;
+  gap_ = 1;
+  rejections_ = 0;
   newest_ = 1 - newest_;
   ++frames_since_reset_;
   result.timings.total = ms_since(start);

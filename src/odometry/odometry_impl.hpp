@@ -10,6 +10,7 @@
 #include "network/frame.hpp"
 #include "network/network.hpp"
 #include "network/preprocess.hpp"
+#include "odometry/health.hpp"
 
 namespace dslo {
 
@@ -42,11 +43,22 @@ class OdometryImpl {
   network::Workspace ws_;
   network::PreprocessScratch preprocess_;
 
-  // Stream state.
-  std::size_t frames_since_reset_ = 0;  ///< frames accepted since reset (seeds the sampling)
+  health::DistinctCounter distinct_;
+  std::size_t min_points_ = 1;  ///< options_.min_points resolved against the model
+
+  // Stream state. A frame that fails the health check changes only the last three.
+  std::size_t frames_since_reset_ = 0;  ///< frames cached since reset (seeds the sampling)
   bool have_prev_pose_ = false;
-  kernels::Pose prev_pose_;  ///< the previous pair's level-0 pose (sequential init)
-  Isometry3 T_world_prev_ = Isometry3::Identity();
+  kernels::Pose prev_pose_;  ///< the last accepted pair's level-0 pose (sequential init)
+  Isometry3 T_world_ref_ = Isometry3::Identity();  ///< the cached (reference) frame's global pose
+  double ref_timestamp_ = 0;                       ///< ... and its timestamp [s]
+  Isometry3 motion_ = Isometry3::Identity();  ///< the last accepted one-frame motion (the guess)
+  std::size_t gap_ = 1;  ///< frame intervals from the reference to the next frame
+  int rejections_ = 0;   ///< pairs failed in a row against the reference
+  Isometry3 T_world_last_ = Isometry3::Identity();  ///< the last result's T_world_cur
+
+  FrameResult& guess(FrameResult& result, FrameStatus status);
+  bool plausible(const Isometry3& T, double timestamp) const;
 };
 
 }  // namespace dslo

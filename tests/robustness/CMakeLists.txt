@@ -1,9 +1,20 @@
 # Reliability (issue 10): what bad frames, absurd poses and hostile files do to the engine. The
 # tests here must stay fast (each well under a few seconds).
-add_executable(test_robustness test_kernels_nonfinite.cpp)
+set(DSLO_ROBUSTNESS_SCRATCH ${CMAKE_CURRENT_BINARY_DIR}/scratch)
+file(MAKE_DIRECTORY ${DSLO_ROBUSTNESS_SCRATCH})
+set(sources test_kernels_nonfinite.cpp)
+if(TARGET dslo_synth_lib)  # the stream tests feed the project's synthetic sequence (tools/synth)
+  list(APPEND sources test_frame_health.cpp)
+endif()
+add_executable(test_robustness ${sources})
 target_link_libraries(test_robustness PRIVATE dslo_internal dslo_catch_main dslo_warnings dslo_arch)
+if(TARGET dslo_synth_lib)
+  target_link_libraries(test_robustness PRIVATE dslo_synth_lib)
+endif()
+target_include_directories(test_robustness PRIVATE ${PROJECT_SOURCE_DIR}/tests/engine)
 target_compile_definitions(test_robustness PRIVATE
   DSLO_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/tests/data"
+  DSLO_TEST_SCRATCH_DIR="${DSLO_ROBUSTNESS_SCRATCH}"
   DSLO_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
 # GCC 12 false positive inside avx512fintrin.h when Eigen's fixed-size code is inlined.
 target_compile_options(test_robustness PRIVATE -Wno-maybe-uninitialized)

@@ -70,13 +70,13 @@ endif()
 set(small_model ${CMAKE_CURRENT_SOURCE_DIR}/../data/golden_small_weights.safetensors)
 if(TARGET dslo_run AND EXISTS ${small_model})
   set(run "$<TARGET_FILE:dslo_run>")
-  dslo_cli_test(dslo_run.small 0 "untrained.*frames +4 \\(0 without a pose\\).*ground truth"
+  dslo_cli_test(dslo_run.small 0 "untrained.*frames +4 \\(3 ok, 1 first, 0 failed the health check\\).*ground truth"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--out|${cli}/run.txt|--threads|2"
                 -DOUT_FILE=${cli}/run.txt -DOUT_LINES=4)
   dslo_cli_test(dslo_run.tum_range 0 "frames 1..2 of 4"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--format|tum|--first|1|--last|2|--out|${cli}/run_tum.txt|--quiet"
                 -DOUT_FILE=${cli}/run_tum.txt -DOUT_LINES=2)
-  dslo_cli_test(dslo_run.switches 0 "frames +4 \\(0 without a pose\\)"
+  dslo_cli_test(dslo_run.switches 0 "frames +4 \\(3 ok, 1 first, 0 failed the health check\\)"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--no-reuse|--no-sequential-init|--no-temporal|--relay|nearest|--quiet|--out|${cli}/run_switches.txt"
                 -DOUT_FILE=${cli}/run_switches.txt -DOUT_LINES=4)
   dslo_cli_test(dslo_run.bad_relay 2 "--relay: expected learned or nearest, got 'bogus'"
@@ -97,8 +97,25 @@ if(TARGET dslo_run AND EXISTS ${small_model})
                 "${run}|${cli}/seq/00|--weights|${cli}/nope.safetensors")
   dslo_cli_test(dslo_run.bad_range 1 "frame 9 asked, the sequence has 4 scans"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--last|9")
+  # Issue 10: refused sequences and calibrations name the file; failed frames are counted.
+  dslo_cli_test(dslo_run.gap 1 "velodyne: the scan numbering has 1 gap\\(s\\), 1 scan\\(s\\) missing \\(the first: 000002.bin\\)"
+                "${run}|${cli}/bad/gap|--weights|${small_model}")
+  dslo_cli_test(dslo_run.stray 1 "1 \\*.bin file\\(s\\) not named by a scan number \\(NNNNNN.bin\\): 000001 \\(copy\\).bin"
+                "${run}|${cli}/bad/stray|--weights|${small_model}")
+  dslo_cli_test(dslo_run.huge_tr 1 "huge_tr/calib.txt:1: malformed Tr line: '1e300' is beyond the float32 range"
+                "${run}|${cli}/bad/huge_tr|--weights|${small_model}")
+  dslo_cli_test(dslo_run.far_tr 1 "far_tr/calib.txt: Tr refused: Odometry: T_cam_lidar's translation is 5000 m long"
+                "${run}|${cli}/bad/far_tr|--weights|${small_model}")
+  dslo_cli_test(dslo_run.one_sparse 0 "frame 2 \\([^)]*000002.bin\\): too_few_points \\(1 of 1 points kept\\), constant-velocity guess.*frames +4 \\(2 ok, 1 first, 1 failed the health check: 1 too_few_points\\)"
+                "${run}|${cli}/bad/one_sparse|--weights|${small_model}|--out|${cli}/one_sparse.txt"
+                -DOUT_FILE=${cli}/one_sparse.txt -DOUT_LINES=4)
+  dslo_cli_test(dslo_run.all_sparse 1 "no frame of 4 got an estimate \\(every one failed the health check: 4 too_few_points\\)"
+                "${run}|${cli}/bad/all_sparse|--weights|${small_model}|--quiet|--out|${cli}/all_sparse.txt")
   set_tests_properties(tools.cli.dslo_run.bad_bin tools.cli.dslo_run.bad_calib
                        tools.cli.dslo_run.no_calib tools.cli.dslo_run.no_scans
+                       tools.cli.dslo_run.gap tools.cli.dslo_run.stray tools.cli.dslo_run.huge_tr
+                       tools.cli.dslo_run.far_tr tools.cli.dslo_run.one_sparse
+                       tools.cli.dslo_run.all_sparse
                        PROPERTIES FIXTURES_REQUIRED cli_bad)
   set_tests_properties(tools.cli.dslo_run.bad_weights tools.cli.dslo_run.bad_range
                        PROPERTIES FIXTURES_REQUIRED cli_seq)

@@ -93,6 +93,11 @@ TEST_CASE("calib.txt Tr: parse, round trip and errors", "[tools][io]") {
   write_text(dir / "word.txt", "Tr: 1 0 0 0 0 1 0 0 0 0 one 0\n");
   CHECK_THROWS_WITH(read_calib_tr(dir / "word.txt"),
                     Catch::Contains("word.txt:1: malformed Tr line: 'one'"));
+  // Finite as a double, infinite as the float32 libdslo computes in (issue 10, defect 6).
+  write_text(dir / "huge.txt", "Tr: 1 0 0 1e300 0 1 0 0 0 0 1 0\n");
+  CHECK_THROWS_WITH(
+      read_calib_tr(dir / "huge.txt"),
+      Catch::Contains("huge.txt:1: malformed Tr line: '1e300' is beyond the float32"));
   write_text(dir / "skew.txt", "Tr: 1 0 0 0 0 2 0 0 0 0 1 0\n");
   CHECK_THROWS_WITH(read_calib_tr(dir / "skew.txt"), Catch::Contains("not a rotation"));
   CHECK_THROWS_WITH(read_calib_tr(dir / "absent.txt"),
@@ -127,7 +132,8 @@ TEST_CASE("sequence folders: the checks and their messages", "[tools][io]") {
   write_times(seq + "/times.txt", {0.0, 0.1});
   const KittiSequence s = open_kitti_sequence(seq);
   REQUIRE(s.scan_paths.size() == 2);
-  CHECK(s.scan_paths[0].find("000000.bin") != std::string::npos);  // sorted by name
+  CHECK(s.scan_paths[0].find("000000.bin") != std::string::npos);  // sorted by number
+  CHECK(s.calib_path == seq + "/calib.txt");
 
   CHECK(find_ground_truth(seq).empty());
   std::filesystem::create_directories(dir / "poses");
@@ -135,4 +141,46 @@ TEST_CASE("sequence folders: the checks and their messages", "[tools][io]") {
   CHECK(find_ground_truth(seq + "/") == std::filesystem::path(dir / "poses/07.txt").string());
   write_text(seq + "/poses.txt", "1 0 0 0 0 1 0 0 0 0 1 0\n");
   CHECK(find_ground_truth(seq) == std::filesystem::path(seq + "/poses.txt").string());
+}
+
+TEST_CASE("sequence folders: gaps in the numbering and stray names are refused", "[tools][io]") {
+  // Issue 10, defect 7: timestamps and ground truth are matched to scans by position, so one
+  // missing file shifted every later frame (RPE 0.50 m on a sequence with one file missing).
+  TempDir dir("numbering");
+  const std::string seq = dir / "00";
+  std::filesystem::create_directories(seq + "/velodyne");
+  write_calib(seq + "/calib.txt", Eigen::Isometry3d::Identity());
+  auto scan = [&](const std::string& name) {
+    write_velodyne_bin(seq + "/velodyne/" + name, {1, 2, 3, 4});
+  };
+  for (const char* name : {"000000.bin", "000001.bin", "000003.bin", "000004.bin", "000007.bin"})
+    scan(name);
+  CHECK_THROWS_WITH(open_kitti_sequence(seq),
+                    Catch::Contains("the scan numbering has 2 gap(s), 3 scan(s) missing (the "
+                                    "first: 000002.bin)"));
+  scan("000002.bin");
+  scan("000005.bin");
+  scan("000006.bin");
+  CHECK(open_kitti_sequence(seq).scan_paths.size() == 8);
+  // Any width, sorted by number, not by name: 8.bin .. 10.bin follow 000007.bin.
+  scan("8.bin");
+  scan("9.bin");
+  scan("10.bin");
+  const KittiSequence s = open_kitti_sequence(seq);
+  REQUIRE(s.scan_paths.size() == 11);
+  CHECK(s.scan_paths[10].find("/10.bin") != std::string::npos);
+  scan("0010.bin");
+  CHECK_THROWS_WITH(open_kitti_sequence(seq),
+                    Catch::Contains("two files for scan 10: 0010.bin and 10.bin"));
+  std::filesystem::remove(seq + "/velodyne/0010.bin");
+  scan("000003 (copy).bin");
+  scan("notes.bin");
+  write_text(seq + "/velodyne/README.txt", "not a scan, and not *.bin: ignored\n");
+  CHECK_THROWS_WITH(open_kitti_sequence(seq),
+                    Catch::Contains("2 *.bin file(s) not named by a scan number (NNNNNN.bin): "
+                                    "000003 (copy).bin, notes.bin"));
+  std::filesystem::remove(seq + "/velodyne/000003 (copy).bin");
+  std::filesystem::remove(seq + "/velodyne/notes.bin");
+  std::filesystem::remove(seq + "/velodyne/000000.bin");
+  CHECK_THROWS_WITH(open_kitti_sequence(seq), Catch::Contains("(the first: 000000.bin)"));
 }

@@ -65,6 +65,10 @@ Eigen::Isometry3d read_calib_tr(const std::string& path) {
         throw Error(path + ":" + std::to_string(line_no) + ": malformed Tr line: '" + token +
                     "' is not a finite number");
       }
+      if (!std::isfinite(static_cast<float>(x))) {  // libdslo transforms in float32
+        throw Error(path + ":" + std::to_string(line_no) + ": malformed Tr line: '" + token +
+                    "' is beyond the float32 range (libdslo computes in float32)");
+      }
       v.push_back(x);
     }
     if (v.size() != 12) {
@@ -144,15 +148,63 @@ KittiSequence open_kitti_sequence(const std::string& dir) {
   }
   KittiSequence seq;
   seq.dir = dir;
+  // Scan i is velodyne/NNNNNN.bin with NNNNNN = i: times.txt and the ground truth are matched
+  // to the scans by position, so a stray name or a gap in the numbering would silently shift
+  // every later frame against its timestamp and its ground truth. Both are refused.
+  std::vector<std::pair<unsigned long, std::string>> numbered;
+  std::vector<std::string> strays;
   for (const auto& entry : fs::directory_iterator(velodyne, ec)) {
-    if (entry.is_regular_file() && entry.path().extension() == ".bin") {
-      seq.scan_paths.push_back(entry.path().string());
-    }
+    if (!entry.is_regular_file() || entry.path().extension() != ".bin") continue;
+    const std::string stem = entry.path().stem().string();
+    if (stem.empty() || stem.size() > 9 ||
+        stem.find_first_not_of("0123456789") != std::string::npos)
+      strays.push_back(entry.path().filename().string());
+    else
+      numbered.emplace_back(std::stoul(stem), entry.path().string());
   }
   if (ec) throw Error(velodyne.string() + ": cannot list (" + ec.message() + ")");
-  if (seq.scan_paths.empty()) throw Error(velodyne.string() + ": no scans (*.bin) found");
-  std::sort(seq.scan_paths.begin(), seq.scan_paths.end());
-  seq.T_cam_lidar = read_calib_tr((fs::path(dir) / "calib.txt").string());
+  if (!strays.empty()) {
+    std::sort(strays.begin(), strays.end());
+    std::string names;
+    for (std::size_t i = 0; i < strays.size() && i < 3; ++i) names += (i ? ", " : "") + strays[i];
+    throw Error(velodyne.string() + ": " + std::to_string(strays.size()) +
+                " *.bin file(s) not named by a scan number (NNNNNN.bin): " + names +
+                (strays.size() > 3 ? ", ..." : "") + "; move them out of the folder");
+  }
+  if (numbered.empty()) throw Error(velodyne.string() + ": no scans (*.bin) found");
+  std::sort(numbered.begin(), numbered.end());
+  auto scan_name = [](unsigned long number) {
+    char name[32];
+    std::snprintf(name, sizeof name, "%06lu.bin", number);
+    return std::string(name);
+  };
+  std::size_t missing = 0, gaps = 0;
+  std::string first_gap;
+  for (std::size_t i = 0; i < numbered.size(); ++i) {
+    const unsigned long expected = i == 0 ? 0 : numbered[i - 1].first + 1;
+    if (i > 0 && numbered[i].first == numbered[i - 1].first) {
+      throw Error(velodyne.string() + ": two files for scan " + std::to_string(numbered[i].first) +
+                  ": " + fs::path(numbered[i - 1].second).filename().string() + " and " +
+                  fs::path(numbered[i].second).filename().string());
+    }
+    if (numbered[i].first != expected) {
+      if (gaps++ == 0)
+        first_gap = numbered[i].first - expected == 1
+                        ? scan_name(expected)
+                        : scan_name(expected) + " to " + scan_name(numbered[i].first - 1);
+      missing += numbered[i].first - expected;
+    }
+  }
+  if (gaps > 0) {
+    throw Error(velodyne.string() + ": the scan numbering has " + std::to_string(gaps) +
+                " gap(s), " + std::to_string(missing) +
+                " scan(s) missing (the first: " + first_gap +
+                "); timestamps and ground truth are matched to scans by number, "
+                "so the sequence must be complete from 000000.bin");
+  }
+  for (auto& [number, path] : numbered) seq.scan_paths.push_back(std::move(path));
+  seq.calib_path = (fs::path(dir) / "calib.txt").string();
+  seq.T_cam_lidar = read_calib_tr(seq.calib_path);
   const fs::path times = fs::path(dir) / "times.txt";
   if (fs::exists(times, ec)) {
     seq.timestamps = read_times(times.string());

@@ -14,13 +14,17 @@ namespace dslo::tools {
 /// A KITTI sequence folder after the checks that need no scan to be read.
 struct KittiSequence {
   std::string dir;
-  std::vector<std::string> scan_paths;  ///< velodyne/*.bin, sorted by file name
+  std::vector<std::string> scan_paths;  ///< velodyne/NNNNNN.bin; scan_paths[i] is scan number i
+  std::string calib_path;               ///< SEQ/calib.txt
   Eigen::Isometry3d T_cam_lidar = Eigen::Isometry3d::Identity();  ///< calib.txt `Tr` [m]
   std::vector<double> timestamps;  ///< times.txt [s]; empty when the file is absent
 };
 
 /// Opens a sequence: the folder must exist, hold velodyne/ with at least one .bin, and a
-/// calib.txt with a valid `Tr:` line. times.txt is optional, but when present it must have
+/// calib.txt with a valid `Tr:` line. Every *.bin must be named by its scan number (decimal,
+/// any width: 000000.bin) and the numbers must run 0, 1, 2, ... without a gap, since scan i is
+/// matched to line i of times.txt and of the ground truth; a stray name, a duplicate number or a
+/// gap is an error naming the first one. times.txt is optional, but when present it must have
 /// at least one line per scan.
 KittiSequence open_kitti_sequence(const std::string& dir);
 
@@ -32,7 +36,8 @@ void read_velodyne_bin(const std::string& path, std::vector<float>& points);
 void write_velodyne_bin(const std::string& path, const std::vector<float>& points);
 
 /// The `Tr:` line of a KITTI calib.txt (Velodyne -> camera 0), as a rigid transform.
-/// Throws when the file is missing, has no `Tr:` line, or the line does not hold 12 numbers.
+/// Throws when the file is missing, has no `Tr:` line, the line does not hold 12 numbers, a
+/// number is beyond the float32 range, or the 3x3 part is not a rotation.
 Eigen::Isometry3d read_calib_tr(const std::string& path);
 
 /// Writes a calib.txt with P0..P3 (KITTI's sequence-00 intrinsics, for tools that expect them)

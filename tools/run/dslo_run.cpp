@@ -2,6 +2,7 @@
 // per frame, with a progress display and a latency / accuracy summary.
 #include <chrono>
 #include <cstdio>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -47,8 +48,10 @@ options:
   --relay M          learned (default) or nearest (copy the nearest point's state)
   -h, --help         this help
 
-A frame that yields no pose (no point survived preprocessing) repeats the previous pose and is
-counted in the summary.
+Every frame passes the library's health check (include/dslo/odometry.hpp, "Frame health"): a
+frame that fails it (empty, too few points, degenerate, non-finite, implausible motion) is
+reported as it happens, written with the library's constant-velocity guess, and counted by
+status in the summary. A run in which no frame after the first got an estimate fails (exit 1).
 exit codes: 0 ok, 1 runtime error (missing folder, no scans, bad .bin, bad calib, model), 2 usage
 )";
 
@@ -65,10 +68,14 @@ std::string resolve_weights(const std::string& weights) {
 }
 
 struct RunReport {
-  dslo::tools::PoseList poses;          ///< T_world_cur, one a frame run
-  std::vector<double> timestamps;       ///< [s]
-  std::vector<double> latency_ms;       ///< wall clock of push(), frames after the first
-  std::size_t frames_without_pose = 0;  ///< empty/invalid frames (previous pose repeated)
+  dslo::tools::PoseList poses;     ///< T_world_cur, one a frame run
+  std::vector<double> timestamps;  ///< [s]
+  std::vector<double> latency_ms;  ///< wall clock of push(), frames after the first
+  std::map<dslo::FrameStatus, std::size_t> by_status;  ///< frames of each status
+  [[nodiscard]] std::size_t count(dslo::FrameStatus s) const {
+    const auto it = by_status.find(s);
+    return it == by_status.end() ? 0 : it->second;
+  }
 };
 
 RunReport run_frames(const dslo::tools::KittiSequence& seq, dslo::Odometry& odometry,
@@ -88,15 +95,15 @@ RunReport run_frames(const dslo::tools::KittiSequence& seq, dslo::Odometry& odom
     const auto t0 = Clock::now();
     const dslo::FrameResult result = odometry.push(scan.data(), scan.size() / 4, 4, timestamp);
     const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-    if (result.ok() || result.status == dslo::FrameStatus::kFirstFrame) {
-      T_world_cur = result.T_world_cur;
-    } else {
-      ++report.frames_without_pose;
-      if (!quiet) {
-        std::fprintf(log, "%sframe %zu (%s): %s, repeating the previous pose\n",
-                     progress.mode() == dslo::tools::Progress::Mode::kBar ? "\n" : "", i,
-                     seq.scan_paths[i].c_str(), dslo::to_string(result.status));
-      }
+    ++report.by_status[result.status];
+    if (result.status != dslo::FrameStatus::kInvalidInput) {
+      T_world_cur = result.T_world_cur;  // the estimate, or the library's guess
+    }
+    if (!result.ok() && result.status != dslo::FrameStatus::kFirstFrame && !quiet) {
+      std::fprintf(log, "%sframe %zu (%s): %s (%zu of %zu points kept), constant-velocity guess\n",
+                   progress.mode() == dslo::tools::Progress::Mode::kBar ? "\n" : "", i,
+                   seq.scan_paths[i].c_str(), dslo::to_string(result.status), result.points_kept,
+                   result.points_in);
     }
     if (i > first) report.latency_ms.push_back(ms);  // the first push only caches a pyramid
     report.poses.push_back(T_world_cur.matrix());
@@ -215,18 +222,37 @@ int run_main(int argc, char** argv) {
                last, seq.scan_paths.size());
   std::fflush(log);
 
-  dslo::Odometry odometry(model, seq.T_cam_lidar, options);
-  const RunReport report = run_frames(seq, odometry, first, last, format, poses_out, log, a.quiet);
+  std::unique_ptr<dslo::Odometry> odometry;
+  try {
+    odometry = std::make_unique<dslo::Odometry>(model, seq.T_cam_lidar, options);
+  } catch (const dslo::Error& e) {  // the calibration is the only input here that can be wrong
+    throw dslo::Error(seq.calib_path + ": Tr refused: " + e.problem());
+  }
+  const RunReport report = run_frames(seq, *odometry, first, last, format, poses_out, log, a.quiet);
   if (out_file && std::fflush(out_file.get()) != 0) throw dslo::Error(a.out + ": write error");
 
   const LatencyStats lat = latency_stats(report.latency_ms);
-  std::fprintf(log, "frames         %zu (%zu without a pose)\n", report.poses.size(),
-               report.frames_without_pose);
+  const std::size_t ok = report.count(dslo::FrameStatus::kOk);
+  const std::size_t firsts = report.count(dslo::FrameStatus::kFirstFrame);
+  const std::size_t failed = report.poses.size() - ok - firsts;
+  std::string breakdown;
+  for (const auto& [status, n] : report.by_status)
+    if (status != dslo::FrameStatus::kOk && status != dslo::FrameStatus::kFirstFrame)
+      breakdown +=
+          (breakdown.empty() ? ": " : ", ") + std::to_string(n) + " " + dslo::to_string(status);
+  std::fprintf(log, "frames         %zu (%zu ok, %zu first, %zu failed the health check%s)\n",
+               report.poses.size(), ok, firsts, failed, breakdown.c_str());
+  if (failed > 0)
+    std::fprintf(log, "               the failed frames' poses are the constant-velocity guess\n");
   std::fprintf(log, "latency        median %.1f ms, p95 %.1f ms (%zu frames after the first)\n",
                lat.p50, lat.p95, lat.count);
   if (!a.out.empty()) std::fprintf(log, "poses          %s\n", a.out.c_str());
   const std::string gt_path = a.gt.empty() ? find_ground_truth(a.sequence_dir) : a.gt;
   print_accuracy(log, gt_path, !a.gt.empty(), report, first, last);
+  if (ok == 0 && report.poses.size() > firsts)
+    throw dslo::Error(a.sequence_dir + ": no frame of " + std::to_string(report.poses.size()) +
+                      " got an estimate (every one failed the health check" + breakdown +
+                      "): check the scans and calib.txt");
   return 0;
 }
 
