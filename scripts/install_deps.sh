@@ -5,9 +5,10 @@ set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 
 # The core library needs Eigen, OpenMP (GCC's libgomp) and nlohmann-json; Catch2 the tests; PCL
-# only the optional PCL adapter (dslo_pcl) and its test.
+# only the optional PCL adapter (dslo_pcl) and its test; clang and its runtimes (libFuzzer, the
+# sanitizers) the fuzz targets (scripts/fuzz.sh, the fuzz.smoke test).
 apt_packages=(build-essential cmake ninja-build pkg-config libeigen3-dev libomp-dev nlohmann-json3-dev
-              catch2 libpcl-dev python3-venv)
+              catch2 libpcl-dev python3-venv clang libclang-rt-14-dev)
 missing=()
 for p in "${apt_packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -3,13 +3,15 @@ add_library(dslo_catch_main STATIC catch_main.cpp)
 target_link_libraries(dslo_catch_main PUBLIC Catch2::Catch2)
 include(Catch)
 
-set(parts kernels layers engine robustness)
+set(parts kernels layers engine robustness refine)
 if(DSLO_BUILD_TOOLS)
   list(APPEND parts tools)  # the tool tests drive the tool binaries
 endif()
 foreach(part ${parts})
   add_subdirectory(${part})
 endforeach()
+# The fuzz targets' corpus and crash regressions, replayed (fuzz/CMakeLists.txt).
+add_subdirectory(${PROJECT_SOURCE_DIR}/fuzz ${PROJECT_BINARY_DIR}/fuzz)
 
 # Style: the line width of .clang-format holds everywhere.
 add_test(NAME style.line_width COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/style/line_width.sh ${PROJECT_SOURCE_DIR})
