@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Builds the libFuzzer targets (fuzz/) with clang, AddressSanitizer and UndefinedBehaviorSanitizer,
 # and runs each for a while on the committed corpus. Findings (a crash, a sanitizer report, a
-# broken promise of the target) stop that target and are saved under BUILD_DIR/crashes/TARGET/;
+# broken promise of the target, a timeout, running out of memory) stop that target, are saved
+# under BUILD_DIR/crashes/TARGET/ and make the script exit 1;
 # keep each one as fuzz/regressions/TARGET/NAME (the normal test build replays them).
 #   scripts/fuzz.sh [--seconds S] [--target weights|stream|all] [--build-dir DIR] [--jobs N]
 #                   [--nice]
@@ -47,14 +48,20 @@ for t in "${targets[@]}"; do
   parallel=()
   ((jobs > 1)) && parallel=(-jobs="$jobs" -workers="$jobs")
   echo "[fuzz] $t: $seconds s, corpus $work"
-  $nice "$build/fuzz/fuzz_$t" -max_total_time="$seconds" -print_final_stats=1 -timeout=60 \
+  $nice "$build/fuzz/fuzz_$t" -max_total_time="$seconds" -print_final_stats=1 -timeout=60 -report_slow_units=30 \
     -rss_limit_mb=4096 "${parallel[@]}" -artifact_prefix="$crashes/" "$work" "$root/fuzz/corpus/$t" \
     >"$build/fuzz_$t.log" 2>&1 || true
   grep -E "^(#[0-9]+ +DONE|stat::number_of_executed_units|stat::peak_rss|==[0-9]+==ERROR|SUMMARY|fuzz_)" \
     "$build/fuzz_$t.log" || true
-  if ls "$crashes"/* >/dev/null 2>&1; then
+  # A crash, a leak, a timeout (-timeout, 60 s) or running out of memory is a finding; an input
+  # over -report_slow_units (30 s of wall time) is listed, to be timed again on a quiet machine
+  # (on a loaded one, or under nice, wall time says little).
+  if ls "$crashes"/crash-* "$crashes"/leak-* "$crashes"/timeout-* "$crashes"/oom-* >/dev/null 2>&1; then
     echo "[fuzz] $t: findings in $crashes" >&2
     status=1
+  fi
+  if ls "$crashes"/slow-unit-* >/dev/null 2>&1; then
+    echo "[fuzz] $t: slow inputs (wall time) in $crashes" >&2
   fi
 done
 exit $status
