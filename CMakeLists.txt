@@ -38,6 +38,8 @@ target_compile_definitions(dslo_arch INTERFACE DSLO_NATIVE_BUILD=$<BOOL:${DSLO_N
 
 configure_file(include/dslo/version.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/include/dslo/version.hpp @ONLY)
 
+include(GNUInstallDirs)  # install destinations, shared by every folder
+
 # The dependency direction is the folder order: kernels <- kernels/layers <- src (network,
 # odometry) <- tools; tests and benchmarks sit outside and may use any of them.
 add_subdirectory(kernels)

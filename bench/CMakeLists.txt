@@ -14,4 +14,6 @@ if(DSLO_BUILD_TOOLS)
   # The default model of this source tree (see dslo_run --help).
   get_filename_component(DSLO_SOURCE_MODELS_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../models ABSOLUTE)
   target_compile_definitions(dslo_bench PRIVATE DSLO_SOURCE_MODELS_DIR="${DSLO_SOURCE_MODELS_DIR}")
+  set_target_properties(dslo_bench PROPERTIES INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
+  install(TARGETS dslo_bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()

@@ -35,27 +35,54 @@ add_library(dslo_internal INTERFACE)
 target_include_directories(dslo_internal INTERFACE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR})
 target_link_libraries(dslo_internal INTERFACE dslo dslo_layers dslo_kernels nlohmann_json::nlohmann_json)
 
-# --- install / export: find_package(dslo) then target_link_libraries(app dslo::dslo) ----------
-include(GNUInstallDirs)
+# --- the PCL adapter: dslo::pcl (header-only, include/dslo/pcl.hpp); PCL only here --------------
+if(DSLO_WITH_PCL)
+  find_package(PCL 1.10 QUIET COMPONENTS common)
+  if(PCL_FOUND)
+    add_library(dslo_pcl INTERFACE)
+    add_library(dslo::pcl ALIAS dslo_pcl)
+    set_target_properties(dslo_pcl PROPERTIES EXPORT_NAME pcl)
+    # PCL's paths are those of this machine in the build; an installed dslo::pcl gets the
+    # consumer's own (dsloConfig.cmake finds PCL and adds them).
+    target_include_directories(dslo_pcl SYSTEM INTERFACE "$<BUILD_INTERFACE:${PCL_INCLUDE_DIRS}>")
+    target_link_libraries(dslo_pcl INTERFACE dslo "$<BUILD_INTERFACE:${PCL_COMMON_LIBRARIES}>")
+  else()
+    message(STATUS "dslo: PCL (common) not found; dslo::pcl skipped")
+  endif()
+endif()
+
+# --- install / export ---------------------------------------------------------------------------
+#   find_package(dslo CONFIG REQUIRED [COMPONENTS pcl]), then link dslo::dslo [and dslo::pcl];
+#   or pkg-config --cflags --libs dslo. Tools go to bin/ (tools/, bench/), the default model to
+#   share/dslo/, where the installed dslo_run and dslo_bench look for it.
 include(CMakePackageConfigHelpers)
 install(TARGETS dslo EXPORT dsloTargets
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR}
   INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-install(FILES
-  ${PROJECT_SOURCE_DIR}/include/dslo/config.hpp
-  ${PROJECT_SOURCE_DIR}/include/dslo/error.hpp
-  ${PROJECT_SOURCE_DIR}/include/dslo/model.hpp
-  ${PROJECT_SOURCE_DIR}/include/dslo/odometry.hpp
-  ${PROJECT_SOURCE_DIR}/include/dslo/dslo.hpp
-  ${PROJECT_BINARY_DIR}/include/dslo/version.hpp
+# Every public header (one a concept), and the generated version header.
+install(DIRECTORY ${PROJECT_SOURCE_DIR}/include/dslo DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+  FILES_MATCHING PATTERN "*.hpp")
+install(FILES ${PROJECT_BINARY_DIR}/include/dslo/version.hpp
   DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/dslo)
 set(DSLO_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/dslo)
 install(EXPORT dsloTargets NAMESPACE dslo:: DESTINATION ${DSLO_CMAKE_DIR})
+if(TARGET dslo_pcl)
+  install(TARGETS dslo_pcl EXPORT dsloPclTargets)
+  install(EXPORT dsloPclTargets NAMESPACE dslo:: DESTINATION ${DSLO_CMAKE_DIR})
+endif()
 configure_package_config_file(cmake/dsloConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/dsloConfig.cmake
   INSTALL_DESTINATION ${DSLO_CMAKE_DIR})
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/dsloConfigVersion.cmake
   VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
-install(FILES ${CMAKE_CURRENT_BINARY_DIR}/dsloConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/dsloConfigVersion.cmake
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/dsloConfig.cmake
+              ${CMAKE_CURRENT_BINARY_DIR}/dsloConfigVersion.cmake
   DESTINATION ${DSLO_CMAKE_DIR})
+# pkg-config: the .pc file locates the prefix from its own place, so any --prefix works.
+configure_file(cmake/dslo.pc.in ${CMAKE_CURRENT_BINARY_DIR}/dslo.pc @ONLY)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/dslo.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
+# The default model and its card.
+install(FILES ${PROJECT_SOURCE_DIR}/models/dslo_default.safetensors
+              ${PROJECT_SOURCE_DIR}/models/MODEL_CARD.md
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/dslo)

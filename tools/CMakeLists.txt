@@ -45,14 +45,8 @@ target_link_libraries(dslo_run PRIVATE dslo dslo_metrics dslo_tool_util dslo_cli
 get_filename_component(DSLO_SOURCE_MODELS_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../models ABSOLUTE)
 target_compile_definitions(dslo_run PRIVATE DSLO_SOURCE_MODELS_DIR="${DSLO_SOURCE_MODELS_DIR}")
 
-# The PCL adapter (include/dslo/pcl.hpp): header-only, PCL only here, never in the core.
-if(DSLO_WITH_PCL)
-  find_package(PCL 1.10 QUIET COMPONENTS common)
-  if(PCL_FOUND)
-    add_library(dslo_pcl INTERFACE)
-    target_include_directories(dslo_pcl SYSTEM INTERFACE ${PCL_INCLUDE_DIRS})
-    target_link_libraries(dslo_pcl INTERFACE dslo ${PCL_COMMON_LIBRARIES})
-  else()
-    message(STATUS "tools: PCL (common) not found; dslo_pcl skipped")
-  endif()
-endif()
+# Installed beside the library: bin/ finds lib/ through its RPATH, and share/dslo/ holds the
+# default model (tools/common/model_path.cpp).
+set_target_properties(dslo_run dslo_eval dslo_synth PROPERTIES
+  INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
+install(TARGETS dslo_run dslo_eval dslo_synth RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -21,10 +21,17 @@ if(TARGET dslo_synth_lib)
   target_link_libraries(test_engine_stream PRIVATE dslo_synth_lib)
 endif()
 
-# find_package(dslo) from an installed tree, in a project built without -march=native.
+# The installed tree as a user meets it: find_package(dslo) consumers (plain, and with PCL when
+# dslo::pcl is built), a pkg-config consumer, the installed tools and default model. The
+# consumers get this build's CMAKE_CXX_FLAGS (a sanitizer build's flags), never -march=native.
+set(consumer_pcl "")
+if(TARGET dslo_pcl)
+  set(consumer_pcl ${CMAKE_CURRENT_SOURCE_DIR}/consumer_pcl)
+endif()
 add_test(NAME engine.install_consumer
   COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${PROJECT_BINARY_DIR} -DSCRATCH=${DSLO_ENGINE_SCRATCH}/install
-          -DSOURCE=${CMAKE_CURRENT_SOURCE_DIR}/consumer
+          -DSOURCE=${CMAKE_CURRENT_SOURCE_DIR}/consumer -DPCL_SOURCE=${consumer_pcl}
           -DWEIGHTS=${PROJECT_SOURCE_DIR}/tests/data/golden_small_weights.safetensors
+          -DCXX=${CMAKE_CXX_COMPILER} "-DCXX_FLAGS=${CMAKE_CXX_FLAGS}"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.cmake)
-set_tests_properties(engine.install_consumer PROPERTIES TIMEOUT 300)
+set_tests_properties(engine.install_consumer PROPERTIES TIMEOUT 600)

@@ -15,15 +15,17 @@ std::string executable_dir() {
 }
 
 std::vector<std::string> default_model_candidates(const std::string& source_models_dir) {
+  // An installed tool finds the installed model first (PREFIX/bin -> PREFIX/share/dslo); a tool
+  // in a build tree has no share/dslo beside it and finds its source tree's models/.
   std::vector<std::string> candidates;
-  if (!source_models_dir.empty()) {
-    candidates.push_back((fs::path(source_models_dir) / kDefaultModelName).string());
-  }
   const std::string exe_dir = executable_dir();
   if (!exe_dir.empty()) {
-    candidates.push_back((fs::path(exe_dir) / kDefaultModelName).string());
     candidates.push_back(
         (fs::path(exe_dir).parent_path() / "share" / "dslo" / kDefaultModelName).string());
+    candidates.push_back((fs::path(exe_dir) / kDefaultModelName).string());
+  }
+  if (!source_models_dir.empty()) {
+    candidates.push_back((fs::path(source_models_dir) / kDefaultModelName).string());
   }
   return candidates;
 }
