@@ -97,6 +97,17 @@ if(TARGET dslo_run AND EXISTS ${small_model})
                 "${run}|${cli}/seq/00|--weights|${cli}/nope.safetensors")
   dslo_cli_test(dslo_run.bad_range 1 "frame 9 asked, the sequence has 4 scans"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--last|9")
+  # Issue 13: no internal prefix in a usage message, a typo gets a suggestion, and a bad --gt
+  # fails before any frame runs (no "frames" summary line).
+  dslo_cli_test(dslo_run.bad_format 2 "--format: unknown pose format 'tumm'"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--format|tumm")
+  dslo_cli_test(dslo_run.typo 2 "unknown option --frist .did you mean --first"
+                "${run}|${cli}/seq/00|--frist|1")
+  dslo_cli_test(dslo_run.bad_gt 1 "nope_gt.txt"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--gt|${cli}/nope_gt.txt"
+                -DNOT_REGEX=model|frames)
+  set_tests_properties(tools.cli.dslo_run.bad_format tools.cli.dslo_run.typo tools.cli.dslo_run.bad_gt
+                       PROPERTIES FIXTURES_REQUIRED cli_seq)
   # Issue 10: refused sequences and calibrations name the file; failed frames are counted.
   dslo_cli_test(dslo_run.gap 1 "velodyne: the scan numbering has 1 gap\\(s\\), 1 scan\\(s\\) missing \\(the first: 000002.bin\\)"
                 "${run}|${cli}/bad/gap|--weights|${small_model}")

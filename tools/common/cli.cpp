@@ -1,9 +1,29 @@
 #include "cli.hpp"
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 
 namespace dslo::tools {
+namespace {
+
+// Levenshtein distance (the few option names of a tool: no need to be clever).
+std::size_t edit_distance(const std::string& a, const std::string& b) {
+  std::vector<std::size_t> row(b.size() + 1);
+  for (std::size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (std::size_t i = 1; i <= a.size(); ++i) {
+    std::size_t diagonal = row[0];
+    row[0] = i;
+    for (std::size_t j = 1; j <= b.size(); ++j) {
+      const std::size_t up = row[j];
+      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] == b[j - 1] ? 0 : 1)});
+      diagonal = up;
+    }
+  }
+  return row[b.size()];
+}
+
+}  // namespace
 
 ArgParser::ArgParser(std::string program, std::string help)
     : program_(std::move(program)), help_(std::move(help)) {}
@@ -12,6 +32,17 @@ void ArgParser::flag(const std::string& name, bool* out) { specs_.push_back({nam
 
 void ArgParser::option(const std::string& name, std::string* out) {
   specs_.push_back({name, nullptr, out});
+}
+
+std::string ArgParser::suggestion(const std::string& arg) const {
+  // The closest declared name, when a typo (at most 2 edits, and fewer than half the name) away.
+  const Spec* best = nullptr;
+  std::size_t best_distance = 3;
+  for (const auto& s : specs_) {
+    const std::size_t d = edit_distance(arg, s.name);
+    if (d < best_distance && 2 * d < s.name.size()) best = &s, best_distance = d;
+  }
+  return best != nullptr ? " (did you mean " + best->name + "?)" : "";
 }
 
 bool ArgParser::parse(int argc, const char* const* argv, std::vector<std::string>& positional,
@@ -35,7 +66,7 @@ bool ArgParser::parse(int argc, const char* const* argv, std::vector<std::string
       for (const auto& s : specs_) {
         if (s.name == arg) spec = &s;
       }
-      if (spec == nullptr) throw UsageError("unknown option " + arg);
+      if (spec == nullptr) throw UsageError("unknown option " + arg + suggestion(arg));
       if (spec->flag != nullptr) {
         if (has_inline_value) throw UsageError(arg + " takes no value");
         *spec->flag = true;

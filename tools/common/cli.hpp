@@ -23,14 +23,15 @@ class ArgParser {
   void option(const std::string& name, std::string* out);
 
   /// Parses argv. Returns false when --help was asked (help already printed to stdout).
-  /// Throws UsageError for unknown options, missing values, or a positional count outside
-  /// [min_positional, max_positional].
+  /// Throws UsageError for unknown options (naming the closest declared one when it is a typo
+  /// away), missing values, or a positional count outside [min_positional, max_positional].
   bool parse(int argc, const char* const* argv, std::vector<std::string>& positional,
              std::size_t min_positional, std::size_t max_positional);
 
   [[nodiscard]] const std::string& program() const noexcept { return program_; }
 
  private:
+  [[nodiscard]] std::string suggestion(const std::string& arg) const;  // " (did you mean X?)"
   struct Spec {
     std::string name;
     bool* flag = nullptr;

@@ -176,7 +176,7 @@ int run_main(int argc, char** argv) {
   try {
     format = parse_pose_format(a.format);
   } catch (const dslo::Error& e) {
-    throw UsageError(std::string("--format: ") + e.what());
+    throw UsageError("--format: " + e.problem());
   }
   dslo::OdometryOptions options;
   options.num_threads = static_cast<int>(parse_long("--threads", a.threads, 0, 1024));
@@ -195,6 +195,8 @@ int run_main(int argc, char** argv) {
   if (last_arg >= 0 && last_arg < first_arg) throw UsageError("--last is before --first");
 
   const KittiSequence seq = open_kitti_sequence(a.sequence_dir);
+  // An explicit ground truth is read now, so a wrong path fails before the first frame runs.
+  if (!a.gt.empty()) (void)read_trajectory(a.gt);
   const auto first = static_cast<std::size_t>(first_arg);
   const std::size_t last =
       last_arg < 0 ? seq.scan_paths.size() - 1 : static_cast<std::size_t>(last_arg);
