@@ -56,9 +56,9 @@ struct OdometryOptions {
   /// back: the bounds above are then max_speed * frame_interval (10 m) and max_turn_rate *
   /// frame_interval (18 deg) a frame (10 Hz, the KITTI rate).
   double frame_interval = 0.1;
-  /// Fewer points surviving preprocessing is kTooFewPoints; and fewer distinct points among the
-  /// sampled ones than min(min_points, num_points) is kDegenerate. 0: the model's
-  /// levels[0].points (FPS of level 0 then never picks a point twice).
+  /// Fewer points surviving preprocessing is kTooFewPoints; fewer distinct points among the
+  /// sampled ones than min(min_points, levels[0].points) is kDegenerate (FPS of level 0 would
+  /// pick a point twice). 0: the model's levels[0].points.
   int min_points = 0;
   /// [m] sampled points spanning less than this along every axis are kDegenerate.
   double min_extent = 1.0;

@@ -109,9 +109,10 @@ OdometryImpl::OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& 
     for (int c = 0; c < 4; ++c)
       T_cam_lidar_[4 * r + c] = static_cast<float>(T_cam_lidar.matrix()(r, c));
   const ModelConfig& config = model_->config();
-  min_points_ = static_cast<std::size_t>(options_.min_points > 0 ? options_.min_points
-                                                                 : config.levels[0].points);
-  distinct_.reserve(std::min(min_points_, static_cast<std::size_t>(config.num_points)));
+  const auto level0 = static_cast<std::size_t>(config.levels[0].points);
+  min_points_ = options_.min_points > 0 ? static_cast<std::size_t>(options_.min_points) : level0;
+  min_distinct_ = std::min(min_points_, level0);  // what FPS of level 0 needs, at most
+  distinct_.reserve(min_distinct_);
   for (auto& f : frames_) f.allocate(config);
   for (auto& s : states_) s.allocate(config);
   ws_.allocate(config, model_->impl().weights(), threads_);
@@ -188,8 +189,7 @@ FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size
   const health::Spread spread = health::spread(cur.points.data(), n_sampled);
   if (!(static_cast<double>(spread.extent) >= options_.min_extent) ||
       !(static_cast<double>(spread.max_abs) <= options_.max_coordinate) ||
-      distinct_.count(cur.points.data(), n_sampled, std::min(min_points_, n_sampled)) <
-          std::min(min_points_, n_sampled))
+      distinct_.count(cur.points.data(), n_sampled, min_distinct_) < min_distinct_)
     return done(FrameStatus::kDegenerate);
   if (hook != nullptr) (*hook)("preprocessed", cur.points.data(), nullptr, config.num_points, 3);
 

@@ -44,7 +44,8 @@ class OdometryImpl {
   network::PreprocessScratch preprocess_;
 
   health::DistinctCounter distinct_;
-  std::size_t min_points_ = 1;  ///< options_.min_points resolved against the model
+  std::size_t min_points_ = 1;    ///< options_.min_points resolved against the model
+  std::size_t min_distinct_ = 1;  ///< min(min_points_, levels[0].points)
 
   // Stream state. A frame that fails the health check changes only the last three.
   std::size_t frames_since_reset_ = 0;  ///< frames cached since reset (seeds the sampling)

@@ -239,3 +239,20 @@ TEST_CASE("a T_cam_lidar finite as a double but not as a float is refused", "[ro
   bad.max_rejections = 0;
   CHECK_THROWS_WITH(dslo::Odometry(m, kTr, bad), Catch::Contains("max_rejections"));
 }
+
+TEST_CASE("duplicate points among enough distinct ones are fine", "[robustness]") {
+  // No-return points reported as (0, 0, 0) are common; they must not make a frame degenerate,
+  // even with a min_points above num_points (the distinct count asks for levels[0].points).
+  const auto m = default_model();
+  const auto good = scans(3);
+  dslo::OdometryOptions strict = one_thread();
+  strict.min_points = 5000;  // the default model samples num_points = 2048
+  dslo::Odometry odom(m, kTr, strict);
+  for (std::size_t t = 0; t < good.size(); ++t) {
+    Scan with_zeros = good[t];
+    for (int i = 0; i < 400; ++i) with_zeros.insert(with_zeros.end(), {0.f, 0.f, 0.f, 0.f});
+    const dslo::FrameResult r = push(odom, with_zeros, 0.1 * static_cast<double>(t));
+    INFO("frame " << t << ", " << r.points_kept << " points kept");
+    CHECK(r.status == (t == 0 ? FrameStatus::kFirstFrame : FrameStatus::kOk));
+  }
+}
