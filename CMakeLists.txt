@@ -41,8 +41,10 @@ configure_file(include/dslo/version.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/include/d
 include(GNUInstallDirs)  # install destinations, shared by every folder
 
 # The dependency direction is the folder order: kernels <- kernels/layers <- src (network,
-# odometry) <- tools; tests and benchmarks sit outside and may use any of them.
+# odometry) <- tools, and kernels <- src/refine <- src/odometry; tests and benchmarks sit outside
+# and may use any of them.
 add_subdirectory(kernels)
+add_subdirectory(src/refine)  # the scan-to-map refinement (docs/refinement.md), before libdslo
 add_subdirectory(src)
 if(DSLO_BUILD_TOOLS)
   add_subdirectory(tools)

@@ -3,7 +3,7 @@ add_library(dslo_catch_main STATIC catch_main.cpp)
 target_link_libraries(dslo_catch_main PUBLIC Catch2::Catch2)
 include(Catch)
 
-set(parts kernels layers engine robustness)
+set(parts kernels layers engine robustness refine)
 if(DSLO_BUILD_TOOLS)
   list(APPEND parts tools)  # the tool tests drive the tool binaries
 endif()

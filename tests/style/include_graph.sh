@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The include graph has one direction: kernels <- kernels/layers <- src/network <- src/model,
-# src/odometry <- tools, and src/weights (the file format) knows nothing of the network.
+# src/odometry <- tools; kernels <- src/refine <- src/odometry; and src/weights (the file format)
+# knows nothing of the network.
 #   tests/style/include_graph.sh SOURCE_DIR
 set -euo pipefail
 root=${1:?usage: include_graph.sh SOURCE_DIR}
@@ -26,7 +27,8 @@ for f in kernels/*.hpp kernels/*.cpp; do
 done
 forbid kernels/layers 'network/|model/|odometry/|weights/|common/' 'kernels/layers includes only kernels'
 forbid src/weights 'network/|model/|odometry/|kernels/' 'the file format knows nothing of the network'
-forbid src/network 'model/|odometry/|common/' 'the network does not include the stream or the tools'
+forbid src/network 'model/|odometry/|common/|refine/' 'the network does not include the stream, the refinement or the tools'
+forbid src/refine 'network/|model/|odometry/|weights/|common/' 'the refinement depends on the kernels and the public headers only'
 forbid src 'common/|synth/|run/|eval/' 'the library does not include the tools'
 forbid include/dslo 'network/|model/|odometry/|weights/|kernels/' 'the public headers include only public headers'
 ((status == 0)) && echo "include graph: one direction"

@@ -1,0 +1,343 @@
+#include "refine/refiner.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "dslo/error.hpp"
+#include "refine/lie.hpp"
+
+namespace dslo {
+
+const char* to_string(RefineStatus s) noexcept {
+  switch (s) {
+    case RefineStatus::kOff:
+      return "off";
+    case RefineStatus::kApplied:
+      return "applied";
+    case RefineStatus::kMapStarted:
+      return "map_started";
+    case RefineStatus::kMapRestarted:
+      return "map_restarted";
+    case RefineStatus::kTooFewPoints:
+      return "too_few_points";
+    case RefineStatus::kTooFewMatches:
+      return "too_few_matches";
+    case RefineStatus::kDegenerate:
+      return "degenerate";
+    case RefineStatus::kNotConverged:
+      return "not_converged";
+    case RefineStatus::kLargeCorrection:
+      return "large_correction";
+    case RefineStatus::kNonFinite:
+      return "non_finite";
+  }
+  return "unknown";
+}
+
+namespace refine {
+namespace {
+
+// Most points of a downsampled scan (a 0.5 m grid of a 120 000-point scan has ~30 000).
+constexpr int kMaxScanPoints = 1 << 17;
+
+double ms_since(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - since)
+      .count();
+}
+
+// exp(f log M): M scaled to f times its interval.
+Eigen::Isometry3d scale_motion(const Eigen::Isometry3d& M, double f) {
+  return se3_exp(f * se3_log(M));
+}
+
+void check(const RefineOptions& o) {
+  auto positive = [](double v) { return std::isfinite(v) && v > 0; };
+  if (!(o.min_range >= 0) || !positive(o.max_range) || !(o.max_range > o.min_range))
+    throw Error("RefineOptions: need 0 <= min_range < max_range (finite)");
+  if (!positive(o.scan_voxel) || !(o.source_voxel >= 0) || !std::isfinite(o.source_voxel) ||
+      !positive(o.map_voxel))
+    throw Error("RefineOptions: scan_voxel and map_voxel must be > 0, source_voxel >= 0");
+  if (!positive(o.scan_period) || !std::isfinite(o.reference_azimuth))
+    throw Error("RefineOptions: scan_period must be > 0 and reference_azimuth finite");
+  if (!positive(o.map_radius) || o.map_capacity < 16 || o.max_points_per_voxel < 1 ||
+      o.min_points_per_voxel < 3 || o.min_points_per_voxel > o.max_points_per_voxel ||
+      !positive(o.plane_noise) || !(o.min_plane_spread >= 0) ||
+      !std::isfinite(o.min_plane_spread) || !positive(o.max_plane_thickness))
+    throw Error(
+        "RefineOptions: need map_radius > 0, map_capacity >= 16, 3 <= min_points_per_voxel <= "
+        "max_points_per_voxel, plane_noise > 0");
+  if (o.max_iterations < 1 || !positive(o.rotation_eps) || !positive(o.translation_eps))
+    throw Error("RefineOptions: need max_iterations >= 1, rotation_eps and translation_eps > 0");
+  if (!positive(o.min_threshold) || !(o.initial_threshold >= o.min_threshold) ||
+      !(o.max_threshold >= o.initial_threshold) || !std::isfinite(o.max_threshold) ||
+      !positive(o.reference_range) || !(o.threshold_window >= 1) ||
+      !std::isfinite(o.threshold_window))
+    throw Error(
+        "RefineOptions: need 0 < min_threshold <= initial_threshold <= max_threshold, "
+        "reference_range > 0, threshold_window >= 1");
+  if (o.min_points < 1 || !(o.min_match_ratio >= 0 && o.min_match_ratio <= 1) ||
+      !(o.min_condition >= 0 && o.min_condition < 1) || !positive(o.max_correction) ||
+      !positive(o.max_correction_angle) || o.max_fallbacks < 1 || !positive(o.max_acceleration) ||
+      !positive(o.max_angular_acceleration))
+    throw Error(
+        "RefineOptions: need min_points >= 1, min_match_ratio and min_condition in [0, 1), "
+        "max_correction, max_correction_angle and the accelerations > 0, max_fallbacks >= 1");
+}
+
+}  // namespace
+
+Refiner::Refiner(const RefineOptions& options, int num_threads)
+    : options_(options), threads_(std::max(num_threads, 1)) {
+  check(options_);
+  scan_grid_.reserve(kMaxScanPoints);
+  source_grid_.reserve(kMaxScanPoints);
+  registration_.reserve(kMaxScanPoints);
+  VoxelMapOptions map;
+  map.voxel = options_.map_voxel;
+  map.capacity = options_.map_capacity;
+  map.max_points_per_voxel = options_.max_points_per_voxel;
+  map.min_points_per_voxel = options_.min_points_per_voxel;
+  map.plane_noise = options_.plane_noise;
+  map.min_spread = options_.min_plane_spread;
+  map.max_thickness = options_.max_plane_thickness;
+  map_.allocate(map);
+  scan_.assign(3 * static_cast<std::size_t>(kMaxScanPoints), 0.f);
+  first_.assign(3 * static_cast<std::size_t>(kMaxScanPoints), 0.f);
+  raw_.assign(3 * static_cast<std::size_t>(kMaxScanPoints), 0.f);
+  source_.assign(3 * static_cast<std::size_t>(kMaxScanPoints), 0.f);
+  reset();
+}
+
+void Refiner::reset() {
+  map_.clear();
+  started_ = false;
+  T_world_last_ = last_motion_ = Eigen::Isometry3d::Identity();
+  have_motion_ = false;
+  const double sigma = options_.initial_threshold / 3.0;
+  error2_ = sigma * sigma;
+  fallbacks_ = 0;
+  first_points_ = 0;
+  pruned_at_.setZero();
+}
+
+double Refiner::threshold() const noexcept {
+  return std::clamp(3.0 * std::sqrt(error2_), options_.min_threshold, options_.max_threshold);
+}
+
+std::size_t Refiner::memory_bytes() const {
+  // The downsamplers: index (two 16-byte slots and a 4-byte slot number an entry), sums, counts.
+  const std::size_t grid = static_cast<std::size_t>(kMaxScanPoints) * (2 * 16 + 4 + 24 + 4);
+  return map_.memory_bytes() + 2 * grid +
+         (scan_.size() + first_.size() + raw_.size() + source_.size()) * sizeof(float);
+}
+
+Eigen::Isometry3d Refiner::constant_velocity(double elapsed) const {
+  if (!have_motion_) return Eigen::Isometry3d::Identity();
+  return scale_motion(last_motion_, elapsed > 0 && std::isfinite(elapsed) ? elapsed : 1.0);
+}
+
+void Refiner::add_to_map(const Eigen::Isometry3d& T, int points) {
+  const Eigen::Vector3d position = T.translation();
+  if ((position - pruned_at_).norm() > 0.05 * options_.map_radius ||
+      map_.size() > map_.capacity() - map_.capacity() / 10) {
+    map_.prune(position, options_.map_radius);
+    pruned_at_ = position;
+  }
+  map_.insert(scan_.data(), points, T, threads_);
+}
+
+RefineResult Refiner::process(const float* points, std::size_t count, std::size_t stride,
+                              const Eigen::Isometry3d& motion_in, double elapsed) {
+  const auto start = std::chrono::steady_clock::now();
+  RefineResult r;
+  r.threshold = threshold();
+  if (!(elapsed > 0) || !std::isfinite(elapsed)) elapsed = 1.0;
+  const bool prior_finite = motion_in.matrix().allFinite() && rotation_angle(motion_in) < 3.1 &&
+                            motion_in.translation().norm() < 1e4;
+  const Eigen::Isometry3d motion = prior_finite ? motion_in : constant_velocity(elapsed);
+
+  auto clock = std::chrono::steady_clock::now();
+  const int m =
+      points == nullptr || stride < 3
+          ? 0
+          : scan_grid_.downsample(scan_.data(), points, count, stride, options_.scan_voxel,
+                                  options_.min_range, options_.max_range);
+  r.points_in_range = points == nullptr ? 0 : scan_grid_.points_in_range();
+  r.scan_points = m;
+  r.timings.downsample = ms_since(clock);
+
+  auto finish = [&](const Eigen::Isometry3d& T) {
+    r.T_world_cur = T;
+    r.T_prev_cur = T_world_last_.inverse() * T;
+    if (started_) {
+      last_motion_ = scale_motion(r.T_prev_cur, 1.0 / elapsed);
+      have_motion_ = true;
+    }
+    started_ = true;
+    T_world_last_ = T;
+    r.map_voxels = map_.size();
+    r.timings.total = ms_since(start);
+    return r;
+  };
+
+  if (!started_) {
+    if (m < options_.min_points) {
+      r.status = RefineStatus::kTooFewPoints;  // no map yet: the next frame tries again
+      r.T_world_cur = T_world_last_;
+      r.timings.total = ms_since(start);
+      return r;
+    }
+    clock = std::chrono::steady_clock::now();
+    add_to_map(Eigen::Isometry3d::Identity(), m);
+    r.timings.map = ms_since(clock);
+    // Its motion is not known yet: the next frame's prior de-skews it and rebuilds the map.
+    std::copy(scan_.begin(), scan_.begin() + 3 * m, first_.begin());
+    first_points_ = options_.deskew ? m : 0;
+    r.status = RefineStatus::kMapStarted;
+    return finish(Eigen::Isometry3d::Identity());
+  }
+  if (first_points_ > 0 && prior_finite) {
+    clock = std::chrono::steady_clock::now();
+    std::copy(first_.begin(), first_.begin() + 3 * first_points_, source_.begin());
+    deskew_.set_motion(scale_motion(motion, 1.0 / elapsed), options_.clockwise,
+                       options_.reference_azimuth);
+    deskew_.apply(source_.data(), first_points_);
+    map_.clear();
+    map_.insert(source_.data(), first_points_, T_world_last_, threads_);
+    r.timings.deskew = ms_since(clock);
+  }
+  first_points_ = 0;
+
+  const Eigen::Isometry3d prior = T_world_last_ * motion;
+  const bool given_is_cv = options_.prior == RefinePrior::kConstantVelocity || !prior_finite;
+  const Eigen::Isometry3d cv = constant_velocity(elapsed);
+  const Eigen::Isometry3d cv_vs_prior = motion.inverse() * cv;
+  auto fallback = [&](RefineStatus status) {
+    r.status = status;
+    // The prior's pose, unless it departs from the recent motion by more than the vehicle can
+    // accelerate over the interval (the network failing on the same scan as the registration).
+    Eigen::Isometry3d pose = prior;
+    r.constant_velocity = given_is_cv;
+    const double dt = elapsed * options_.scan_period;
+    if (!given_is_cv && have_motion_ &&
+        (cv_vs_prior.translation().norm() > 0.5 * options_.max_acceleration * dt * dt ||
+         rotation_angle(cv_vs_prior) > 0.5 * options_.max_angular_acceleration * dt * dt)) {
+      pose = T_world_last_ * cv;
+      r.constant_velocity = true;
+    }
+    if (++fallbacks_ >= options_.max_fallbacks && m >= options_.min_points) {
+      // The map has not matched for a while (or its matches were not trusted): restart it here.
+      clock = std::chrono::steady_clock::now();
+      map_.clear();
+      add_to_map(pose, m);
+      r.timings.map = ms_since(clock);
+      r.status = RefineStatus::kMapRestarted;
+      fallbacks_ = 0;
+    }
+    return finish(pose);
+  };
+  if (m < options_.min_points) return fallback(RefineStatus::kTooFewPoints);
+
+  std::copy(scan_.begin(), scan_.begin() + 3 * m, raw_.begin());
+  // Attempts, until one passes every check: the prior at the adaptive threshold; then, when the
+  // prior looks wrong (too few matches, no convergence, too large a correction), constant
+  // velocity (when it differs from the prior) and the prior again, both at the widest threshold.
+  // A degenerate or non-finite result is not retried: the geometry, not the start, is at fault.
+  struct Attempt {
+    Eigen::Isometry3d motion;
+    double threshold;
+    bool constant_velocity;
+  };
+  Attempt attempts[3];
+  int count_attempts = 0;
+  attempts[count_attempts++] = {motion, r.threshold, given_is_cv};
+  if (!given_is_cv && have_motion_ &&
+      cv_vs_prior.translation().norm() + options_.reference_range * rotation_angle(cv_vs_prior) >
+          r.threshold)
+    attempts[count_attempts++] = {cv, options_.max_threshold, true};
+  if (r.threshold < options_.max_threshold)
+    attempts[count_attempts++] = {motion, options_.max_threshold, given_is_cv};
+
+  RefineStatus first_status = RefineStatus::kOff;
+  for (int a = 0; a < count_attempts; ++a) {
+    const Attempt& attempt = attempts[a];
+    clock = std::chrono::steady_clock::now();
+    if (a > 0) std::copy(raw_.begin(), raw_.begin() + 3 * m, scan_.begin());
+    if (options_.deskew) {
+      deskew_.set_motion(scale_motion(attempt.motion, 1.0 / elapsed), options_.clockwise,
+                         options_.reference_azimuth);
+      deskew_.apply(scan_.data(), m);
+    }
+    r.timings.deskew += ms_since(clock);
+
+    clock = std::chrono::steady_clock::now();
+    const float* source = scan_.data();
+    int n = m;
+    if (options_.source_voxel > options_.scan_voxel) {
+      n = source_grid_.downsample(source_.data(), scan_.data(), static_cast<std::size_t>(m), 3,
+                                  options_.source_voxel, 0.0, std::numeric_limits<double>::max());
+      source = source_.data();
+    }
+    r.source_points = n;
+    RegistrationParams params;
+    params.max_iterations = options_.max_iterations;
+    params.rotation_eps = options_.rotation_eps;
+    params.translation_eps = options_.translation_eps;
+    params.gate = attempt.threshold;
+    params.kernel = attempt.threshold / 3.0;
+    params.num_threads = threads_;
+    const Eigen::Isometry3d start_pose = T_world_last_ * attempt.motion;
+    const RegistrationResult reg = registration_.run(map_, source, n, start_pose, params);
+    r.timings.registration += ms_since(clock);
+    r.matched = reg.matched;
+    r.iterations += reg.iterations;
+    r.condition = reg.condition;
+    r.attempts = a + 1;
+
+    const Eigen::Isometry3d correction = start_pose.inverse() * reg.T;
+    const double angle = rotation_angle(correction);
+    RefineStatus status = RefineStatus::kApplied;
+    if (!reg.finite || !reg.T.matrix().allFinite() || !std::isfinite(angle))
+      status = RefineStatus::kNonFinite;
+    else if (reg.matched < std::max(6.0, options_.min_match_ratio * n))
+      status = RefineStatus::kTooFewMatches;
+    else if (reg.condition < options_.min_condition)
+      status = RefineStatus::kDegenerate;
+    else if (!reg.converged && (reg.last_rotation > 10 * options_.rotation_eps ||
+                                reg.last_translation > 10 * options_.translation_eps))
+      status = RefineStatus::kNotConverged;
+    else if (correction.translation().norm() > options_.max_correction ||
+             angle > options_.max_correction_angle)
+      status = RefineStatus::kLargeCorrection;
+    if (status != RefineStatus::kApplied) {
+      if (a == 0) first_status = status;
+      if (status == RefineStatus::kDegenerate || status == RefineStatus::kNonFinite) break;
+      continue;
+    }
+    // Applied: the start's error feeds the threshold, the scan joins the map at the refined pose.
+    const double error = correction.translation().norm() + options_.reference_range * angle;
+    error2_ += (error * error - error2_) / options_.threshold_window;
+    fallbacks_ = 0;
+    r.correction = correction;
+    r.constant_velocity = attempt.constant_velocity;
+    r.status = RefineStatus::kApplied;
+    clock = std::chrono::steady_clock::now();
+    add_to_map(reg.T, m);
+    r.timings.map = ms_since(clock);
+    return finish(reg.T);
+  }
+  // Every attempt failed: the prior's pose, the first attempt's verdict; the map is unchanged
+  // (the scan, de-skewed by the prior, restarts it after max_fallbacks such frames).
+  if (options_.deskew && count_attempts > 1) {
+    std::copy(raw_.begin(), raw_.begin() + 3 * m, scan_.begin());
+    deskew_.set_motion(scale_motion(motion, 1.0 / elapsed), options_.clockwise,
+                       options_.reference_azimuth);
+    deskew_.apply(scan_.data(), m);
+  }
+  return fallback(first_status);
+}
+
+}  // namespace refine
+}  // namespace dslo
