@@ -153,18 +153,32 @@ dslo::OdometryOptions threads(int n) {
 }
 
 // T_prev_cur of every frame, as 16 doubles each.
-std::vector<Eigen::Matrix4d> run(const std::shared_ptr<const dslo::Model>& m,
-                                 const std::vector<std::vector<float>>& in,
-                                 const dslo::OdometryOptions& options) {
-  dslo::Odometry odom(m, kTr, options);
+// The stream's results, without assertions (Catch2's are not thread-safe: the two-stream test
+// calls this from two threads and checks in the main one).
+struct Run {
   std::vector<Eigen::Matrix4d> poses;
+  std::vector<dslo::FrameStatus> statuses;
+};
+Run run_quietly(const std::shared_ptr<const dslo::Model>& m,
+                const std::vector<std::vector<float>>& in, const dslo::OdometryOptions& options) {
+  dslo::Odometry odom(m, kTr, options);
+  Run out;
   for (std::size_t t = 0; t < in.size(); ++t) {
     const dslo::FrameResult r =
         odom.push(in[t].data(), in[t].size() / 4, 4, static_cast<double>(t));
-    REQUIRE(r.status == (t == 0 ? dslo::FrameStatus::kFirstFrame : dslo::FrameStatus::kOk));
-    poses.push_back(r.T_prev_cur.matrix());
+    out.statuses.push_back(r.status);
+    out.poses.push_back(r.T_prev_cur.matrix());
   }
-  return poses;
+  return out;
+}
+
+std::vector<Eigen::Matrix4d> run(const std::shared_ptr<const dslo::Model>& m,
+                                 const std::vector<std::vector<float>>& in,
+                                 const dslo::OdometryOptions& options) {
+  const Run r = run_quietly(m, in, options);
+  for (std::size_t t = 0; t < in.size(); ++t)
+    REQUIRE(r.statuses[t] == (t == 0 ? dslo::FrameStatus::kFirstFrame : dslo::FrameStatus::kOk));
+  return r.poses;
 }
 
 }  // namespace
@@ -217,16 +231,17 @@ TEST_CASE("two streams in two threads give the results each gives alone", "[stre
   const auto b = scans(4, 10);  // a different sequence: the same scene seen from later on
   const auto alone_a = run(m, a, threads(1));
   const auto alone_b = run(m, b, threads(1));
-  std::vector<Eigen::Matrix4d> together_a, together_b;
-  std::thread ta([&] { together_a = run(m, a, threads(1)); });
-  std::thread tb([&] { together_b = run(m, b, threads(1)); });
+  Run together_a, together_b;
+  std::thread ta([&] { together_a = run_quietly(m, a, threads(1)); });
+  std::thread tb([&] { together_b = run_quietly(m, b, threads(1)); });
   ta.join();
   tb.join();
-  REQUIRE(together_a.size() == a.size());
-  REQUIRE(together_b.size() == b.size());
+  REQUIRE(together_a.poses.size() == a.size());
+  REQUIRE(together_b.poses.size() == b.size());
   for (std::size_t t = 0; t < a.size(); ++t) {
-    CHECK(together_a[t] == alone_a[t]);
-    CHECK(together_b[t] == alone_b[t]);
+    CHECK(together_a.poses[t] == alone_a[t]);
+    CHECK(together_b.poses[t] == alone_b[t]);
+    CHECK(together_a.statuses[t] == together_b.statuses[t]);
   }
 }
 

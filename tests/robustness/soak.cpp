@@ -159,7 +159,16 @@ int main(int argc, char** argv) {
   for (const auto& [status, n] : by_status) std::printf(" %s %ld", status.c_str(), n);
   std::printf(" (%ld unexpected: not ok away from the first frame and the turn-arounds)\n",
               unexpected);
-  if (check && (rss_end - rss_warm > 1024 || rss_max - rss_warm > 1024 || unexpected > 0)) {
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  // A sanitizer's allocator keeps freed blocks in quarantine and its stack-use-after-return
+  // check allocates fake frames: RSS is no measure of the program's memory there.
+  const bool rss_meaningful = false;
+  std::printf("rss            not checked: a sanitizer build\n");
+#else
+  const bool rss_meaningful = true;
+#endif
+  const bool rss_grew = rss_meaningful && (rss_end - rss_warm > 1024 || rss_max - rss_warm > 1024);
+  if (check && (rss_grew || unexpected > 0)) {
     std::printf("soak: FAILED (RSS grew after the warm-up, or unexpected statuses)\n");
     return 1;
   }
