@@ -6,29 +6,45 @@
 // frames by status.
 //   dslo_soak [--weights FILE] [--frames N] [--warmup W] [--loop L] [--columns C] [--threads T]
 //             [--check]
-// --check: exit 1 if the RSS grew after the warm-up (by more than 1 MiB) or a frame other than
-// the first and the turn-arounds was not ok; the latency is reported, never checked (a shared
-// machine's noise is larger than any trend worth failing on).
+// --check: exit 1 if the RSS grew after the warm-up (by more than 1 MiB), the C heap in use
+// changed at all, or a frame other than the first and the turn-arounds was not ok; the latency is
+// reported, never checked (a shared machine's noise is larger than any trend worth failing on).
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
-#include <fstream>
 #include <map>
 #include <string>
 #include <vector>
+
+#include <fcntl.h>
+#include <malloc.h>
+#include <unistd.h>
 
 #include "dslo/dslo.hpp"
 #include "synth/synth.hpp"
 
 namespace {
 
+// Resident set size [KiB], from /proc/self/statm read into a stack buffer: sampling it
+// allocates nothing, so the heap check below sees only the stream.
 long rss_kib() {
-  std::ifstream status("/proc/self/status");
-  std::string line;
-  while (std::getline(status, line))
-    if (line.rfind("VmRSS:", 0) == 0) return std::stol(line.substr(6));
-  return -1;
+  const int fd = open("/proc/self/statm", O_RDONLY);
+  if (fd < 0) return -1;
+  char text[128];
+  const ssize_t n = read(fd, text, sizeof text - 1);
+  close(fd);
+  if (n <= 0) return -1;
+  text[n] = '\0';
+  long size_pages = 0, resident_pages = 0;
+  if (std::sscanf(text, "%ld %ld", &size_pages, &resident_pages) != 2) return -1;
+  return resident_pages * (sysconf(_SC_PAGESIZE) / 1024);
+}
+
+// Bytes the C heap has handed out and not taken back (glibc's counters: arena and mmap blocks).
+long heap_in_use() {
+  const struct mallinfo2 m = mallinfo2();
+  return static_cast<long>(m.uordblks + m.hblkhd);
 }
 
 double median(std::vector<double> v) {
@@ -110,8 +126,9 @@ int main(int argc, char** argv) {
       "back, %ld columns, %ld thread(s)\n",
       model->path().c_str(), frames, warmup, loop, columns, threads);
   std::map<std::string, long> by_status;
-  std::vector<double> latency;  // after the warm-up [ms]
-  long rss_warm = 0, rss_max = 0, unexpected = 0;
+  std::vector<double> latency;                        // after the warm-up [ms]
+  latency.reserve(static_cast<std::size_t>(frames));  // the heap check sees the stream only
+  long rss_warm = 0, rss_max = 0, unexpected = 0, heap_warm = 0, heap_end = 0;
   const long period = 2 * (loop - 1);
   for (long i = 0; i < frames; ++i) {
     const long phase = i % period;
@@ -127,7 +144,11 @@ int main(int argc, char** argv) {
     // motion's sequential pose.
     const bool turn = phase == loop || phase == loop + 1 || phase == 1 || phase == 2;
     if (!r.ok() && i > 0 && !turn) ++unexpected;
-    if (i == warmup) rss_warm = rss_kib();
+    if (i == frames - 1) heap_end = heap_in_use();  // before this loop's own printing
+    if (i == warmup) {
+      rss_warm = rss_kib();
+      heap_warm = heap_in_use();
+    }
     if (i >= warmup) {
       latency.push_back(ms);
       rss_max = std::max(rss_max, rss_kib());
@@ -151,6 +172,8 @@ int main(int argc, char** argv) {
       "at most (growth %+ld KiB)\n",
       static_cast<double>(rss_warm) / 1024, warmup, static_cast<double>(rss_end) / 1024,
       static_cast<double>(rss_max) / 1024, rss_end - rss_warm);
+  std::printf("heap in use    %ld bytes after the warm-up, %ld at the end (%+ld)\n", heap_warm,
+              heap_end, heap_end - heap_warm);
   std::printf(
       "latency        median %.2f ms over the first %zu frames after the warm-up, %.2f ms "
       "over the last %zu; trend %+.3f ms per 1000 frames (least squares)\n",
@@ -167,9 +190,11 @@ int main(int argc, char** argv) {
 #else
   const bool rss_meaningful = true;
 #endif
-  const bool rss_grew = rss_meaningful && (rss_end - rss_warm > 1024 || rss_max - rss_warm > 1024);
+  const bool rss_grew =
+      (rss_meaningful && (rss_end - rss_warm > 1024 || rss_max - rss_warm > 1024)) ||
+      heap_end != heap_warm;
   if (check && (rss_grew || unexpected > 0)) {
-    std::printf("soak: FAILED (RSS grew after the warm-up, or unexpected statuses)\n");
+    std::printf("soak: FAILED (RSS or heap grew after the warm-up, or unexpected statuses)\n");
     return 1;
   }
   return 0;
