@@ -32,7 +32,7 @@ json parse_header(const std::string& path, const std::string& text) {
   json header;
   try {
     header = json::parse(text, on_event);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, or out_of_range for a number like 1e999
     fail(path, std::string("bad JSON header: ") + e.what());
   }
   if (!duplicate.empty()) fail(path, "duplicate key '" + duplicate + "' in the header");

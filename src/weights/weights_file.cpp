@@ -69,7 +69,7 @@ ModelConfig parse_config(const std::string& json_text) {
   json root;
   try {
     root = json::parse(json_text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, or out_of_range for a number like 1e999
     bad_config(std::string("dslo_config is not valid JSON: ") + e.what());
   }
   require_keys(root, "",

@@ -239,6 +239,33 @@ TEST_CASE("non-finite and absurd values are refused, naming the tensor and the e
   CHECK(load_error(w.bytes(), "values_limit").empty());
 }
 
+TEST_CASE("a JSON number beyond double is a named error, not another exception", "[weights]") {
+  // Found by fuzz_weights (fuzz/regressions/weights/json_number_overflow_in_header): nlohmann
+  // reports "number overflow parsing '7e11424'" as out_of_range, not parse_error, and it escaped
+  // Model::load as something other than a dslo::Error.
+  const WeightsWriter valid = valid_writer();
+  const auto data = valid.data_section();
+  std::string header = valid.header(data);
+  const std::string key = "\"data_offsets\":[0,";
+  const std::size_t at = header.find(key);
+  REQUIRE(at != std::string::npos);
+  header.replace(at, key.size(), "\"data_offsets\":[7e11424,");
+  std::string message;
+  try {
+    const std::string path = kScratch + "/number_overflow.safetensors";
+    dslo::test::write_file(path, WeightsWriter::assemble(header, data));
+    (void)dslo::Model::load(path);
+  } catch (const dslo::Error& e) {
+    message = e.what();
+  }  // any other exception fails the test case
+  CHECK_THAT(message, Catch::Contains("bad JSON header") && Catch::Contains("7e11424"));
+
+  WeightsWriter w = valid;
+  w.metadata["dslo_config"] = R"({"num_points": 1e999})";
+  CHECK_THAT(load_error(w.bytes(), "config_overflow"),
+             Catch::Contains("dslo_config is not valid JSON") && Catch::Contains("1e999"));
+}
+
 TEST_CASE("a config beyond the stated limits is refused by name", "[weights]") {
   // Issue 10, defect 3: num_points = 1e9 passed validation, then a stream grew past 8 GB.
   const WeightsWriter valid = valid_writer();
