@@ -17,3 +17,23 @@ if(DSLO_BUILD_TOOLS)
   set_target_properties(dslo_bench PROPERTIES INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
   install(TARGETS dslo_bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()
+
+# The refinement's voxel hash against PCL's search, voxel grid and GICP (docs/refinement.md,
+# "Map search"): a comparison, built only where PCL's libraries are found; the library never
+# needs PCL. (Found by hand: PCLConfig with these components pulls in VTK's targets a second
+# time, which CMake refuses.)
+if(DSLO_WITH_PCL)
+  find_path(DSLO_PCL_INCLUDE pcl/registration/gicp.h PATH_SUFFIXES pcl-1.15 pcl-1.14 pcl-1.13 pcl-1.12)
+  set(pcl_libs)
+  foreach(part common kdtree search filters registration)
+    find_library(DSLO_PCL_${part} pcl_${part})
+    list(APPEND pcl_libs ${DSLO_PCL_${part}})
+  endforeach()
+  if(DSLO_PCL_INCLUDE AND DSLO_PCL_common AND DSLO_PCL_kdtree AND DSLO_PCL_search AND
+     DSLO_PCL_filters AND DSLO_PCL_registration)
+    add_executable(dslo_refine_pcl_bench refine_pcl_bench.cpp)
+    target_include_directories(dslo_refine_pcl_bench SYSTEM PRIVATE ${DSLO_PCL_INCLUDE})
+    target_link_libraries(dslo_refine_pcl_bench PRIVATE dslo_refine ${pcl_libs} dslo_arch)
+    target_compile_options(dslo_refine_pcl_bench PRIVATE -O3 -Wno-maybe-uninitialized)
+  endif()
+endif()

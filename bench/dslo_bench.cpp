@@ -36,14 +36,18 @@ Schedules (the DSLO paper's ablations, same weights):
   full          pyramid reuse + sequential initialisation (the default engine)
   no-seq        without sequential initialisation (coarse estimate every frame)
   no-reuse-seq  without pyramid reuse and without sequential initialisation
+  refine        full, then the scan-to-map refinement (docs/refinement.md; stage "refine")
+  cv-refine     the refinement alone, from constant velocity (the network not run)
 
 options:
   --weights FILE     model file (default: as dslo_run)
   --frames N         timed frames per schedule (default 100)
   --warmup W         warm-up frames per schedule, >= 2 (default 5)
   --threads LIST     comma-separated thread counts (default 1,2)
-  --schedules LIST   comma-separated subset of full,no-seq,no-reuse-seq (default all)
+  --schedules LIST   comma-separated subset of full,no-seq,no-reuse-seq,refine,cv-refine
+                     (default all)
   --columns C        azimuth columns of the synthetic sensor (default 1800)
+  --no-deskew        the refine schedules do not de-skew (scans already de-skewed: simulated)
   --json             print the results as JSON
   -h, --help         this help
 
@@ -57,9 +61,13 @@ exit codes: 0 ok, 1 runtime error, 2 usage error
 struct Schedule {
   std::string name;
   bool reuse_pyramid, sequential_init;
+  bool refine = false, network = true;
 };
-const std::vector<Schedule> kSchedules = {
-    {"full", true, true}, {"no-seq", true, false}, {"no-reuse-seq", false, false}};
+const std::vector<Schedule> kSchedules = {{"full", true, true},
+                                          {"no-seq", true, false},
+                                          {"no-reuse-seq", false, false},
+                                          {"refine", true, true, true, true},
+                                          {"cv-refine", true, true, true, false}};
 
 struct Scan {
   std::vector<float> points;  // 4 floats a point
@@ -121,7 +129,7 @@ nlohmann::json stats_json(const dslo::tools::LatencyStats& s) {
 }
 
 struct StageSamples {
-  std::vector<double> preprocess, pyramid, coarse, level3, level2, level1, level0, total;
+  std::vector<double> preprocess, pyramid, coarse, level3, level2, level1, level0, refine, total;
   void add(const dslo::StageTimings& t) {
     preprocess.push_back(t.preprocess);
     pyramid.push_back(t.pyramid);
@@ -130,12 +138,13 @@ struct StageSamples {
     level2.push_back(t.level2);
     level1.push_back(t.level1);
     level0.push_back(t.level0);
+    refine.push_back(t.refine);
     total.push_back(t.total);
   }
   [[nodiscard]] std::vector<std::pair<const char*, const std::vector<double>*>> named() const {
     return {{"preprocess", &preprocess}, {"pyramid", &pyramid}, {"coarse", &coarse},
             {"level3", &level3},         {"level2", &level2},   {"level1", &level1},
-            {"level0", &level0},         {"total", &total}};
+            {"level0", &level0},         {"refine", &refine},   {"total", &total}};
   }
 };
 
@@ -146,23 +155,29 @@ struct CaseResult {
   dslo::tools::LatencyStats cpu_ms;   ///< process CPU time during push(), all threads [ms]
   StageSamples stages;                ///< FrameResult timings [ms]
   std::size_t not_ok = 0;             ///< timed frames whose status was not kOk
+  std::size_t refine_fallbacks = 0;   ///< timed frames whose refinement fell back
   double flops = 0;                   ///< analytic FLOPs of a steady-state frame
 };
 
 CaseResult run_case(const std::shared_ptr<const dslo::Model>& model,
                     const Eigen::Isometry3d& T_cam_lidar, const std::vector<Scan>& scans,
-                    std::size_t warmup, const Schedule& schedule, int threads) {
+                    std::size_t warmup, const Schedule& schedule, int threads, bool deskew) {
   using Clock = std::chrono::steady_clock;
   dslo::OdometryOptions options;
   options.reuse_pyramid = schedule.reuse_pyramid;
   options.sequential_init = schedule.sequential_init;
   options.num_threads = threads;
+  options.refine.enabled = schedule.refine;
+  options.refine.deskew = deskew;
+  if (!schedule.network) options.refine.prior = dslo::RefinePrior::kConstantVelocity;
   dslo::Odometry odometry(model, T_cam_lidar, options);
   CaseResult r;
   r.schedule = schedule.name;
   r.threads = threads;
-  r.flops =
-      dslo::tools::frame_flops(model->config(), options, dslo::tools::FrameKind::kSteady).total();
+  r.flops = schedule.network ? dslo::tools::frame_flops(model->config(), options,
+                                                        dslo::tools::FrameKind::kSteady)
+                                   .total()
+                             : 0.0;
   std::vector<double> wall, cpu;
   for (std::size_t i = 0; i < scans.size(); ++i) {
     const Scan& s = scans[i];
@@ -177,6 +192,7 @@ CaseResult run_case(const std::shared_ptr<const dslo::Model>& model,
     cpu.push_back(cpu_ms);
     r.stages.add(result.timings);
     if (!result.ok()) ++r.not_ok;
+    if (dslo::is_fallback(result.refine.status)) ++r.refine_fallbacks;
   }
   r.wall_ms = dslo::tools::latency_stats(wall);
   r.cpu_ms = dslo::tools::latency_stats(cpu);
@@ -187,8 +203,9 @@ int bench_main(int argc, char** argv) {
   using namespace dslo::tools;
   ArgParser parser("dslo_bench", kHelp);
   std::string weights, frames_arg = "100", warmup_arg = "5", threads_arg = "1,2",
-                       schedules_arg = "full,no-seq,no-reuse-seq", columns_arg = "1800";
-  bool json = false;
+                       schedules_arg = "full,no-seq,no-reuse-seq,refine,cv-refine",
+                       columns_arg = "1800";
+  bool json = false, no_deskew = false;
   parser.option("--weights", &weights);
   parser.option("--frames", &frames_arg);
   parser.option("--warmup", &warmup_arg);
@@ -196,6 +213,7 @@ int bench_main(int argc, char** argv) {
   parser.option("--schedules", &schedules_arg);
   parser.option("--columns", &columns_arg);
   parser.flag("--json", &json);
+  parser.flag("--no-deskew", &no_deskew);
   std::vector<std::string> args;
   if (!parser.parse(argc, argv, args, 0, 1)) return 0;
   const auto frames = static_cast<std::size_t>(parse_long("--frames", frames_arg, 1, 1000000));
@@ -293,7 +311,7 @@ int bench_main(int argc, char** argv) {
   std::vector<CaseResult> results;
   for (int threads : thread_counts) {
     for (const auto& schedule : schedules) {
-      results.push_back(run_case(model, T_cam_lidar, scans, warmup, schedule, threads));
+      results.push_back(run_case(model, T_cam_lidar, scans, warmup, schedule, threads, !no_deskew));
       if (!json) {
         const auto& r = results.back();
         std::printf(
@@ -301,7 +319,11 @@ int bench_main(int argc, char** argv) {
             "cpu p50 %7.1f ms  %6.2f GFLOP/s%s\n",
             threads, r.schedule.c_str(), r.wall_ms.p50, r.wall_ms.p90, r.wall_ms.p99, r.wall_ms.max,
             r.cpu_ms.p50, r.flops / (r.wall_ms.p50 * 1e6),
-            r.not_ok ? ("  (" + std::to_string(r.not_ok) + " frames not ok)").c_str() : "");
+            (r.not_ok ? "  (" + std::to_string(r.not_ok) + " frames not ok)" : std::string())
+                .append(r.refine_fallbacks
+                            ? "  (" + std::to_string(r.refine_fallbacks) + " refinement fallbacks)"
+                            : std::string())
+                .c_str());
         std::fflush(stdout);
       }
     }
@@ -329,6 +351,7 @@ int bench_main(int argc, char** argv) {
            {"cpu_ms", stats_json(r.cpu_ms)},
            {"stages_ms", stages},
            {"frames_not_ok", r.not_ok},
+           {"refine_fallbacks", r.refine_fallbacks},
            {"flops_per_frame", r.flops},
            {"gflop_per_s", r.flops / (r.wall_ms.p50 * 1e6)},
            {"p50_over_full", base > 0 ? nlohmann::json(r.wall_ms.p50 / base) : nlohmann::json()}});

@@ -8,6 +8,13 @@
 #   REUSE=kiss_icp scripts/evaluate_default_model.sh   score KISS-ICP's earlier poses and timing again
 #   METHODS=dslo,lagged_gt scripts/evaluate_default_model.sh   a subset (default: dslo, dslo_no_temporal,
 #                                                        kiss_icp, lagged_gt; see dslo_train.evaluate)
+#   METHODS=dslo,dslo_refine,cv_refine,kiss_icp,lagged_gt ...  the scan-to-map refinement
+#                                                        (docs/refinement.md), with the network and alone
+#   DROP=every2 (or gaps03) scripts/evaluate_default_model.sh   the frame-dropped sequences (every second
+#                                                        frame; random gaps of 0-3 frames), into
+#                                                        data/eval_full_DROP
+#   DSLO_RUN=build-x/tools/dslo_run ...                  that dslo_run (default: the first built one
+#                                                        that passes the parity gate)
 # Needs the build (scripts/build.sh) and ../shared/kitti. Takes ~20 min on 2 quiet cores, most of it
 # KISS-ICP; the simulation takes ~7 min once.
 set -euo pipefail
@@ -24,6 +31,9 @@ for s in 07 08 09 10; do
     $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$sim/$s" --seed 0
   fi
 done
-$py -m dslo_train.evaluate --root "$sim" --seqs 07,08,09,10 --out data/eval_full \
-  --methods "${METHODS:-dslo,dslo_no_temporal,kiss_icp,lagged_gt}" \
-  --weights "${WEIGHTS:-models/dslo_default.safetensors}" --reuse "${REUSE:-}" --json data/eval_full/rows.json
+out=data/eval_full${DROP:+_$DROP}
+mkdir -p "$out"
+$py -m dslo_train.evaluate --root "$sim" --seqs 07,08,09,10 --out "$out" \
+  --methods "${METHODS:-dslo,dslo_no_temporal,kiss_icp,lagged_gt}" --drop "${DROP:-}" \
+  ${DSLO_RUN:+--dslo-run "$DSLO_RUN"} \
+  --weights "${WEIGHTS:-models/dslo_default.safetensors}" --reuse "${REUSE:-}" --json "$out/rows.json"

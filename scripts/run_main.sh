@@ -36,4 +36,6 @@ fi
 # OpenMP threads that spin at barriers lose badly when another process holds a core (measured on
 # this 2-core machine with one core busy: 458 ms -> 97 ms a frame); sleeping costs little here.
 export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
-"$root/build/tools/dslo_run" "$seq" "${weights[@]}" --out "$root/data/sample/07_f${frames}_est.txt"
+# dslo_run refines after the network (docs/refinement.md); the simulated scans are instantaneous,
+# so they are not de-skewed.
+"$root/build/tools/dslo_run" "$seq" "${weights[@]}" --no-deskew --out "$root/data/sample/07_f${frames}_est.txt"

@@ -27,13 +27,15 @@ target_include_directories(dslo
     ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(dslo
   PUBLIC Eigen3::Eigen
-  PRIVATE dslo_layers dslo_kernels nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX dslo_warnings dslo_arch)
+  PRIVATE dslo_refine dslo_layers dslo_kernels nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX
+          dslo_warnings dslo_arch)
 target_compile_options(dslo PRIVATE -O3)
 
 # Internal headers (src/, kernels/) for the engine tests and the benchmark, never installed.
 add_library(dslo_internal INTERFACE)
 target_include_directories(dslo_internal INTERFACE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR})
-target_link_libraries(dslo_internal INTERFACE dslo dslo_layers dslo_kernels nlohmann_json::nlohmann_json)
+target_link_libraries(dslo_internal INTERFACE dslo dslo_refine dslo_layers dslo_kernels
+  nlohmann_json::nlohmann_json)
 
 # --- the PCL adapter: dslo::pcl (header-only, include/dslo/pcl.hpp); PCL only here --------------
 if(DSLO_WITH_PCL)

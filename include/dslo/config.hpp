@@ -5,6 +5,8 @@
 #include <cstdint>
 #include <string>
 
+#include "dslo/refine.hpp"
+
 namespace dslo {
 
 enum class Grouping { kKnn, kBall };
@@ -69,6 +71,10 @@ struct OdometryOptions {
   /// becomes the reference (the stream restarts from it; the global pose goes on from the
   /// guess), so that a reference the world no longer matches cannot stall the stream. >= 1.
   int max_rejections = 3;
+
+  /// Scan-to-map refinement after the network (dslo/refine.hpp, docs/refinement.md): off by
+  /// default, so that Odometry runs the paper's method unless asked.
+  RefineOptions refine;
 };
 
 }  // namespace dslo

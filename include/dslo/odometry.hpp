@@ -49,6 +49,8 @@ enum class FrameStatus {
                   ///< guess is returned)
   kImplausibleMotion,  ///< the pose moves faster than max_speed or turns faster than
                        ///< max_turn_rate over the frame interval (the guess is returned)
+  kRefineFallback,     ///< the network is off (RefinePrior::kConstantVelocity) and the
+                       ///< refinement fell back: the constant-velocity guess (see `refine`)
 };
 const char* to_string(FrameStatus s) noexcept;
 
@@ -58,7 +60,7 @@ enum class InitSource { kNone, kCoarse, kSequential };
 /// Wall-clock time of each stage of one push() [ms].
 struct StageTimings {
   double preprocess = 0, pyramid = 0, coarse = 0, level3 = 0, level2 = 0, level1 = 0, level0 = 0,
-         total = 0;
+         refine = 0, total = 0;
 };
 
 struct FrameResult {
@@ -75,6 +77,11 @@ struct FrameResult {
   std::size_t points_in = 0;    ///< points given
   std::size_t points_kept = 0;  ///< points surviving the filters (before sampling to N)
   StageTimings timings;
+  /// The scan-to-map refinement (OdometryOptions::refine). When it is on, T_world_cur is the
+  /// refined pose (refine.status == kApplied) or the refinement's fallback, the pose it started
+  /// from (the network's, or constant velocity: see RefineReport), and T_prev_cur the motion
+  /// since the previous frame's T_world_cur; `status` stays the network's health verdict.
+  RefineReport refine;
   /// True only when the pose is an estimate that passed every check (never NaN).
   [[nodiscard]] bool ok() const noexcept { return status == FrameStatus::kOk; }
 };

@@ -31,10 +31,31 @@ const char* to_string(RefineStatus s) noexcept;
          s != RefineStatus::kMapRestarted;
 }
 
+/// What the refinement did with one frame (dslo::FrameResult::refine).
+struct RefineReport {
+  RefineStatus status = RefineStatus::kOff;
+  /// The pose started from constant velocity: the prior chosen, a retry that passed where the
+  /// network's pose failed, or a fallback whose network pose departed from the recent motion.
+  bool constant_velocity = false;
+  int scan_points = 0;    ///< after downsampling at scan_voxel
+  int source_points = 0;  ///< registered
+  int matched = 0;        ///< source points matched to a map plane at the last iteration
+  int iterations = 0;     ///< Gauss-Newton steps over every attempt
+  double condition = 0;   ///< of the normal equations (see min_condition)
+  double threshold = 0;   ///< [m] the correspondence threshold used
+  /// [m] the correction's translation and [rad] rotation: what registration changed in the
+  /// prior's pose (0 for a fallback)
+  double correction = 0, correction_angle = 0;
+  int map_voxels = 0;  ///< after the frame
+};
+
 /// The refinement's settings. Lengths in metres, angles in radians, in the sensor frame.
 struct RefineOptions {
   bool enabled = false;  ///< off: Odometry runs the paper's method alone
   RefinePrior prior = RefinePrior::kNetwork;
+  /// The network's next pair starts from the refined relative pose (its sequential
+  /// initialisation) instead of its own: see docs/refinement.md for the measurement.
+  bool seed_network = false;
 
   // Input and downsampling.
   double min_range = 2.0;     ///< points closer than this to the sensor are dropped (ego car)

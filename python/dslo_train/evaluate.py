@@ -13,6 +13,14 @@ Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
   lagged_gt  the floor: each frame moves as the previous frame truly moved
   dslo_no_temporal, dslo_relay_nearest, dslo_no_seq
              the engine with one of the paper's switches changed (C++ engine only)
+  dslo_refine  the engine with the scan-to-map refinement after the network (dslo_run --refine,
+             docs/refinement.md); dslo_refine_seed: and the network's next pair starts from the
+             refined pose; cv_refine: the same refinement from constant velocity, the network
+             not run (what the network contributes). No de-skewing: the simulated scans are
+             instantaneous (as for kiss_icp)
+--drop every2 | gaps03: the sequences with frames dropped (every second one; random gaps of
+0-3 frames, seed 0), written once as sequences of symbolic links beside --root (ROOT_every2/NN,
+with their own poses.txt and times.txt), so that every method runs the same frames.
 Metrics: dslo_eval EST GT --json when built, else dslo_train.metrics (the same devkit metric).
 ms/frame is wall time per frame of the method's own loop (dslo_run: the whole process, model
 load included), on whatever else the machine runs at the time.
@@ -63,12 +71,13 @@ def dslo_run_command(binary: str, seq_dir: Path, weights: str, out: Path, extra=
 def engine_agrees(binary: str, seq_dir: Path, weights: str, frames: int = 6, tol: float = 1e-3) -> tuple:
     """Parity gate: dslo_run's poses on the first frames must match the PyTorch reference stream
     on the same weights (max abs difference of the 3x4 pose entries <= tol), so a stale or mock
-    build never reports numbers as DSLO's. -> (agrees, max difference or error text)."""
+    build never reports numbers as DSLO's. The network alone: --no-refine. -> (agrees, max difference or error text)."""
     import tempfile
     seq = KittiSequence(seq_dir)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "poses.txt"
-        r = subprocess.run(dslo_run_command(binary, seq_dir, weights, out, ["--last", str(frames - 1)]),
+        r = subprocess.run(dslo_run_command(binary, seq_dir, weights, out,
+                                            ["--no-refine", "--last", str(frames - 1)]),
                            capture_output=True, text=True)
         if r.returncode != 0:
             return False, f"exit {r.returncode}: {r.stderr.strip()[-300:]}"
@@ -82,8 +91,50 @@ def engine_agrees(binary: str, seq_dir: Path, weights: str, frames: int = 6, tol
 
 # ---- methods ---------------------------------------------------------------------------------------
 # The engine's ablation switches (docs/network.md "Switches") as extra methods: C++ engine only.
-DSLO_VARIANTS = {"dslo": [], "dslo_no_temporal": ["--no-temporal"], "dslo_relay_nearest": ["--relay", "nearest"],
-                 "dslo_no_seq": ["--no-sequential-init"]}
+# dslo_run refines by default (docs/refinement.md): the network's methods switch it off.
+DSLO_VARIANTS = {"dslo": ["--no-refine"], "dslo_no_temporal": ["--no-refine", "--no-temporal"],
+                 "dslo_relay_nearest": ["--no-refine", "--relay", "nearest"],
+                 "dslo_no_seq": ["--no-refine", "--no-sequential-init"],
+                 "dslo_refine": ["--refine", "--no-deskew"],
+                 "dslo_refine_seed": ["--refine", "--refine-seed", "--no-deskew"],
+                 "cv_refine": ["--refine", "--refine-prior", "cv", "--no-deskew"]}
+
+
+def kept_frames(n: int, mode: str, seed: int = 0) -> list:
+    """The frames a --drop mode keeps of n: every2 keeps 0, 2, 4, ...; gaps03 skips a random 0-3
+    frames after each kept one (uniform, numpy's default generator with `seed`)."""
+    if mode == "every2":
+        return list(range(0, n, 2))
+    if mode == "gaps03":
+        rng = np.random.default_rng(seed)
+        out, i = [], 0
+        while i < n:
+            out.append(i)
+            i += 1 + int(rng.integers(0, 4))
+        return out
+    raise SystemExit(f"--drop: expected every2 or gaps03, got {mode!r}")
+
+
+def dropped_sequence(src: Path, dst: Path, mode: str) -> Path:
+    """dst: src with only kept_frames(); velodyne/ holds symbolic links to src's scans, renamed
+    consecutively; poses.txt and times.txt the kept rows (frame 0 is kept: the poses stay
+    relative to it). Written once; an existing complete dst is reused."""
+    seq = KittiSequence(src)
+    keep = kept_frames(len(seq), mode)
+    if (dst / "poses.txt").exists() and len(list((dst / "velodyne").glob("*.bin"))) == len(keep):
+        return dst
+    (dst / "velodyne").mkdir(parents=True, exist_ok=True)
+    for j, i in enumerate(keep):
+        link = dst / "velodyne" / f"{j:06d}.bin"
+        if link.is_symlink() or link.exists():
+            link.unlink()
+        link.symlink_to(seq.scan_paths[i].resolve())
+    (dst / "calib.txt").write_text((src / "calib.txt").read_text())
+    times = (src / "times.txt").read_text().split()
+    (dst / "times.txt").write_text("".join(times[i] + "\n" for i in keep))
+    write_poses(dst / "poses.txt", seq.poses[keep])
+    (dst / "source_frames.txt").write_text("".join(f"{i}\n" for i in keep))
+    return dst
 
 
 def run_dslo_cpp(binary: str, seq_dir: Path, weights: str, out: Path, n: int, extra: list = ()):
@@ -166,17 +217,26 @@ def main(argv=None) -> int:
     ap.add_argument("--engine", default="auto", choices=["auto", "cpp", "python"],
                     help="dslo through dslo_run (cpp), the PyTorch reference (python), or cpp when built")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
+    ap.add_argument("--dslo-run", default=None,
+                    help="the dslo_run binary to use (default: the first built one that passes the parity gate)")
+    ap.add_argument("--drop", default="", help="every2 or gaps03: run on the frame-dropped sequences")
     ap.add_argument("--reuse", default="",
                     help="comma-separated methods whose poses and timing an earlier run left in OUT "
                          "(NN/METHOD.txt and NN/METHOD.json) are scored again instead of rerun, "
                          "e.g. kiss_icp after a retraining")
     args = ap.parse_args(argv)
+    if args.drop:
+        root = Path(args.root)
+        dropped = root.parent / f"{root.name}_{args.drop}"
+        for name in args.seqs.split(","):
+            dropped_sequence(root / name, dropped / name, args.drop)
+        args.root = str(dropped)
     methods = args.methods.split(",")
     reuse = {m for m in args.reuse.split(",") if m}
     dslo_run = None
     if any(m in DSLO_VARIANTS for m in methods) and args.engine != "python":
         first_seq = Path(args.root) / args.seqs.split(",")[0]
-        for cand in find_binaries("dslo_run"):
+        for cand in ([args.dslo_run] if args.dslo_run else find_binaries("dslo_run")):
             ok, detail = engine_agrees(cand, first_seq, args.weights)
             print(f"parity gate {cand}: {'pass' if ok else 'FAIL'} ({detail})", file=sys.stderr)
             if ok:
@@ -209,7 +269,8 @@ def main(argv=None) -> int:
                 est, ms = None, None
                 if dslo_run:
                     try:
-                        est, ms = run_dslo_cpp(dslo_run, seq_dir, args.weights, est_path, len(seq))
+                        est, ms = run_dslo_cpp(dslo_run, seq_dir, args.weights, est_path, len(seq),
+                                               DSLO_VARIANTS["dslo"])
                         engine = "C++ dslo_run"
                     except RuntimeError as e:
                         if args.engine == "cpp":
@@ -250,12 +311,12 @@ def print_table(rows: list) -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['seq']} | {r['method']} | {r['engine']} | {r['frames']} | {r['path_m']:.0f} | "
-              f"{r['rte_pct']:.2f} | {r['rre_deg_per_100m']:.2f} | {r['ms_per_frame']:.0f} | {r['metric']} |")
+              f"{r['rte_pct']:.3f} | {r['rre_deg_per_100m']:.3f} | {r['ms_per_frame']:.0f} | {r['metric']} |")
     methods = list(dict.fromkeys(r["method"] for r in rows))
     for m in methods:
         sel = [r for r in rows if r["method"] == m]
         print(f"| mean | {m} | | {sum(r['frames'] for r in sel)} | {sum(r['path_m'] for r in sel):.0f} | "
-              f"{np.mean([r['rte_pct'] for r in sel]):.2f} | {np.mean([r['rre_deg_per_100m'] for r in sel]):.2f} | "
+              f"{np.mean([r['rte_pct'] for r in sel]):.3f} | {np.mean([r['rre_deg_per_100m'] for r in sel]):.3f} | "
               f"{np.mean([r['ms_per_frame'] for r in sel]):.0f} | |")
 
 

@@ -11,6 +11,7 @@
 #include "dslo/error.hpp"
 #include "model/model_impl.hpp"
 #include "odometry/odometry_impl.hpp"
+#include "refine/lie.hpp"
 
 namespace dslo {
 namespace {
@@ -93,6 +94,8 @@ const char* to_string(FrameStatus s) noexcept {
       return "non_finite";
     case FrameStatus::kImplausibleMotion:
       return "implausible_motion";
+    case FrameStatus::kRefineFallback:
+      return "refine_fallback";
   }
   return "unknown";
 }
@@ -116,6 +119,13 @@ OdometryImpl::OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& 
   for (auto& f : frames_) f.allocate(config);
   for (auto& s : states_) s.allocate(config);
   ws_.allocate(config, model_->impl().weights(), threads_);
+  if (options_.refine.enabled) {
+    Tr_ = T_cam_lidar;
+    Tr_.linear() =
+        Eigen::Quaterniond(Eigen::Matrix3d(T_cam_lidar.linear())).normalized().toRotationMatrix();
+    Tr_inv_ = Tr_.inverse();
+    refiner_ = std::make_unique<refine::Refiner>(options_.refine, threads_);  // throws dslo::Error
+  }
   reset();
 }
 
@@ -129,6 +139,10 @@ void OdometryImpl::reset() {
   rejections_ = 0;
   for (auto& f : frames_) f.valid = false;
   for (auto& s : states_) s.valid = false;
+  if (refiner_) refiner_->reset();
+  world_prev_ = refined_world_ref_ = Isometry3::Identity();
+  refine_timestamp_ = 0;
+  refine_started_ = false;
 }
 
 // A frame that failed a check: the constant-velocity guess, and one more frame interval to the
@@ -153,6 +167,89 @@ bool OdometryImpl::plausible(const Isometry3& T, double timestamp) const {
 
 FrameResult OdometryImpl::push(const float* points, std::size_t count, std::size_t stride,
                                double timestamp) {
+  if (!refiner_) return push_network(points, count, stride, timestamp);
+  if (options_.refine.prior == RefinePrior::kConstantVelocity) {
+    // The network is not run: the refinement alone, from constant velocity.
+    FrameResult result;
+    result.timestamp = timestamp;
+    result.points_in = count;
+    if ((points == nullptr && count > 0) || stride < 3 || !std::isfinite(timestamp)) {
+      result.status = FrameStatus::kInvalidInput;
+      return result;
+    }
+    refine(result, points, count, stride, timestamp, false);
+    const RefineStatus s = result.refine.status;
+    result.status = s == RefineStatus::kMapStarted ? FrameStatus::kFirstFrame
+                    : s == RefineStatus::kApplied  ? FrameStatus::kOk
+                                                   : FrameStatus::kRefineFallback;
+    result.timings.total = result.timings.refine;
+    return result;
+  }
+  const std::size_t cached_before = frames_since_reset_;
+  FrameResult result = push_network(points, count, stride, timestamp);
+  if (result.status == FrameStatus::kInvalidInput) return result;
+  refine(result, points, count, stride, timestamp, frames_since_reset_ != cached_before);
+  result.timings.total += result.timings.refine;
+  return result;
+}
+
+void OdometryImpl::refine(FrameResult& result, const float* points, std::size_t count,
+                          std::size_t stride, double timestamp, bool cached) {
+  const auto start = std::chrono::steady_clock::now();
+  const bool network = options_.refine.prior == RefinePrior::kNetwork;
+  // The time since the last refined frame, in revolutions (a frame when the stamps do not grow).
+  double elapsed = 1.0;
+  if (refine_started_ && timestamp > refine_timestamp_)
+    elapsed = (timestamp - refine_timestamp_) / options_.refine.scan_period;
+  // The prior: the network's pose of this frame in its reference frame (the last one it
+  // accepted), put on that frame's refined pose, as a motion since the last reported pose;
+  // constant velocity (the refined poses') when the network failed its health check.
+  const bool network_ok = network && result.status == FrameStatus::kOk;
+  const Eigen::Isometry3d motion =
+      network_ok ? Eigen::Isometry3d(Tr_inv_ *
+                                     Eigen::Isometry3d(world_prev_.inverse() * refined_world_ref_ *
+                                                       result.T_prev_cur) *
+                                     Tr_)
+                 : refiner_->constant_velocity(elapsed);
+  const refine::RefineResult r =
+      refiner_->process(points, count, stride, motion, elapsed, !network_ok);
+  refine_started_ = refine_started_ || r.status == RefineStatus::kMapStarted;
+  if (refine_started_) refine_timestamp_ = timestamp;
+
+  // The first frame of a map is the origin, exactly (as the network's first frame is).
+  const Isometry3 world = r.status == RefineStatus::kMapStarted
+                              ? Isometry3(Isometry3::Identity())
+                              : Isometry3(Tr_ * r.T_world_cur * Tr_inv_);
+  if (network && cached && options_.refine.seed_network && result.status == FrameStatus::kOk &&
+      r.status == RefineStatus::kApplied) {
+    // The next pair starts from the refined pose of this pair (its reference to this frame).
+    const Isometry3 T = refined_world_ref_.inverse() * world;
+    Eigen::Quaterniond q(Eigen::Matrix3d(T.linear()));
+    if (q.w() < 0) q.coeffs() = -q.coeffs();  // w >= 0, as the training labels
+    prev_pose_.q = kernels::Quaternion{static_cast<float>(q.w()), static_cast<float>(q.x()),
+                                       static_cast<float>(q.y()), static_cast<float>(q.z())};
+    for (int i = 0; i < 3; ++i) prev_pose_.t[i] = static_cast<float>(T.translation()(i));
+  }
+  if (cached) refined_world_ref_ = world;
+  result.T_prev_cur = world_prev_.inverse() * world;
+  result.T_world_cur = world_prev_ = world;
+  RefineReport& report = result.refine;
+  report.status = r.status;
+  report.constant_velocity = r.constant_velocity;
+  report.scan_points = r.scan_points;
+  report.source_points = r.source_points;
+  report.matched = r.matched;
+  report.iterations = r.iterations;
+  report.condition = r.condition;
+  report.threshold = r.threshold;
+  report.correction = r.correction.translation().norm();
+  report.correction_angle = refine::rotation_angle(r.correction);
+  report.map_voxels = r.map_voxels;
+  result.timings.refine = ms_since(start);
+}
+
+FrameResult OdometryImpl::push_network(const float* points, std::size_t count, std::size_t stride,
+                                       double timestamp) {
   const auto start = std::chrono::steady_clock::now();
   FrameResult result;
   result.timestamp = timestamp;

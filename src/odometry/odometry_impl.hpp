@@ -11,6 +11,7 @@
 #include "network/network.hpp"
 #include "network/preprocess.hpp"
 #include "odometry/health.hpp"
+#include "refine/refiner.hpp"
 
 namespace dslo {
 
@@ -58,8 +59,24 @@ class OdometryImpl {
   int rejections_ = 0;   ///< pairs failed in a row against the reference
   Isometry3 T_world_last_ = Isometry3::Identity();  ///< the last result's T_world_cur
 
+  // The scan-to-map refinement (OdometryOptions::refine; null when off). It works in the
+  // sensor frame; Tr_ is T_cam_lidar with its rotation made orthonormal, so that poses convert
+  // between the frames exactly.
+  std::unique_ptr<refine::Refiner> refiner_;
+  Eigen::Isometry3d Tr_ = Eigen::Isometry3d::Identity(), Tr_inv_ = Eigen::Isometry3d::Identity();
+  Isometry3 world_prev_ = Isometry3::Identity();         ///< the last reported T_world_cur
+  Isometry3 refined_world_ref_ = Isometry3::Identity();  ///< ... of the network's reference
+  double refine_timestamp_ = 0;                          ///< the last refined frame's [s]
+  bool refine_started_ = false;
+
   FrameResult& guess(FrameResult& result, FrameStatus status);
   bool plausible(const Isometry3& T, double timestamp) const;
+  /// The network's part of push(): the paper's method with the health check.
+  FrameResult push_network(const float* points, std::size_t count, std::size_t stride,
+                           double timestamp);
+  /// The refinement after it: `result` gets the refined pose, its report and timing.
+  void refine(FrameResult& result, const float* points, std::size_t count, std::size_t stride,
+              double timestamp, bool cached);
 };
 
 }  // namespace dslo

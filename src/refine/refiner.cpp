@@ -149,14 +149,19 @@ void Refiner::add_to_map(const Eigen::Isometry3d& T, int points) {
 }
 
 RefineResult Refiner::process(const float* points, std::size_t count, std::size_t stride,
-                              const Eigen::Isometry3d& motion_in, double elapsed) {
+                              const Eigen::Isometry3d& motion_in, double elapsed,
+                              bool is_constant_velocity) {
   const auto start = std::chrono::steady_clock::now();
   RefineResult r;
   r.threshold = threshold();
   if (!(elapsed > 0) || !std::isfinite(elapsed)) elapsed = 1.0;
   const bool prior_finite = motion_in.matrix().allFinite() && rotation_angle(motion_in) < 3.1 &&
                             motion_in.translation().norm() < 1e4;
-  const Eigen::Isometry3d motion = prior_finite ? motion_in : constant_velocity(elapsed);
+  // The prior's rotation made orthonormal: a chain of float32 quaternion poses drifts from
+  // SO(3) by ~1e-7 a frame, and the map's poses must not inherit it.
+  Eigen::Isometry3d motion = prior_finite ? motion_in : constant_velocity(elapsed);
+  motion.linear() =
+      Eigen::Quaterniond(Eigen::Matrix3d(motion.linear())).normalized().toRotationMatrix();
 
   auto clock = std::chrono::steady_clock::now();
   const int m =
@@ -211,7 +216,8 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
   first_points_ = 0;
 
   const Eigen::Isometry3d prior = T_world_last_ * motion;
-  const bool given_is_cv = options_.prior == RefinePrior::kConstantVelocity || !prior_finite;
+  const bool given_is_cv =
+      options_.prior == RefinePrior::kConstantVelocity || is_constant_velocity || !prior_finite;
   const Eigen::Isometry3d cv = constant_velocity(elapsed);
   const Eigen::Isometry3d cv_vs_prior = motion.inverse() * cv;
   auto fallback = [&](RefineStatus status) {

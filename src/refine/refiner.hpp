@@ -56,9 +56,11 @@ class Refiner {
   /// One scan (count points of stride floats, x y z first, sensor frame [m]). `motion`: the
   /// prior's motion since the previous frame (the sensor of this frame in the previous one's);
   /// `elapsed`: the time since the previous frame in revolutions (1 at the full rate; <= 0 is
-  /// taken as 1). For the first frame after a reset, both are ignored.
+  /// taken as 1). For the first frame after a reset, both are ignored. `is_constant_velocity`:
+  /// the caller passes constant_velocity() (its network failed), whatever options().prior says.
   RefineResult process(const float* points, std::size_t count, std::size_t stride,
-                       const Eigen::Isometry3d& motion, double elapsed);
+                       const Eigen::Isometry3d& motion, double elapsed,
+                       bool is_constant_velocity = false);
 
   /// The constant-velocity prior for a frame `elapsed` revolutions after the last one: the last
   /// frame-to-frame motion, scaled to the interval (identity before two frames).

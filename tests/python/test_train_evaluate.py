@@ -62,3 +62,28 @@ def test_kiss_icp_and_floor_on_a_simulated_drive(tmp_path):
         assert "C++ engine only" in str(e)
     else:
         raise AssertionError("dslo_no_temporal without the C++ engine must fail")
+
+
+def test_dropped_sequences(tmp_path):
+    """--drop: every2 keeps the even frames, gaps03 skips 0-3 frames after each kept one; the
+    derived sequence links the same scans and carries the kept poses and timestamps."""
+    from dslo_train.evaluate import dropped_sequence, kept_frames
+    assert kept_frames(7, "every2") == [0, 2, 4, 6]
+    keep = kept_frames(200, "gaps03")
+    steps = np.diff(keep)
+    assert keep[0] == 0 and set(steps) == {1, 2, 3, 4} and keep == kept_frames(200, "gaps03")
+    src = tmp_path / "sequences" / "00"
+    (src / "velodyne").mkdir(parents=True)
+    for i in range(9):
+        np.full((3, 4), i, np.float32).tofile(src / "velodyne" / f"{i:06d}.bin")
+    (src / "calib.txt").write_text(REPO_CALIB_FALLBACK)
+    (src / "times.txt").write_text("".join(f"{0.1 * i:.6e}\n" for i in range(9)))
+    poses = np.tile(np.eye(4), (9, 1, 1))
+    poses[:, 2, 3] = np.arange(9.0)
+    write_poses(src / "poses.txt", poses)
+    dst = dropped_sequence(src, tmp_path / "sequences_every2" / "00", "every2")
+    scans = sorted((dst / "velodyne").glob("*.bin"))
+    assert [p.name for p in scans] == [f"{j:06d}.bin" for j in range(5)]
+    assert np.fromfile(scans[2], np.float32)[0] == 4.0                 # frame 4's scan
+    assert np.loadtxt(dst / "poses.txt")[:, 11].tolist() == [0, 2, 4, 6, 8]
+    assert np.loadtxt(dst / "times.txt").tolist() == [0.0, 0.2, 0.4, 0.6, 0.8]

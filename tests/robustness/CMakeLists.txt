@@ -29,4 +29,8 @@ if(TARGET dslo_synth_lib)
   target_compile_options(dslo_soak PRIVATE -Wno-maybe-uninitialized)
   add_test(NAME robustness.soak_short
            COMMAND dslo_soak --frames 150 --warmup 50 --loop 30 --columns 128 --threads 1 --check)
+  # ... and with the scan-to-map refinement (docs/refinement.md): its map is allocated once.
+  add_test(NAME robustness.soak_refine_short
+           COMMAND dslo_soak --frames 150 --warmup 50 --loop 30 --columns 128 --threads 1 --refine
+                   --check)
 endif()

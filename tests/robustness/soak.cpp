@@ -5,7 +5,9 @@
 // along the way, the latency of the first and the last window of frames and its trend, and the
 // frames by status.
 //   dslo_soak [--weights FILE] [--frames N] [--warmup W] [--loop L] [--columns C] [--threads T]
-//             [--check]
+//             [--refine] [--check]
+// --refine: with the scan-to-map refinement after the network (docs/refinement.md; no de-skew,
+// the synthetic scans are instantaneous); its statuses are counted too.
 // --check: exit 1 if the RSS grew after the warm-up (by more than 1 MiB), a push() after it
 // changed the C heap in use at all, or a frame other than the first and the turn-arounds was not
 // ok; the latency is reported, never checked (a shared machine's noise is larger than any trend
@@ -73,7 +75,7 @@ double slope_per_1000(const std::vector<double>& y) {
 int main(int argc, char** argv) {
   std::string weights = std::string(DSLO_MODELS_DIR) + "/dslo_default.safetensors";
   long frames = 10000, warmup = 100, loop = 60, columns = 512, threads = 2;
-  bool check = false;
+  bool check = false, refine = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -97,10 +99,12 @@ int main(int argc, char** argv) {
       threads = std::stol(value());
     else if (a == "--check")
       check = true;
+    else if (a == "--refine")
+      refine = true;
     else {
       std::fprintf(stderr,
                    "usage: dslo_soak [--weights F] [--frames N] [--warmup W] [--loop L] "
-                   "[--columns C] [--threads T] [--check]\n");
+                   "[--columns C] [--threads T] [--refine] [--check]\n");
       return 2;
     }
   }
@@ -119,12 +123,15 @@ int main(int argc, char** argv) {
   const auto model = dslo::Model::load(weights);
   dslo::OdometryOptions odometry_options;
   odometry_options.num_threads = static_cast<int>(threads);
+  odometry_options.refine.enabled = refine;
+  odometry_options.refine.deskew = false;
   dslo::Odometry odometry(model, dslo::tools::synthetic_T_cam_lidar(), odometry_options);
 
   std::printf(
       "soak: %s, %ld frames (warm-up %ld), a %ld-frame synthetic sequence forward and "
-      "back, %ld columns, %ld thread(s)\n",
-      model->path().c_str(), frames, warmup, loop, columns, threads);
+      "back, %ld columns, %ld thread(s)%s\n",
+      model->path().c_str(), frames, warmup, loop, columns, threads,
+      refine ? ", with the refinement" : "");
   std::map<std::string, long> by_status;
   std::vector<double> latency;                        // after the warm-up [ms]
   latency.reserve(static_cast<std::size_t>(frames));  // the heap check sees the stream only
@@ -142,6 +149,7 @@ int main(int argc, char** argv) {
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
     if (i > warmup) heap_growth += heap_in_use() - heap_before;  // push() alone
     ++by_status[dslo::to_string(r.status)];
+    if (refine) ++by_status[std::string("refine:") + dslo::to_string(r.refine.status)];
     // The motion reverses at phases L and 1; the frame after a reversal starts from the old
     // motion's sequential pose.
     const bool turn = phase == loop || phase == loop + 1 || phase == 1 || phase == 2;
@@ -160,6 +168,7 @@ int main(int argc, char** argv) {
                       latency.end())));
   }
   const long rss_end = rss_kib();
+
   const std::size_t window = std::min<std::size_t>(1000, latency.size() / 2);
   const double first = median(
       std::vector<double>(latency.begin(), latency.begin() + static_cast<std::ptrdiff_t>(window)));

@@ -27,7 +27,9 @@ TEST_CASE("dslo_run writes the poses dslo::Odometry computes", "[tools][run]") {
   // The library directly, on the files as the tool reads them.
   const KittiSequence seq = open_kitti_sequence(seq_dir);
   const auto model = dslo::Model::load(weights);
-  dslo::Odometry odometry(model, seq.T_cam_lidar);
+  dslo::OdometryOptions options_as_the_tool;
+  options_as_the_tool.refine.enabled = true;  // dslo_run refines by default (the library not)
+  dslo::Odometry odometry(model, seq.T_cam_lidar, options_as_the_tool);
   PoseList expected;
   std::vector<float> scan;
   for (std::size_t i = 0; i < seq.scan_paths.size(); ++i) {

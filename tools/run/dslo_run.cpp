@@ -46,6 +46,13 @@ options:
   --no-sequential-init  coarse estimate every pair instead of starting from the previous pose
   --no-temporal      no motion-information relay: zero LSTM state every pair
   --relay M          learned (default) or nearest (copy the nearest point's state)
+  --refine           scan-to-map refinement after the network (the default, docs/refinement.md):
+                     the poses written are the refined ones
+  --no-refine        the network alone (the paper's method, the library's default)
+  --refine-prior P   network (default) or cv: constant velocity, the network not run at all
+  --refine-seed      the network's next pair starts from the refined pose
+  --no-deskew        do not de-skew the scans: they are instantaneous already (simulated, or
+                     motion-compensated); de-skewing such scans costs accuracy
   -h, --help         this help
 
 Every frame passes the library's health check (include/dslo/odometry.hpp, "Frame health"): a
@@ -57,8 +64,9 @@ exit codes: 0 ok, 1 runtime error (missing folder, no scans, bad .bin, bad calib
 
 struct RunArgs {
   std::string sequence_dir, weights, out, format = "kitti", threads = "0", first = "0", last, gt;
-  std::string relay = "learned";
+  std::string relay = "learned", refine_prior = "network";
   bool quiet = false, no_reuse = false, no_sequential_init = false, no_temporal = false;
+  bool refine = false, no_refine = false, refine_seed = false, no_deskew = false;
 };
 
 /// Picks the model file: --weights, else the default model (see --help).
@@ -71,7 +79,10 @@ struct RunReport {
   dslo::tools::PoseList poses;     ///< T_world_cur, one a frame run
   std::vector<double> timestamps;  ///< [s]
   std::vector<double> latency_ms;  ///< wall clock of push(), frames after the first
-  std::map<dslo::FrameStatus, std::size_t> by_status;  ///< frames of each status
+  std::map<dslo::FrameStatus, std::size_t> by_status;   ///< frames of each status
+  std::map<dslo::RefineStatus, std::size_t> by_refine;  ///< ... of each refinement status
+  std::size_t refine_cv = 0;                            ///< refined from constant velocity
+  std::vector<double> refine_ms;                        ///< the refinement's time, after the first
   [[nodiscard]] std::size_t count(dslo::FrameStatus s) const {
     const auto it = by_status.find(s);
     return it == by_status.end() ? 0 : it->second;
@@ -96,10 +107,21 @@ RunReport run_frames(const dslo::tools::KittiSequence& seq, dslo::Odometry& odom
     const dslo::FrameResult result = odometry.push(scan.data(), scan.size() / 4, 4, timestamp);
     const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
     ++report.by_status[result.status];
+    if (result.refine.status != dslo::RefineStatus::kOff) {
+      ++report.by_refine[result.refine.status];
+      if (result.refine.constant_velocity) ++report.refine_cv;
+      if (i > first) report.refine_ms.push_back(result.timings.refine);
+      if (dslo::is_fallback(result.refine.status) && !quiet)
+        std::fprintf(log, "%sframe %zu: refinement fell back (%s, %d of %d points matched)\n",
+                     progress.mode() == dslo::tools::Progress::Mode::kBar ? "\n" : "", i,
+                     dslo::to_string(result.refine.status), result.refine.matched,
+                     result.refine.source_points);
+    }
     if (result.status != dslo::FrameStatus::kInvalidInput) {
       T_world_cur = result.T_world_cur;  // the estimate, or the library's guess
     }
-    if (!result.ok() && result.status != dslo::FrameStatus::kFirstFrame && !quiet) {
+    if (!result.ok() && result.status != dslo::FrameStatus::kFirstFrame &&
+        result.status != dslo::FrameStatus::kRefineFallback && !quiet) {
       std::fprintf(log, "%sframe %zu (%s): %s (%zu of %zu points kept), constant-velocity guess\n",
                    progress.mode() == dslo::tools::Progress::Mode::kBar ? "\n" : "", i,
                    seq.scan_paths[i].c_str(), dslo::to_string(result.status), result.points_kept,
@@ -169,6 +191,11 @@ int run_main(int argc, char** argv) {
   parser.flag("--no-sequential-init", &a.no_sequential_init);
   parser.flag("--no-temporal", &a.no_temporal);
   parser.option("--relay", &a.relay);
+  parser.flag("--refine", &a.refine);
+  parser.flag("--no-refine", &a.no_refine);
+  parser.option("--refine-prior", &a.refine_prior);
+  parser.flag("--refine-seed", &a.refine_seed);
+  parser.flag("--no-deskew", &a.no_deskew);
   std::vector<std::string> args;
   if (!parser.parse(argc, argv, args, 1, 1)) return 0;
   a.sequence_dir = args[0];
@@ -190,6 +217,21 @@ int run_main(int argc, char** argv) {
   } else {
     throw UsageError("--relay: expected learned or nearest, got '" + a.relay + "'");
   }
+  // On by default: on every simulated sequence measured (docs/refinement.md) the refined poses
+  // are far better than the network's alone.
+  if (a.refine && a.no_refine) throw UsageError("--refine and --no-refine exclude each other");
+  options.refine.enabled = !a.no_refine;
+  options.refine.deskew = !a.no_deskew;
+  options.refine.seed_network = a.refine_seed;
+  if (a.refine_prior == "network") {
+    options.refine.prior = dslo::RefinePrior::kNetwork;
+  } else if (a.refine_prior == "cv") {
+    options.refine.prior = dslo::RefinePrior::kConstantVelocity;
+  } else {
+    throw UsageError("--refine-prior: expected network or cv, got '" + a.refine_prior + "'");
+  }
+  if (a.no_refine && (a.refine_prior != "network" || a.refine_seed || a.no_deskew))
+    throw UsageError("--refine-prior, --refine-seed and --no-deskew need the refinement");
   const long first_arg = parse_long("--first", a.first, 0, 1L << 40);
   const long last_arg = a.last.empty() ? -1 : parse_long("--last", a.last, 0, 1L << 40);
   if (last_arg >= 0 && last_arg < first_arg) throw UsageError("--last is before --first");
@@ -248,6 +290,16 @@ int run_main(int argc, char** argv) {
     std::fprintf(log, "               the failed frames' poses are the constant-velocity guess\n");
   std::fprintf(log, "latency        median %.1f ms, p95 %.1f ms (%zu frames after the first)\n",
                lat.p50, lat.p95, lat.count);
+  if (options.refine.enabled) {
+    std::string counts;
+    for (const auto& [status, n] : report.by_refine)
+      counts += (counts.empty() ? "" : ", ") + std::to_string(n) + " " + dslo::to_string(status);
+    const LatencyStats rl = latency_stats(report.refine_ms);
+    std::fprintf(log, "refinement     %s; %zu from constant velocity\n", counts.c_str(),
+                 report.refine_cv);
+    std::fprintf(log, "               median %.1f ms, p95 %.1f ms of the latency\n", rl.p50,
+                 rl.p95);
+  }
   if (!a.out.empty()) std::fprintf(log, "poses          %s\n", a.out.c_str());
   const std::string gt_path = a.gt.empty() ? find_ground_truth(a.sequence_dir) : a.gt;
   print_accuracy(log, gt_path, !a.gt.empty(), report, first, last);
