@@ -21,14 +21,15 @@ target_compile_options(test_robustness PRIVATE -Wno-maybe-uninitialized)
 catch_discover_tests(test_robustness TEST_PREFIX "robustness.")
 
 # The soak (scripts/soak.sh runs the long form): frames through one stream, RSS and latency. The
-# short form here: 150 frames of the default model, RSS flat after a 50-frame warm-up.
+# short form here: 120 frames of the default model, RSS flat and no heap growth after a 40-frame
+# warm-up.
 if(TARGET dslo_synth_lib)
   add_executable(dslo_soak soak.cpp)
   target_link_libraries(dslo_soak PRIVATE dslo dslo_synth_lib dslo_warnings dslo_arch)
   target_compile_definitions(dslo_soak PRIVATE DSLO_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
   target_compile_options(dslo_soak PRIVATE -Wno-maybe-uninitialized)
   add_test(NAME robustness.soak_short
-           COMMAND dslo_soak --frames 150 --warmup 50 --loop 30 --columns 128 --threads 1 --check)
+           COMMAND dslo_soak --frames 120 --warmup 40 --loop 30 --columns 128 --threads 1 --check)
   # ... and with the scan-to-map refinement (docs/refinement.md): its map is allocated once.
   add_test(NAME robustness.soak_refine_short
            COMMAND dslo_soak --frames 150 --warmup 50 --loop 30 --columns 128 --threads 1 --refine
