@@ -83,7 +83,8 @@ void check(const RefineOptions& o) {
       !positive(o.max_angular_acceleration))
     throw Error(
         "RefineOptions: need min_points >= 1, min_match_ratio and min_condition in [0, 1), "
-        "max_correction, max_correction_angle and the accelerations > 0, max_fallbacks >= 1");
+        "max_correction, max_correction_angle and the accelerations > 0, max_fallbacks >= 1, "
+        "prefer_matches >= 1");
 }
 
 }  // namespace
@@ -247,10 +248,12 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
   if (m < options_.min_points) return fallback(RefineStatus::kTooFewPoints);
 
   std::copy(scan_.begin(), scan_.begin() + 3 * m, raw_.begin());
-  // Attempts, until one passes every check: the prior at the adaptive threshold; then, when the
-  // prior looks wrong (too few matches, no convergence, too large a correction), constant
-  // velocity (when it differs from the prior) and the prior again, both at the widest threshold.
-  // A degenerate or non-finite result is not retried: the geometry, not the start, is at fault.
+  // Attempts: the prior at the adaptive threshold; constant velocity, when it differs from the
+  // prior by more than that threshold; the prior again at the widest threshold. The first that
+  // passes every check is taken, except that when the prior passes and constant velocity differs,
+  // constant velocity is tried too, and the two compared (below): a network that failed on this
+  // scan can lead the registration into a wrong minimum that passes the checks. A degenerate or
+  // non-finite result is not retried: the geometry, not the start, is at fault.
   struct Attempt {
     Eigen::Isometry3d motion;
     double threshold;
@@ -259,26 +262,37 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
   Attempt attempts[3];
   int count_attempts = 0;
   attempts[count_attempts++] = {motion, r.threshold, given_is_cv};
-  if (!given_is_cv && have_motion_ &&
+  const bool cv_differs =
+      !given_is_cv && have_motion_ &&
       cv_vs_prior.translation().norm() + options_.reference_range * rotation_angle(cv_vs_prior) >
-          r.threshold)
-    attempts[count_attempts++] = {cv, options_.max_threshold, true};
+          r.threshold;
+  if (cv_differs) attempts[count_attempts++] = {cv, options_.max_threshold, true};
   if (r.threshold < options_.max_threshold)
     attempts[count_attempts++] = {motion, options_.max_threshold, given_is_cv};
 
-  RefineStatus first_status = RefineStatus::kOff;
-  for (int a = 0; a < count_attempts; ++a) {
-    const Attempt& attempt = attempts[a];
-    clock = std::chrono::steady_clock::now();
-    if (a > 0) std::copy(raw_.begin(), raw_.begin() + 3 * m, scan_.begin());
+  struct Outcome {
+    RegistrationResult reg;
+    RefineStatus status = RefineStatus::kOff;
+    Eigen::Isometry3d correction = Eigen::Isometry3d::Identity();
+    double angle = 0;
+  };
+  int prepared = -1;  // the attempt scan_ is de-skewed for
+  auto prepare = [&](int a) {
+    if (prepared == a) return;
+    const auto t0 = std::chrono::steady_clock::now();
+    if (prepared >= 0) std::copy(raw_.begin(), raw_.begin() + 3 * m, scan_.begin());
     if (options_.deskew) {
-      deskew_.set_motion(scale_motion(attempt.motion, 1.0 / elapsed), options_.clockwise,
+      deskew_.set_motion(scale_motion(attempts[a].motion, 1.0 / elapsed), options_.clockwise,
                          options_.reference_azimuth);
       deskew_.apply(scan_.data(), m);
     }
-    r.timings.deskew += ms_since(clock);
-
-    clock = std::chrono::steady_clock::now();
+    prepared = a;
+    r.timings.deskew += ms_since(t0);
+  };
+  auto run = [&](int a) {
+    const Attempt& attempt = attempts[a];
+    prepare(a);
+    const auto t0 = std::chrono::steady_clock::now();
     const float* source = scan_.data();
     int n = m;
     if (options_.source_voxel > options_.scan_voxel) {
@@ -295,53 +309,74 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
     params.kernel = attempt.threshold / 3.0;
     params.num_threads = threads_;
     const Eigen::Isometry3d start_pose = T_world_last_ * attempt.motion;
-    const RegistrationResult reg = registration_.run(map_, source, n, start_pose, params);
-    r.timings.registration += ms_since(clock);
-    r.matched = reg.matched;
-    r.iterations += reg.iterations;
-    r.condition = reg.condition;
-    r.attempts = a + 1;
-
-    const Eigen::Isometry3d correction = start_pose.inverse() * reg.T;
-    const double angle = rotation_angle(correction);
-    RefineStatus status = RefineStatus::kApplied;
-    if (!reg.finite || !reg.T.matrix().allFinite() || !std::isfinite(angle))
-      status = RefineStatus::kNonFinite;
+    Outcome o;
+    o.reg = registration_.run(map_, source, n, start_pose, params);
+    r.timings.registration += ms_since(t0);
+    r.iterations += o.reg.iterations;
+    r.attempts += 1;
+    o.correction = start_pose.inverse() * o.reg.T;
+    o.angle = rotation_angle(o.correction);
+    const RegistrationResult& reg = o.reg;
+    o.status = RefineStatus::kApplied;
+    if (!reg.finite || !reg.T.matrix().allFinite() || !std::isfinite(o.angle))
+      o.status = RefineStatus::kNonFinite;
     else if (reg.matched < std::max(6.0, options_.min_match_ratio * n))
-      status = RefineStatus::kTooFewMatches;
+      o.status = RefineStatus::kTooFewMatches;
     else if (reg.condition < options_.min_condition)
-      status = RefineStatus::kDegenerate;
+      o.status = RefineStatus::kDegenerate;
     else if (!reg.converged && (reg.last_rotation > 10 * options_.rotation_eps ||
                                 reg.last_translation > 10 * options_.translation_eps))
-      status = RefineStatus::kNotConverged;
-    else if (correction.translation().norm() > options_.max_correction ||
-             angle > options_.max_correction_angle)
-      status = RefineStatus::kLargeCorrection;
-    if (status != RefineStatus::kApplied) {
-      if (a == 0) first_status = status;
-      if (status == RefineStatus::kDegenerate || status == RefineStatus::kNonFinite) break;
+      o.status = RefineStatus::kNotConverged;
+    else if (o.correction.translation().norm() > options_.max_correction ||
+             o.angle > options_.max_correction_angle)
+      o.status = RefineStatus::kLargeCorrection;
+    return o;
+  };
+
+  RefineStatus first_status = RefineStatus::kOff;
+  for (int a = 0; a < count_attempts; ++a) {
+    Outcome o = run(a);
+    if (o.status != RefineStatus::kApplied) {
+      if (a == 0) first_status = o.status;
+      if (o.status == RefineStatus::kDegenerate || o.status == RefineStatus::kNonFinite) break;
       continue;
     }
+    int chosen = a;
+    if (a == 0 && cv_differs) {
+      // Two starts that disagree, both registered. Periodic structure (a row of facades) can
+      // hold a wrong minimum that matches as well as the right one: the start that needed a
+      // correction within the threshold wins; when both or neither did, the one that matches
+      // clearly more.
+      Outcome alt = run(1);
+      auto close = [&](const Outcome& x) {
+        return x.correction.translation().norm() + options_.reference_range * x.angle <=
+               r.threshold;
+      };
+      if (alt.status == RefineStatus::kApplied &&
+          (close(alt) != close(o) ? close(alt)
+                                  : alt.reg.matched > options_.prefer_matches * o.reg.matched)) {
+        o = alt;
+        chosen = 1;
+      }
+    }
     // Applied: the start's error feeds the threshold, the scan joins the map at the refined pose.
-    const double error = correction.translation().norm() + options_.reference_range * angle;
+    prepare(chosen);
+    r.matched = o.reg.matched;
+    r.condition = o.reg.condition;
+    const double error = o.correction.translation().norm() + options_.reference_range * o.angle;
     error2_ += (error * error - error2_) / options_.threshold_window;
     fallbacks_ = 0;
-    r.correction = correction;
-    r.constant_velocity = attempt.constant_velocity;
+    r.correction = o.correction;
+    r.constant_velocity = attempts[chosen].constant_velocity;
     r.status = RefineStatus::kApplied;
     clock = std::chrono::steady_clock::now();
-    add_to_map(reg.T, m);
+    add_to_map(o.reg.T, m);
     r.timings.map = ms_since(clock);
-    return finish(reg.T);
+    return finish(o.reg.T);
   }
   // Every attempt failed: the prior's pose, the first attempt's verdict; the map is unchanged
   // (the scan, de-skewed by the prior, restarts it after max_fallbacks such frames).
-  if (options_.deskew && count_attempts > 1) {
-    std::copy(raw_.begin(), raw_.begin() + 3 * m, scan_.begin());
-    deskew_.set_motion(scale_motion(motion, 1.0 / elapsed), options_.clockwise,
-                       options_.reference_azimuth);
-    deskew_.apply(scan_.data(), m);
-  }
+  prepare(0);
   return fallback(first_status);
 }
 
