@@ -6,13 +6,30 @@ endif()
 # The real KITTI ground truth lives in ../shared beside the repository (CI: <repo>/../shared).
 get_filename_component(DSLO_SHARED_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../../../shared ABSOLUTE)
 
-add_executable(test_tools_metrics test_metrics.cpp test_io.cpp test_synth.cpp
-                                  test_stats_flops.cpp test_plot.cpp)
+add_executable(test_tools_metrics test_metrics.cpp test_io.cpp test_scan_sequence.cpp
+                                  test_synth.cpp test_stats_flops.cpp test_plot.cpp)
 target_link_libraries(test_tools_metrics PRIVATE dslo_metrics dslo_synth_lib dslo_tool_util
                                                  dslo_catch_main dslo_warnings)
 target_compile_definitions(test_tools_metrics PRIVATE
   DSLO_SHARED_DIR="${DSLO_SHARED_DIR}")
 catch_discover_tests(test_tools_metrics TEST_PREFIX "tools.")
+
+# Reading scans (issue 13): the tools' reader (.pcd and .ply through PCL where it was found), and
+# scan_io.cpp compiled once more without PCL, where .pcd and .ply must be refused, saying why.
+set(tools_with_pcl 0)
+if(TARGET dslo_scan_pcl)
+  set(tools_with_pcl 1)
+endif()
+add_executable(test_tools_scan_io test_scan_io.cpp)
+target_link_libraries(test_tools_scan_io PRIVATE dslo_scan_io dslo_catch_main dslo_warnings)
+target_compile_definitions(test_tools_scan_io PRIVATE DSLO_TEST_WITH_PCL=${tools_with_pcl})
+catch_discover_tests(test_tools_scan_io TEST_PREFIX "tools.")
+add_executable(test_tools_scan_io_no_pcl test_scan_io.cpp
+                                         ${PROJECT_SOURCE_DIR}/tools/common/scan_io.cpp)
+target_link_libraries(test_tools_scan_io_no_pcl PRIVATE dslo_io dslo_catch_main dslo_warnings)
+target_compile_definitions(test_tools_scan_io_no_pcl PRIVATE DSLO_TEST_WITH_PCL=0
+                                                             DSLO_TOOLS_WITH_PCL=0)
+catch_discover_tests(test_tools_scan_io_no_pcl TEST_PREFIX "tools.no_pcl.")
 
 # The PCL adapter against the raw-array push (needs the engine, PCL and the small test model).
 if(TARGET dslo_pcl)
@@ -107,9 +124,12 @@ if(TARGET dslo_run AND EXISTS ${small_model})
                 "${run}|${cli}/bad/bad_bin|--weights|${small_model}|--quiet|--out|${cli}/bad.txt")
   dslo_cli_test(dslo_run.bad_calib 1 "calib.txt:2: malformed Tr line: 8 numbers"
                 "${run}|${cli}/bad/bad_calib|--weights|${small_model}")
-  dslo_cli_test(dslo_run.no_calib 1 "calib.txt: cannot open calibration file"
-                "${run}|${cli}/bad/no_calib|--weights|${small_model}")
-  dslo_cli_test(dslo_run.no_scans 1 "no scans \\(\\*.bin\\) found"
+  # Issue 13: calib.txt is optional (the identity, said so), the sensor-to-body transform can come
+  # from the command line instead.
+  dslo_cli_test(dslo_run.no_calib 0 "calibration +identity: no calib.txt and no --sensor-to-body.*--sensor-to-body flu"
+                "${run}|${cli}/bad/no_calib|--weights|${small_model}|--quiet|--out|${cli}/no_calib.txt"
+                -DOUT_FILE=${cli}/no_calib.txt -DOUT_LINES=4)
+  dslo_cli_test(dslo_run.no_scans 1 "velodyne: no scans \\(\\*.bin, \\*.pcd or \\*.ply\\) found"
                 "${run}|${cli}/bad/no_scans|--weights|${small_model}")
   dslo_cli_test(dslo_run.bad_weights 1 "nope.safetensors"
                 "${run}|${cli}/seq/00|--weights|${cli}/nope.safetensors")
@@ -149,6 +169,91 @@ if(TARGET dslo_run AND EXISTS ${small_model})
   set_tests_properties(tools.cli.dslo_run.bad_weights tools.cli.dslo_run.bad_range
                        PROPERTIES FIXTURES_REQUIRED cli_seq)
 endif()
+# Issue 13: the other inputs of dslo_run (plain folders, .pcd and .ply, the sensor-to-body
+# transform of the command line), its results folder, and dslo_eval pairing TUM files by time.
+if(TARGET dslo_run AND EXISTS ${small_model})
+  add_test(NAME tools.cli.format_inputs
+           COMMAND ${CMAKE_COMMAND} -DSYNTH=$<TARGET_FILE:dslo_synth> -DSRC=${cli}/seq/00
+                   -DDST=${cli}/formats -P ${CMAKE_CURRENT_SOURCE_DIR}/make_format_inputs.cmake)
+  set_tests_properties(tools.cli.format_inputs PROPERTIES FIXTURES_REQUIRED cli_seq
+                                                         FIXTURES_SETUP cli_formats)
+  set(formats ${cli}/formats)
+  dslo_cli_test(dslo_run.plain_bin 0 "plain layout, .bin scans.*calibration +[^\n]*plain_bin/calib.txt \\(Tr\\).*frames +4 \\(3 ok, 1 first"
+                "${run}|${formats}/plain_bin|--weights|${small_model}|--quiet|--out|${cli}/plain_bin.txt"
+                -DOUT_FILE=${cli}/plain_bin.txt -DOUT_LINES=4)
+  dslo_cli_test(dslo_run.no_scans_plain 1 "empty: no scans: no velodyne/ folder \\(KITTI layout\\), and no \\*.bin, \\*.pcd or \\*.ply files"
+                "${run}|${formats}/empty|--weights|${small_model}")
+  dslo_cli_test(dslo_run.mixed_formats 1 "mixed: scans of more than one format: 4 .bin \\(000000.bin\\), 1 .ply \\(000001.ply\\)"
+                "${run}|${formats}/mixed|--weights|${small_model}")
+  dslo_cli_test(dslo_run.sensor_to_body 0 "calibration +--sensor-to-body flu \\(overrides [^)]*calib.txt\\).*frames +4"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--sensor-to-body|flu|--quiet|--out|${cli}/flu.txt"
+                -DOUT_FILE=${cli}/flu.txt -DOUT_LINES=4)
+  dslo_cli_test(dslo_run.sensor_to_body_12 0 "calibration +--sensor-to-body 0 -1 0 0 0 0 -1 0 1 0 0 0"
+                "${run}|${formats}/plain_bin_no_calib|--weights|${small_model}|--sensor-to-body|0 -1 0 0 0 0 -1 0 1 0 0 0|--quiet|--out|${cli}/s2b12.txt"
+                -DNOT_REGEX=overrides -DOUT_FILE=${cli}/s2b12.txt -DOUT_LINES=4)
+  dslo_cli_test(dslo_run.calib_flag 0 "calibration +[^\n]*seq/00/calib.txt \\(Tr\\)"
+                "${run}|${formats}/plain_bin_no_calib|--weights|${small_model}|--calib|${cli}/seq/00/calib.txt|--quiet|--out|${cli}/calib_flag.txt"
+                -DOUT_FILE=${cli}/calib_flag.txt -DOUT_LINES=4)
+  dslo_cli_test(dslo_run.bad_sensor_to_body 2 "--sensor-to-body: 3 numbers; expected 12 \\(3x4 row-major"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--sensor-to-body|1 2 3")
+  dslo_cli_test(dslo_run.sensor_to_body_and_calib 2 "--sensor-to-body and --calib exclude each other"
+                "${run}|${cli}/seq/00|--sensor-to-body|flu|--calib|${cli}/seq/00/calib.txt")
+  # The results folder: both pose formats, the settings, the latency, the metrics, the summary;
+  # no poses on standard output (settings.json etc. are checked in test_tools_run).
+  dslo_cli_test(dslo_run.results 0 "results +[^\n]*results/00_[0-9]+_[0-9]+"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--quiet|--results|${cli}/results"
+                "-DNOT_REGEX=[0-9]e[-+][0-9][0-9]" -DOUT_FILE=${cli}/results/latest/poses_tum.txt -DOUT_LINES=4
+                "-DEXPECT_FILES=${cli}/results/latest/poses_kitti.txt|${cli}/results/latest/settings.json|${cli}/results/latest/latency.json|${cli}/results/latest/metrics.json|${cli}/results/latest/frames.csv|${cli}/results/latest/summary.txt")
+  set_tests_properties(tools.cli.dslo_run.sensor_to_body tools.cli.dslo_run.bad_sensor_to_body
+                       tools.cli.dslo_run.sensor_to_body_and_calib
+                       PROPERTIES FIXTURES_REQUIRED cli_seq)
+  set_tests_properties(tools.cli.dslo_run.results tools.cli.dslo_run.plain_bin
+                       tools.cli.dslo_run.no_scans_plain
+                       tools.cli.dslo_run.mixed_formats tools.cli.dslo_run.sensor_to_body_12
+                       tools.cli.dslo_run.calib_flag
+                       PROPERTIES FIXTURES_REQUIRED "cli_seq;cli_formats")
+  if(TARGET dslo_scan_pcl)
+    dslo_cli_test(dslo_run.pcd_plain 0 "plain layout, .pcd scans.*frames +4 \\(3 ok, 1 first"
+                  "${run}|${formats}/pcd_plain|--weights|${small_model}|--quiet|--out|${cli}/pcd_plain.txt"
+                  -DOUT_FILE=${cli}/pcd_plain.txt -DOUT_LINES=4 -DSAME_AS=${cli}/plain_bin.txt)
+    dslo_cli_test(dslo_run.ply_kitti 0 "KITTI layout, .ply scans.*frames +4 \\(3 ok, 1 first"
+                  "${run}|${formats}/ply_kitti|--weights|${small_model}|--quiet|--out|${cli}/ply_kitti.txt"
+                  -DOUT_FILE=${cli}/ply_kitti.txt -DOUT_LINES=4 -DSAME_AS=${cli}/plain_bin.txt)
+    dslo_cli_test(dslo_run.bad_pcd 1 "bad_pcd/000002.pcd: unreadable PCD file: no PCD header"
+                  "${run}|${formats}/bad_pcd|--weights|${small_model}|--quiet|--out|${cli}/bad_pcd.txt")
+    dslo_cli_test(dslo_run.pcd_no_xyz 1 "000001.pcd: PCD file without numeric x, y and z fields \\(fields: a b c\\)"
+                  "${run}|${formats}/pcd_no_xyz|--weights|${small_model}|--quiet|--out|${cli}/pcd_no_xyz.txt")
+    set_tests_properties(tools.cli.dslo_run.pcd_plain tools.cli.dslo_run.ply_kitti
+                         tools.cli.dslo_run.bad_pcd tools.cli.dslo_run.pcd_no_xyz
+                         PROPERTIES FIXTURES_REQUIRED "cli_seq;cli_formats")
+    # Compared with the .bin run of the same scans: run after it.
+    set_tests_properties(tools.cli.dslo_run.pcd_plain tools.cli.dslo_run.ply_kitti
+                         PROPERTIES DEPENDS tools.cli.dslo_run.plain_bin)
+  endif()
+endif()
+if(TARGET dslo_eval AND TARGET dslo_synth)
+  # 40 frames at 50 m/s (200 m); the estimate is the ground truth of frames 5..30 (125 m), in TUM
+  # format: paired by timestamp with the whole ground truth, an error of zero.
+  add_test(NAME tools.cli.tum_inputs
+           COMMAND ${CMAKE_COMMAND} -DSYNTH=$<TARGET_FILE:dslo_synth> -DDST=${cli}/tum
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/make_tum_inputs.cmake)
+  set_tests_properties(tools.cli.tum_inputs PROPERTIES FIXTURES_SETUP cli_tum)
+  set(eval "$<TARGET_FILE:dslo_eval>")
+  dslo_cli_test(dslo_eval.tum_by_timestamp 0 "by timestamp: 26 poses to ground-truth poses 5..30 of 40.*RTE +0.0000 %.*ATE \\(rigid, RMSE\\) +0.0000 m"
+                "${eval}|${cli}/tum/part.txt|${cli}/tum/seq/poses_tum.txt|--plot|${cli}/tum/part.svg")
+  dslo_cli_test(dslo_eval.tum_by_timestamp_json 0 "\"alignment\": {[^}]*\"by\": \"timestamp\"[^}]*\"first_matched\": 5"
+                "${eval}|${cli}/tum/part.txt|${cli}/tum/seq/poses_tum.txt|--json")
+  dslo_cli_test(dslo_eval.tum_by_index 1 "different lengths: [^\n]*part.txt has 26 poses, [^\n]*poses_tum.txt has 40"
+                "${eval}|${cli}/tum/part.txt|${cli}/tum/seq/poses_tum.txt|--by-index")
+  dslo_cli_test(dslo_eval.kitti_part 1 "different lengths: .*\\(two TUM files would be paired by timestamp\\)"
+                "${eval}|${cli}/tum/part.txt|${cli}/tum/seq/poses.txt")
+  dslo_cli_test(dslo_eval.tum_no_match 1 "estimate pose 25 \\(t = 3.040000 s\\) has no ground-truth pose within 0.010000 s \\(the nearest: t = 3.000000 s"
+                "${eval}|${cli}/tum/part_late.txt|${cli}/tum/seq/poses_tum.txt")
+  set_tests_properties(tools.cli.dslo_eval.tum_by_timestamp tools.cli.dslo_eval.tum_by_timestamp_json
+                       tools.cli.dslo_eval.tum_by_index tools.cli.dslo_eval.kitti_part
+                       tools.cli.dslo_eval.tum_no_match PROPERTIES FIXTURES_REQUIRED cli_tum)
+endif()
+
 if(TARGET dslo_bench AND EXISTS ${small_model})
   dslo_cli_test(dslo_bench.small 0 "\"gflop_per_s\".*\"peak_rss_mb\""
                 "$<TARGET_FILE:dslo_bench>|--weights|${small_model}|--frames|2|--warmup|2|--threads|1|--schedules|full,no-seq|--columns|120|--json")
@@ -160,10 +265,12 @@ endif()
 # dslo_run end to end against the library on the same files (needs the engine and the model).
 if(TARGET dslo_run AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/../data/golden_small_weights.safetensors)
   add_executable(test_tools_run test_run_tool.cpp)
-  target_link_libraries(test_tools_run PRIVATE dslo dslo_synth_lib dslo_catch_main dslo_warnings)
+  target_link_libraries(test_tools_run PRIVATE dslo dslo_synth_lib nlohmann_json::nlohmann_json
+                                              dslo_catch_main dslo_warnings)
   get_filename_component(DSLO_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../data ABSOLUTE)
   target_compile_definitions(test_tools_run PRIVATE DSLO_TEST_DATA_DIR="${DSLO_TEST_DATA_DIR}"
-                                                    DSLO_RUN_EXE="$<TARGET_FILE:dslo_run>")
+                                                    DSLO_RUN_EXE="$<TARGET_FILE:dslo_run>"
+                                                    DSLO_TEST_WITH_PCL=${tools_with_pcl})
   add_dependencies(test_tools_run dslo_run)
   catch_discover_tests(test_tools_run TEST_PREFIX "tools.")
 endif()

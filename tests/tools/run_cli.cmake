@@ -1,7 +1,8 @@
 # Runs one command line and checks its exit code and output (ctest driver for the CLI tests).
 #   cmake -DCMD="prog|arg1|arg2" -DRC=0 [-DREGEX=re] [-DNOT_REGEX=re] [-DOUT_FILE=f -DOUT_LINES=n]
-#         -P run_cli.cmake
+#         [-DSAME_AS=f] [-DEXPECT_FILES="f1|f2"] -P run_cli.cmake
 # NOT_REGEX: the output must not match it (e.g. a run that must fail before its first frame).
+# SAME_AS: OUT_FILE must equal this file byte for byte; EXPECT_FILES: files that must exist.
 # CMD is '|'-separated so that it survives add_test's list handling.
 string(REPLACE "|" ";" command "${CMD}")
 execute_process(COMMAND ${command} RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
@@ -21,5 +22,20 @@ if(DEFINED OUT_FILE)
   if(NOT n EQUAL OUT_LINES)
     message(FATAL_ERROR "${OUT_FILE}: ${n} lines, expected ${OUT_LINES}")
   endif()
+endif()
+if(DEFINED SAME_AS)
+  execute_process(COMMAND ${CMAKE_COMMAND} -E compare_files "${OUT_FILE}" "${SAME_AS}"
+                  RESULT_VARIABLE differ)
+  if(differ)
+    message(FATAL_ERROR "${OUT_FILE} differs from ${SAME_AS}")
+  endif()
+endif()
+if(DEFINED EXPECT_FILES)
+  string(REPLACE "|" ";" expected "${EXPECT_FILES}")
+  foreach(f ${expected})
+    if(NOT EXISTS "${f}")
+      message(FATAL_ERROR "${f} was not written\n--- output:\n${all}")
+    endif()
+  endforeach()
 endif()
 message(STATUS "ok (exit ${rc})")

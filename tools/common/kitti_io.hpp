@@ -28,6 +28,16 @@ struct KittiSequence {
 /// at least one line per scan.
 KittiSequence open_kitti_sequence(const std::string& dir);
 
+/// The scans NNNNNN<extension> of `folder` (lower case with the dot, ".bin"; file names match
+/// it in any case), in number order, under the numbering rules of open_kitti_sequence (a stray
+/// name, a duplicate number or a gap is an error naming the first one). Empty when the folder
+/// holds no such file.
+std::vector<std::string> list_numbered_scans(const std::string& folder,
+                                             const std::string& extension);
+
+/// DIR/times.txt, checked to hold at least `scans` timestamps; empty when there is no such file.
+std::vector<double> read_times_for(const std::string& dir, std::size_t scans);
+
 /// Reads one velodyne scan into `points` (4 floats a point; resized, capacity reused).
 /// Throws when the file cannot be read or its size is not a multiple of 16 bytes.
 void read_velodyne_bin(const std::string& path, std::vector<float>& points);
@@ -39,6 +49,16 @@ void write_velodyne_bin(const std::string& path, const std::vector<float>& point
 /// Throws when the file is missing, has no `Tr:` line, the line does not hold 12 numbers, a
 /// number is beyond the float32 range, or the 3x3 part is not a rotation.
 Eigen::Isometry3d read_calib_tr(const std::string& path);
+
+/// A sensor-to-body transform written on a command line, one of
+///   12 numbers  r00 r01 r02 tx r10 r11 r12 ty r20 r21 r22 tz  (3x4 row-major, like KITTI's Tr)
+///    7 numbers  tx ty tz qx qy qz qw                           (TUM / ROS TF order)
+///   identity    no rotation, no translation
+///   flu         the axes of a ROS (REP 103) or Velodyne sensor, x forward, y left, z up, turned
+///               into camera 0's x right, y down, z forward (KITTI's Tr without its offsets)
+/// Numbers are separated by spaces or commas. Throws dslo::Error naming the problem (count, a
+/// token that is not a number, a 3x3 part that is not a rotation, a zero quaternion).
+Eigen::Isometry3d parse_sensor_to_body(const std::string& text);
 
 /// Writes a calib.txt with P0..P3 (KITTI's sequence-00 intrinsics, for tools that expect them)
 /// and the given `Tr`.

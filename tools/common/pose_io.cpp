@@ -1,6 +1,8 @@
 #include "pose_io.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <memory>
 #include <sstream>
@@ -125,6 +127,40 @@ PoseList rebase(const PoseList& poses, std::size_t first, std::size_t last) {
   out.reserve(last - first + 1);
   for (std::size_t i = first; i <= last; ++i) out.push_back(origin_inv * poses[i]);
   return out;
+}
+
+std::vector<std::size_t> associate_by_timestamp(const std::vector<double>& est,
+                                                const std::vector<double>& gt, double max_dt) {
+  auto seconds = [](double t) {
+    char text[48];
+    std::snprintf(text, sizeof text, "%.6f", t);
+    return std::string(text);
+  };
+  if (gt.empty()) throw Error("no ground-truth timestamps to align to");
+  for (std::size_t i = 1; i < gt.size(); ++i)
+    if (gt[i] < gt[i - 1])
+      throw Error("ground-truth timestamps go back at pose " + std::to_string(i) + " (" +
+                  seconds(gt[i - 1]) + " then " + seconds(gt[i]) + ")");
+  std::vector<std::size_t> matched;
+  matched.reserve(est.size());
+  for (std::size_t i = 0; i < est.size(); ++i) {
+    const auto after = std::lower_bound(gt.begin(), gt.end(), est[i]);
+    auto nearest = after;
+    if (after == gt.end() || (after != gt.begin() && est[i] - *(after - 1) <= *after - est[i]))
+      nearest = after - 1;
+    const double dt = std::abs(*nearest - est[i]);
+    if (!(dt <= max_dt))
+      throw Error("estimate pose " + std::to_string(i) + " (t = " + seconds(est[i]) +
+                  " s) has no ground-truth pose within " + seconds(max_dt) +
+                  " s (the nearest: t = " + seconds(*nearest) + " s)");
+    const auto index = static_cast<std::size_t>(nearest - gt.begin());
+    if (!matched.empty() && index <= matched.back())
+      throw Error("estimate poses " + std::to_string(i - 1) + " and " + std::to_string(i) +
+                  " match the same ground-truth pose (t = " + seconds(*nearest) +
+                  " s): the estimate is denser than the ground truth, or its timestamps go back");
+    matched.push_back(index);
+  }
+  return matched;
 }
 
 }  // namespace dslo::tools

@@ -42,4 +42,11 @@ void write_trajectory(const std::string& path, PoseFormat format, const PoseList
 /// Throws dslo::Error when the range does not fit.
 PoseList rebase(const PoseList& poses, std::size_t first, std::size_t last);
 
+/// Timestamp association of two trajectories (TUM files): for each of `est`'s timestamps, the
+/// index of the `gt` timestamp nearest to it, which must be within `max_dt` [s]. `gt` must not
+/// go back in time. Throws dslo::Error naming the first estimate timestamp without a match,
+/// or two estimates matched to one ground-truth pose (est denser than gt, or max_dt too wide).
+std::vector<std::size_t> associate_by_timestamp(const std::vector<double>& est,
+                                                const std::vector<double>& gt, double max_dt);
+
 }  // namespace dslo::tools

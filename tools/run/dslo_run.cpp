@@ -1,31 +1,44 @@
-// dslo_run SEQUENCE_DIR: runs dslo::Odometry over a KITTI-format sequence and writes one pose
-// per frame, with a progress display and a latency / accuracy summary.
+// dslo_run SEQUENCE_DIR: runs dslo::Odometry over a folder of scans (KITTI layout or plain;
+// .bin, .pcd, .ply) and writes one pose per frame, with a progress display and a latency /
+// accuracy summary, optionally into a results folder per run (run/results.hpp).
 #include <chrono>
+#include <cstdarg>
 #include <cstdio>
 #include <map>
 #include <memory>
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "common/cli.hpp"
 #include "common/kitti_io.hpp"
 #include "common/metrics.hpp"
+#include "common/metrics_json.hpp"
 #include "common/model_path.hpp"
 #include "common/pose_io.hpp"
 #include "common/progress.hpp"
+#include "common/scan_io.hpp"
+#include "common/scan_sequence.hpp"
 #include "common/stats.hpp"
 #include "dslo/error.hpp"
 #include "dslo/model.hpp"
 #include "dslo/odometry.hpp"
+#include "dslo/version.hpp"
+#include "run/results.hpp"
 
 namespace {
 
 constexpr const char* kHelp = R"(usage: dslo_run SEQUENCE_DIR [options]
 
-Runs DSLO LiDAR odometry over a KITTI-format sequence folder
-  SEQUENCE_DIR/velodyne/NNNNNN.bin   scans (float32 x, y, z, intensity), read in name order
-  SEQUENCE_DIR/calib.txt             the Tr: line (Velodyne -> camera 0)
-  SEQUENCE_DIR/times.txt             timestamps [s] (optional; else 0.1 s a frame)
+Runs DSLO LiDAR odometry over a folder of scans, in either layout:
+  KITTI   SEQUENCE_DIR/velodyne/NNNNNN.EXT  numbered 0, 1, 2, ... without a gap
+  plain   SEQUENCE_DIR/*.EXT                 the scan files themselves, in name order (digit
+                                             runs by value: 2.pcd before 10.pcd)
+EXT is .bin (KITTI: float32 x, y, z, intensity), .pcd or .ply (read through PCL, in builds
+where PCL was found), one format a sequence. Beside the scans, both optional:
+  SEQUENCE_DIR/calib.txt   the Tr: line, sensor -> camera 0 (else --sensor-to-body, else identity)
+  SEQUENCE_DIR/times.txt   timestamps [s], one a scan in scan order (else 0.1 s a frame)
 and writes one pose a frame: T_world_cur of camera 0, the KITTI ground-truth convention
 (the first frame is the identity), flushed line by line.
 
@@ -33,9 +46,18 @@ options:
   --weights FILE     model file (default: models/dslo_default.safetensors of the source tree
                      this binary was configured from, else dslo_default.safetensors next to
                      the binary or in ../share/dslo/)
-  --out FILE         write poses to FILE (default: standard output; messages then go to
-                     standard error)
-  --format F         kitti (3x4 row-major, default) or tum (timestamp tx ty tz qx qy qz qw)
+  --out FILE         write poses to FILE (default: standard output, unless --results; messages
+                     then go to standard error)
+  --format F         the format of --out: kitti (3x4 row-major, default) or tum (timestamp tx
+                     ty tz qx qy qz qw)
+  --results DIR      a results folder for this run, DIR/NAME_YYYYMMDD_HHMMSS/ (NAME: the
+                     sequence folder's name), DIR/latest pointing at it: poses_kitti.txt,
+                     poses_tum.txt, frames.csv, settings.json, latency.json, metrics.json (with
+                     ground truth), summary.txt
+  --sensor-to-body T the sensor -> camera-0 transform, instead of calib.txt: 12 numbers (3x4
+                     row-major like KITTI's Tr), 7 numbers (tx ty tz qx qy qz qw), 'identity', or
+                     'flu' (a sensor with x forward, y left, z up: ROS REP 103, Velodyne)
+  --calib FILE       a KITTI calib.txt elsewhere (its Tr: line), instead of SEQUENCE_DIR's
   --threads N        OpenMP threads inside the engine (default 0: OpenMP's default)
   --first I          first frame index to run (default 0)
   --last J           last frame index to run, inclusive (default: the last scan)
@@ -55,16 +77,20 @@ options:
                      motion-compensated); de-skewing such scans costs accuracy
   -h, --help         this help
 
+The model works in camera 0's axes (x right, y down, z forward): scans of a sensor with other
+axes need their rotation (calib.txt, --sensor-to-body). Without either the transform is the
+identity, and the run says so.
+
 Every frame passes the library's health check (include/dslo/odometry.hpp, "Frame health"): a
 frame that fails it (empty, too few points, degenerate, non-finite, implausible motion) is
 reported as it happens, written with the library's constant-velocity guess, and counted by
 status in the summary. A run in which no frame after the first got an estimate fails (exit 1).
-exit codes: 0 ok, 1 runtime error (missing folder, no scans, bad .bin, bad calib, model), 2 usage
+exit codes: 0 ok, 1 runtime error (missing folder, no scans, bad scan, bad calib, model), 2 usage
 )";
 
 struct RunArgs {
   std::string sequence_dir, weights, out, format = "kitti", threads = "0", first = "0", last, gt;
-  std::string relay = "learned", refine_prior = "network";
+  std::string relay = "learned", refine_prior = "network", results, sensor_to_body, calib;
   bool quiet = false, no_reuse = false, no_sequential_init = false, no_temporal = false;
   bool refine = false, no_refine = false, refine_seed = false, no_deskew = false;
 };
@@ -74,6 +100,74 @@ std::string resolve_weights(const std::string& weights) {
   if (!weights.empty()) return weights;
   return dslo::tools::find_default_model(DSLO_SOURCE_MODELS_DIR);
 }
+
+/// The sensor -> camera-0 transform of a run and where it came from.
+struct Calibration {
+  Eigen::Isometry3d T_cam_lidar = Eigen::Isometry3d::Identity();
+  std::string source;  ///< a calib file, "--sensor-to-body", or "identity"
+  std::string note;    ///< what the summary says about it
+};
+
+Calibration resolve_calibration(const RunArgs& a, const dslo::tools::ScanSequence& seq) {
+  using dslo::tools::UsageError;
+  Calibration c;
+  const std::string overrides = seq.calib_path.empty() ? "" : " (overrides " + seq.calib_path + ")";
+  if (!a.sensor_to_body.empty() && !a.calib.empty())
+    throw UsageError("--sensor-to-body and --calib exclude each other");
+  if (!a.sensor_to_body.empty()) {
+    try {
+      c.T_cam_lidar = dslo::tools::parse_sensor_to_body(a.sensor_to_body);
+    } catch (const dslo::Error& e) {
+      throw UsageError("--sensor-to-body: " + e.problem());
+    }
+    c.source = "--sensor-to-body";
+    c.note = "--sensor-to-body " + a.sensor_to_body + overrides;
+  } else if (!a.calib.empty()) {
+    c.T_cam_lidar = dslo::tools::read_calib_tr(a.calib);
+    c.source = a.calib;
+    c.note = a.calib + " (Tr)" + overrides;
+  } else if (!seq.calib_path.empty()) {
+    c.T_cam_lidar = seq.T_cam_lidar;
+    c.source = seq.calib_path;
+    c.note = seq.calib_path + " (Tr)";
+  } else {
+    c.source = "identity";
+    c.note =
+        "identity: no calib.txt and no --sensor-to-body; the scans go to the model as they "
+        "are,\n               and it works in camera-0 axes (x right, y down, z forward): for a "
+        "sensor with\n               x forward, y left, z up pass --sensor-to-body flu (or its "
+        "calibration)";
+  }
+  return c;
+}
+
+/// The run's messages: to the log stream, and kept for the results folder's summary.txt.
+class Log {
+ public:
+  explicit Log(std::FILE* out) : out_(out) {}
+  [[nodiscard]] std::FILE* stream() const noexcept { return out_; }
+  [[nodiscard]] const std::string& text() const noexcept { return text_; }
+  __attribute__((format(printf, 2, 3))) void say(const char* format, ...) {
+    char line[2048];
+    va_list args;
+    va_start(args, format);
+    std::vsnprintf(line, sizeof line, format, args);
+    va_end(args);
+    std::fputs(line, out_);
+    text_ += line;
+  }
+
+ private:
+  std::FILE* out_;
+  std::string text_;
+};
+
+/// Where the poses of each frame go: --out (or standard output) in its format, and the results
+/// folder's files.
+struct PoseSinks {
+  std::vector<std::pair<std::FILE*, dslo::tools::PoseFormat>> poses;
+  std::FILE* frames_csv = nullptr;  ///< the results folder's per-frame table, or none
+};
 
 struct RunReport {
   dslo::tools::PoseList poses;     ///< T_world_cur, one a frame run
@@ -89,18 +183,19 @@ struct RunReport {
   }
 };
 
-RunReport run_frames(const dslo::tools::KittiSequence& seq, dslo::Odometry& odometry,
-                     std::size_t first, std::size_t last, dslo::tools::PoseFormat format,
-                     std::FILE* poses_out, std::FILE* log, bool quiet) {
+RunReport run_frames(const dslo::tools::ScanSequence& seq, dslo::Odometry& odometry,
+                     std::size_t first, std::size_t last, const PoseSinks& sinks, Log& log,
+                     bool quiet) {
   using Clock = std::chrono::steady_clock;
   RunReport report;
   const std::size_t total = last - first + 1;
-  dslo::tools::Progress progress(log, total, quiet);
+  dslo::tools::Progress progress(log.stream(), total, quiet);
+  const char* after_bar = progress.mode() == dslo::tools::Progress::Mode::kBar ? "\n" : "";
   std::vector<float> scan;  // reused: 4 floats a point
   Eigen::Isometry3d T_world_cur = Eigen::Isometry3d::Identity();
   const auto start = Clock::now();
   for (std::size_t i = first; i <= last; ++i) {
-    dslo::tools::read_velodyne_bin(seq.scan_paths[i], scan);
+    dslo::tools::read_scan(seq.scan_paths[i], seq.format, scan);
     const double timestamp =
         i < seq.timestamps.size() ? seq.timestamps[i] : 0.1 * static_cast<double>(i);
     const auto t0 = Clock::now();
@@ -112,39 +207,46 @@ RunReport run_frames(const dslo::tools::KittiSequence& seq, dslo::Odometry& odom
       if (result.refine.constant_velocity) ++report.refine_cv;
       if (i > first) report.refine_ms.push_back(result.timings.refine);
       if (dslo::is_fallback(result.refine.status) && !quiet)
-        std::fprintf(log, "%sframe %zu: refinement fell back (%s, %d of %d points matched)\n",
-                     progress.mode() == dslo::tools::Progress::Mode::kBar ? "\n" : "", i,
-                     dslo::to_string(result.refine.status), result.refine.matched,
-                     result.refine.source_points);
+        log.say("%sframe %zu: refinement fell back (%s, %d of %d points matched)\n", after_bar, i,
+                dslo::to_string(result.refine.status), result.refine.matched,
+                result.refine.source_points);
     }
     if (result.status != dslo::FrameStatus::kInvalidInput) {
       T_world_cur = result.T_world_cur;  // the estimate, or the library's guess
     }
     if (!result.ok() && result.status != dslo::FrameStatus::kFirstFrame &&
         result.status != dslo::FrameStatus::kRefineFallback && !quiet) {
-      std::fprintf(log, "%sframe %zu (%s): %s (%zu of %zu points kept), constant-velocity guess\n",
-                   progress.mode() == dslo::tools::Progress::Mode::kBar ? "\n" : "", i,
-                   seq.scan_paths[i].c_str(), dslo::to_string(result.status), result.points_kept,
-                   result.points_in);
+      log.say("%sframe %zu (%s): %s (%zu of %zu points kept), constant-velocity guess\n", after_bar,
+              i, seq.scan_paths[i].c_str(), dslo::to_string(result.status), result.points_kept,
+              result.points_in);
     }
     if (i > first) report.latency_ms.push_back(ms);  // the first push only caches a pyramid
     report.poses.push_back(T_world_cur.matrix());
     report.timestamps.push_back(timestamp);
-    dslo::tools::write_pose_line(poses_out, format, report.poses.back(), timestamp);
-    std::fflush(poses_out);
+    for (const auto& [out, format] : sinks.poses) {
+      dslo::tools::write_pose_line(out, format, report.poses.back(), timestamp);
+      std::fflush(out);
+    }
+    if (sinks.frames_csv != nullptr) {
+      std::fprintf(sinks.frames_csv, "%zu,%.6f,%s,%zu,%zu,%.3f,%s,%.3f\n", i, timestamp,
+                   dslo::to_string(result.status), result.points_in, result.points_kept, ms,
+                   dslo::to_string(result.refine.status), result.timings.refine);
+      std::fflush(sinks.frames_csv);
+    }
     progress.update(i - first + 1, std::chrono::duration<double>(Clock::now() - start).count(), ms);
   }
   progress.finish();
   return report;
 }
 
-/// RTE/RRE (and ATE/RPE) against ground truth, or a line saying why not.
-void print_accuracy(std::FILE* log, const std::string& gt_path, bool gt_explicit,
-                    const RunReport& report, std::size_t first, std::size_t last) {
+/// RTE/RRE (and ATE/RPE) against ground truth, or a line saying why not. Returns the metrics
+/// as JSON (metrics_json) with the ground truth's path, or null when none were computed.
+nlohmann::json print_accuracy(Log& log, const std::string& gt_path, bool gt_explicit,
+                              const RunReport& report, std::size_t first, std::size_t last) {
   using namespace dslo::tools;
   if (gt_path.empty()) {
-    std::fprintf(log, "accuracy       no ground truth (pass --gt FILE)\n");
-    return;
+    log.say("accuracy       no ground truth (pass --gt FILE)\n");
+    return nullptr;
   }
   const PoseList gt = read_trajectory(gt_path).poses;
   if (gt.size() <= last) {
@@ -152,27 +254,45 @@ void print_accuracy(std::FILE* log, const std::string& gt_path, bool gt_explicit
                             " poses, too few for frames " + std::to_string(first) + ".." +
                             std::to_string(last);
     if (gt_explicit) throw dslo::Error(why);
-    std::fprintf(log, "accuracy       not evaluated (%s)\n", why.c_str());
-    return;
+    log.say("accuracy       not evaluated (%s)\n", why.c_str());
+    return nullptr;
   }
   const PoseList gt_run = rebase(gt, first, last);
-  std::fprintf(log, "ground truth   %s\n", gt_path.c_str());
+  log.say("ground truth   %s\n", gt_path.c_str());
   const KittiMetrics k = kitti_metrics(report.poses, gt_run);
   if (k.has_segments()) {
-    std::fprintf(log, "RTE            %.3f %%  (KITTI devkit, %zu segments)\n", k.t_err_pct,
-                 k.segments.size());
-    std::fprintf(log, "RRE            %.3f deg/100 m\n", k.r_err_deg_per_100m);
+    log.say("RTE            %.3f %%  (KITTI devkit, %zu segments)\n", k.t_err_pct,
+            k.segments.size());
+    log.say("RRE            %.3f deg/100 m\n", k.r_err_deg_per_100m);
   } else {
-    std::fprintf(
-        log, "RTE/RRE        n/a: %.1f m travelled, shorter than the shortest segment (100 m)\n",
-        k.trajectory_length_m);
+    log.say("RTE/RRE        n/a: %.1f m travelled, shorter than the shortest segment (100 m)\n",
+            k.trajectory_length_m);
   }
+  AteRpe a;
   if (report.poses.size() >= 2) {
-    const AteRpe a = ate_rpe(report.poses, gt_run);
-    std::fprintf(log, "ATE            %.3f m (rigid alignment, RMSE)\n", a.ate_rmse_m);
-    std::fprintf(log, "RPE            %.4f m, %.4f deg (frame to frame, RMSE)\n",
-                 a.rpe_trans_rmse_m, a.rpe_rot_rmse_deg);
+    a = ate_rpe(report.poses, gt_run);
+    log.say("ATE            %.3f m (rigid alignment, RMSE)\n", a.ate_rmse_m);
+    log.say("RPE            %.4f m, %.4f deg (frame to frame, RMSE)\n", a.rpe_trans_rmse_m,
+            a.rpe_rot_rmse_deg);
   }
+  nlohmann::json j = metrics_json(k, a, report.poses.size());
+  if (report.poses.size() < 2)  // one frame: no ATE or RPE, rather than zeros that look measured
+    for (const char* key : {"ate_rmse_m", "rpe_trans_rmse_m", "rpe_rot_rmse_deg"}) j[key] = nullptr;
+  j["ground_truth"] = gt_path;
+  j["first_frame"] = first;
+  j["last_frame"] = last;
+  return j;
+}
+
+nlohmann::json latency_json(const dslo::tools::LatencyStats& s) {
+  return {{"frames", s.count}, {"mean_ms", s.mean}, {"p50_ms", s.p50}, {"p90_ms", s.p90},
+          {"p95_ms", s.p95},   {"p99_ms", s.p99},   {"max_ms", s.max}};
+}
+
+nlohmann::json matrix_json(const Eigen::Isometry3d& T) {
+  nlohmann::json rows = nlohmann::json::array();
+  for (int r = 0; r < 3; ++r) rows.push_back({T(r, 0), T(r, 1), T(r, 2), T(r, 3)});
+  return rows;
 }
 
 int run_main(int argc, char** argv) {
@@ -182,6 +302,9 @@ int run_main(int argc, char** argv) {
   parser.option("--weights", &a.weights);
   parser.option("--out", &a.out);
   parser.option("--format", &a.format);
+  parser.option("--results", &a.results);
+  parser.option("--sensor-to-body", &a.sensor_to_body);
+  parser.option("--calib", &a.calib);
   parser.option("--threads", &a.threads);
   parser.option("--first", &a.first);
   parser.option("--last", &a.last);
@@ -236,7 +359,9 @@ int run_main(int argc, char** argv) {
   const long last_arg = a.last.empty() ? -1 : parse_long("--last", a.last, 0, 1L << 40);
   if (last_arg >= 0 && last_arg < first_arg) throw UsageError("--last is before --first");
 
-  const KittiSequence seq = open_kitti_sequence(a.sequence_dir);
+  const ScanSequence seq = open_scan_sequence(a.sequence_dir);
+  require_readable(seq.format, seq.scan_paths.front());  // before the model loads
+  const Calibration calibration = resolve_calibration(a, seq);
   // An explicit ground truth is read now, so a wrong path fails before the first frame runs.
   if (!a.gt.empty()) (void)read_trajectory(a.gt);
   const auto first = static_cast<std::size_t>(first_arg);
@@ -248,32 +373,99 @@ int run_main(int argc, char** argv) {
                       " scans (0.." + std::to_string(seq.scan_paths.size() - 1) + ")");
   }
 
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> out_file(nullptr, &std::fclose);
-  std::FILE* poses_out = stdout;
+  using FilePtr = std::unique_ptr<std::FILE, int (*)(std::FILE*)>;
+  auto open_for_writing = [](const std::string& path) {
+    FilePtr file(std::fopen(path.c_str(), "w"), &std::fclose);
+    if (!file) throw dslo::Error(path + ": cannot open for writing");
+    return file;
+  };
+  std::vector<std::pair<FilePtr, std::string>> files;  // closed (and checked) at the end
+  PoseSinks sinks;
   if (!a.out.empty()) {
-    out_file.reset(std::fopen(a.out.c_str(), "w"));
-    if (!out_file) throw dslo::Error(a.out + ": cannot open for writing");
-    poses_out = out_file.get();
+    files.emplace_back(open_for_writing(a.out), a.out);
+    sinks.poses.emplace_back(files.back().first.get(), format);
+  } else if (a.results.empty()) {
+    sinks.poses.emplace_back(stdout, format);
   }
-  std::FILE* log = poses_out == stdout ? stderr : stdout;  // keep poses and messages apart
-
+  // Poses on standard output keep the messages apart, on standard error.
+  Log log(sinks.poses.empty() || sinks.poses.front().first != stdout ? stdout : stderr);
   const std::string weights = resolve_weights(a.weights);
   const auto model = dslo::Model::load(weights);
-  std::fprintf(log, "model          %s\n", model->path().c_str());
-  std::fprintf(log, "description    %s\n",
-               model->description().empty() ? "(none in the file)" : model->description().c_str());
-  std::fprintf(log, "sequence       %s: frames %zu..%zu of %zu\n", a.sequence_dir.c_str(), first,
-               last, seq.scan_paths.size());
-  std::fflush(log);
+  const std::string description =
+      model->description().empty() ? "(none in the file)" : model->description();
+  log.say("model          %s\n", model->path().c_str());
+  log.say("description    %s\n", description.c_str());
+  log.say("sequence       %s: frames %zu..%zu of %zu (%s layout, %s scans)\n",
+          a.sequence_dir.c_str(), first, last, seq.scan_paths.size(),
+          seq.kitti_layout ? "KITTI" : "plain", extension(seq.format));
+  log.say("calibration    %s\n", calibration.note.c_str());
+  if (seq.timestamps.empty()) log.say("timestamps     none (no times.txt): 0.1 s a frame\n");
+  std::fflush(log.stream());
+  const std::string gt_path = a.gt.empty() ? find_ground_truth(a.sequence_dir) : a.gt;
+
+  std::unique_ptr<ResultsFolder> results;
+  if (!a.results.empty()) {
+    results = std::make_unique<ResultsFolder>(a.results, sequence_name(a.sequence_dir));
+    for (const auto& [name, f] : {std::pair{"poses_kitti.txt", PoseFormat::kKitti},
+                                  std::pair{"poses_tum.txt", PoseFormat::kTum}}) {
+      files.emplace_back(open_for_writing(results->file(name)), results->file(name));
+      sinks.poses.emplace_back(files.back().first.get(), f);
+    }
+    files.emplace_back(open_for_writing(results->file("frames.csv")), results->file("frames.csv"));
+    sinks.frames_csv = files.back().first.get();
+    std::fprintf(sinks.frames_csv,
+                 "frame,timestamp_s,status,points_in,points_kept,latency_ms,refine_status,"
+                 "refine_ms\n");
+    nlohmann::json settings;
+    settings["dslo_version"] = DSLO_VERSION_STRING;
+    settings["command"] = std::vector<std::string>(argv, argv + argc);
+    settings["sequence"] = {
+        {"dir", a.sequence_dir},
+        {"layout", seq.kitti_layout ? "kitti" : "plain"},
+        {"scan_dir", seq.scan_dir},
+        {"format", extension(seq.format)},
+        {"scans", seq.scan_paths.size()},
+        {"first_frame", first},
+        {"last_frame", last},
+        {"first_scan", seq.scan_paths[first]},
+        {"timestamps", seq.timestamps.empty() ? nlohmann::json("none: 0.1 s a frame")
+                                              : nlohmann::json(seq.dir + "/times.txt")}};
+    settings["calibration"] = {{"source", calibration.source},
+                               {"T_cam_lidar", matrix_json(calibration.T_cam_lidar)}};
+    settings["model"] = {{"path", model->path()}, {"description", model->description()}};
+    settings["ground_truth"] = gt_path.empty() ? nlohmann::json() : nlohmann::json(gt_path);
+    settings["options"] = {{"threads", options.num_threads},
+                           {"reuse_pyramid", options.reuse_pyramid},
+                           {"sequential_init", options.sequential_init},
+                           {"temporal", options.temporal},
+                           {"relay", a.relay},
+                           {"refine",
+                            {{"enabled", options.refine.enabled},
+                             {"prior", a.refine_prior},
+                             {"seed_network", options.refine.seed_network},
+                             {"deskew", options.refine.deskew}}},
+                           {"health",
+                            {{"max_speed", options.max_speed},
+                             {"max_turn_rate", options.max_turn_rate},
+                             {"frame_interval", options.frame_interval},
+                             {"min_points", options.min_points},
+                             {"min_extent", options.min_extent},
+                             {"max_coordinate", options.max_coordinate},
+                             {"max_rejections", options.max_rejections}}}};
+    results->write_json("settings.json", settings);
+  }
 
   std::unique_ptr<dslo::Odometry> odometry;
   try {
-    odometry = std::make_unique<dslo::Odometry>(model, seq.T_cam_lidar, options);
+    odometry = std::make_unique<dslo::Odometry>(model, calibration.T_cam_lidar, options);
   } catch (const dslo::Error& e) {  // the calibration is the only input here that can be wrong
-    throw dslo::Error(seq.calib_path + ": Tr refused: " + e.problem());
+    throw dslo::Error(calibration.source + ": Tr refused: " + e.problem());
   }
-  const RunReport report = run_frames(seq, *odometry, first, last, format, poses_out, log, a.quiet);
-  if (out_file && std::fflush(out_file.get()) != 0) throw dslo::Error(a.out + ": write error");
+  const RunReport report = run_frames(seq, *odometry, first, last, sinks, log, a.quiet);
+  for (auto& [file, path] : files) {
+    if (std::fflush(file.get()) != 0 || std::ferror(file.get()))
+      throw dslo::Error(path + ": write error");
+  }
 
   const LatencyStats lat = latency_stats(report.latency_ms);
   const std::size_t ok = report.count(dslo::FrameStatus::kOk);
@@ -284,29 +476,35 @@ int run_main(int argc, char** argv) {
     if (status != dslo::FrameStatus::kOk && status != dslo::FrameStatus::kFirstFrame)
       breakdown +=
           (breakdown.empty() ? ": " : ", ") + std::to_string(n) + " " + dslo::to_string(status);
-  std::fprintf(log, "frames         %zu (%zu ok, %zu first, %zu failed the health check%s)\n",
-               report.poses.size(), ok, firsts, failed, breakdown.c_str());
+  log.say("frames         %zu (%zu ok, %zu first, %zu failed the health check%s)\n",
+          report.poses.size(), ok, firsts, failed, breakdown.c_str());
   if (failed > 0)
-    std::fprintf(log, "               the failed frames' poses are the constant-velocity guess\n");
-  std::fprintf(log, "latency        median %.1f ms, p95 %.1f ms (%zu frames after the first)\n",
-               lat.p50, lat.p95, lat.count);
+    log.say("               the failed frames' poses are the constant-velocity guess\n");
+  log.say("latency        median %.1f ms, p95 %.1f ms (%zu frames after the first)\n", lat.p50,
+          lat.p95, lat.count);
+  nlohmann::json latency = {{"push", latency_json(lat)}};
   if (options.refine.enabled) {
     std::string counts;
     for (const auto& [status, n] : report.by_refine)
       counts += (counts.empty() ? "" : ", ") + std::to_string(n) + " " + dslo::to_string(status);
     const LatencyStats rl = latency_stats(report.refine_ms);
-    std::fprintf(log, "refinement     %s; %zu from constant velocity\n", counts.c_str(),
-                 report.refine_cv);
-    std::fprintf(log, "               median %.1f ms, p95 %.1f ms of the latency\n", rl.p50,
-                 rl.p95);
+    log.say("refinement     %s; %zu from constant velocity\n", counts.c_str(), report.refine_cv);
+    log.say("               median %.1f ms, p95 %.1f ms of the latency\n", rl.p50, rl.p95);
+    latency["refine"] = latency_json(rl);
   }
-  if (!a.out.empty()) std::fprintf(log, "poses          %s\n", a.out.c_str());
-  const std::string gt_path = a.gt.empty() ? find_ground_truth(a.sequence_dir) : a.gt;
-  print_accuracy(log, gt_path, !a.gt.empty(), report, first, last);
+  if (!a.out.empty()) log.say("poses          %s\n", a.out.c_str());
+  if (results) log.say("results        %s\n", results->path().c_str());
+  const nlohmann::json metrics = print_accuracy(log, gt_path, !a.gt.empty(), report, first, last);
+  if (results) {
+    latency["threads"] = options.num_threads;
+    results->write_json("latency.json", latency);
+    if (!metrics.is_null()) results->write_json("metrics.json", metrics);
+    results->write_text("summary.txt", log.text());
+  }
   if (ok == 0 && report.poses.size() > firsts)
     throw dslo::Error(a.sequence_dir + ": no frame of " + std::to_string(report.poses.size()) +
                       " got an estimate (every one failed the health check" + breakdown +
-                      "): check the scans and calib.txt");
+                      "): check the scans and the calibration");
   return 0;
 }
 

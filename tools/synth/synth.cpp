@@ -6,6 +6,7 @@
 #include <filesystem>
 
 #include "common/kitti_io.hpp"
+#include "common/scan_writers.hpp"
 #include "dslo/error.hpp"
 
 namespace dslo::tools {
@@ -263,11 +264,13 @@ void SyntheticSequence::scan(int frame, std::vector<float>& points) const {
   }
 }
 
-void write_synthetic_sequence(const std::string& dir, const SynthOptions& options) {
+void write_synthetic_sequence(const std::string& dir, const SynthOptions& options,
+                              ScanFormat format, bool plain_layout) {
   const SyntheticSequence seq(options);
   namespace fs = std::filesystem;
   std::error_code ec;
-  fs::create_directories(fs::path(dir) / "velodyne", ec);
+  const fs::path scan_dir = plain_layout ? fs::path(dir) : fs::path(dir) / "velodyne";
+  fs::create_directories(scan_dir, ec);
   if (ec) throw Error(dir + ": cannot create the sequence folder (" + ec.message() + ")");
   std::vector<float> points;
   std::vector<double> times;
@@ -275,14 +278,23 @@ void write_synthetic_sequence(const std::string& dir, const SynthOptions& option
   for (int i = 0; i < seq.frames(); ++i) {
     seq.scan(i, points);
     char name[32];
-    std::snprintf(name, sizeof name, "%06d.bin", i);
-    write_velodyne_bin((fs::path(dir) / "velodyne" / name).string(), points);
+    std::snprintf(name, sizeof name, "%06d%s", i, extension(format));
+    const std::string path = (scan_dir / name).string();
+    if (format == ScanFormat::kPcd)
+      write_pcd(path, points);
+    else if (format == ScanFormat::kPly)
+      write_ply(path, points);
+    else
+      write_velodyne_bin(path, points);
     times.push_back(seq.timestamp(i));
     poses.push_back(seq.ground_truth(i));
   }
   write_calib((fs::path(dir) / "calib.txt").string(), synthetic_T_cam_lidar());
   write_times((fs::path(dir) / "times.txt").string(), times);
   write_trajectory((fs::path(dir) / "poses.txt").string(), PoseFormat::kKitti, poses);
+  // The same ground truth with its timestamps, for tools that pair poses by time (evo,
+  // dslo_eval on part of a sequence).
+  write_trajectory((fs::path(dir) / "poses_tum.txt").string(), PoseFormat::kTum, poses, times);
 }
 
 }  // namespace dslo::tools

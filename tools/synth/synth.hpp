@@ -18,6 +18,7 @@
 #include <Eigen/Geometry>
 
 #include "common/pose_io.hpp"
+#include "common/scan_sequence.hpp"
 
 namespace dslo::tools {
 
@@ -85,7 +86,10 @@ class SyntheticSequence {
   std::vector<Pole> poles_;
 };
 
-/// Writes SEQ/velodyne/NNNNNN.bin, SEQ/calib.txt, SEQ/times.txt and SEQ/poses.txt.
-void write_synthetic_sequence(const std::string& dir, const SynthOptions& options);
+/// Writes SEQ/velodyne/NNNNNN.bin, SEQ/calib.txt, SEQ/times.txt, SEQ/poses.txt (KITTI) and
+/// SEQ/poses_tum.txt (the same ground truth in TUM format, times.txt's timestamps); the scans
+/// as .pcd or .ply files with `format`, and in SEQ itself with `plain_layout` (no velodyne/).
+void write_synthetic_sequence(const std::string& dir, const SynthOptions& options,
+                              ScanFormat format = ScanFormat::kBin, bool plain_layout = false);
 
 }  // namespace dslo::tools
