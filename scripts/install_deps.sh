@@ -50,4 +50,9 @@ if [[ ! -f "$stamp" || "$(cat "$stamp")" != "$want" ]]; then
   "$venv/bin/python" -m pip install -q -e "$root/$pkg[all]"
   echo "$want" > "$stamp"
 fi
+# The build tools of the Python bindings (bindings/python/pyproject.toml, [build-system] requires:
+# tests/python/test_bindings.py checks that the two agree). The bindings themselves need the C++
+# build: scripts/install_bindings.sh builds and installs them (scripts/test.sh runs it).
+bindings_build=("scikit-build-core>=0.10" "nanobind>=2.0")
+PIP_NO_CACHE_DIR=1 "$venv/bin/python" -m pip install -q "${bindings_build[@]}"
 echo "[deps] ok"

@@ -4,7 +4,7 @@
 set -euo pipefail
 root=${1:?usage: line_width.sh SOURCE_DIR}
 limit=100
-mapfile -t files < <(cd "$root" && find include kernels src tools tests bench \
+mapfile -t files < <(cd "$root" && find include kernels src tools tests bench bindings \
   \( -name '*.cpp' -o -name '*.hpp' \) -not -path '*/build*' | sort)
 ((${#files[@]} > 0)) || { echo "no C++ files found under $root" >&2; exit 1; }
 long=$(cd "$root" && awk -v limit="$limit" 'length > limit { print FILENAME ":" FNR ": " length " columns" }' "${files[@]}")
