@@ -25,8 +25,9 @@ if(TARGET dslo_synth_lib)
 endif()
 
 # The installed tree as a user meets it: find_package(dslo) consumers (plain, and with PCL when
-# dslo::pcl is built), a pkg-config consumer, the installed tools and default model. The
-# consumers get this build's CMAKE_CXX_FLAGS (a sanitizer build's flags), never -march=native.
+# dslo::pcl is built), a pkg-config consumer, the installed tools and default model, and the
+# examples/ programs. The consumers get this build's CMAKE_CXX_FLAGS (a sanitizer build's flags),
+# never -march=native.
 set(consumer_pcl "")
 if(TARGET dslo_pcl)
   set(consumer_pcl ${CMAKE_CURRENT_SOURCE_DIR}/consumer_pcl)
@@ -34,6 +35,7 @@ endif()
 add_test(NAME engine.install_consumer
   COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${PROJECT_BINARY_DIR} -DSCRATCH=${DSLO_ENGINE_SCRATCH}/install
           -DSOURCE=${CMAKE_CURRENT_SOURCE_DIR}/consumer -DPCL_SOURCE=${consumer_pcl}
+          -DEXAMPLES=${PROJECT_SOURCE_DIR}/examples
           -DWEIGHTS=${PROJECT_SOURCE_DIR}/tests/data/golden_small_weights.safetensors
           -DCXX=${CMAKE_CXX_COMPILER} "-DCXX_FLAGS=${CMAKE_CXX_FLAGS}"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.cmake)

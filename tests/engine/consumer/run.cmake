@@ -3,8 +3,10 @@
 #   2. a PCL consumer (find_package(dslo COMPONENTS pcl), dslo::pcl), when PCL_SOURCE is given;
 #   3. the plain consumer built by hand from `pkg-config --cflags --libs dslo`;
 #   4. the installed tools: dslo_synth writes a sequence, dslo_run runs it with the installed
-#      default model (share/dslo), found without --weights.
-# -D: BUILD_DIR SCRATCH SOURCE WEIGHTS [PCL_SOURCE] [CXX] [CXX_FLAGS]
+#      default model (share/dslo), found without --weights;
+#   5. examples/ (EXAMPLES): built against the install, robot_odometry runs that sequence with the
+#      model the package names (DSLO_DEFAULT_MODEL).
+# -D: BUILD_DIR SCRATCH SOURCE WEIGHTS [PCL_SOURCE] [EXAMPLES] [CXX] [CXX_FLAGS]
 function(run what)
   execute_process(COMMAND ${ARGN} RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
   if(rc)
@@ -15,7 +17,7 @@ endfunction()
 
 set(prefix ${SCRATCH}/prefix)
 file(REMOVE_RECURSE ${prefix} ${SCRATCH}/consumer ${SCRATCH}/consumer_pcl ${SCRATCH}/pkgconfig
-     ${SCRATCH}/seq)
+     ${SCRATCH}/seq ${SCRATCH}/examples)
 run("installing" ${CMAKE_COMMAND} --install ${BUILD_DIR} --prefix ${prefix})
 foreach(f include/dslo/dslo.hpp include/dslo/pcl.hpp include/dslo/version.hpp
           share/dslo/dslo_default.safetensors bin/dslo_run bin/dslo_eval bin/dslo_synth)
@@ -59,4 +61,18 @@ string(FIND "${last_output}" "${prefix}/share/dslo/dslo_default.safetensors" at)
 if(at EQUAL -1)
   message(FATAL_ERROR "the installed dslo_run did not use the installed model:\n${last_output}")
 endif()
-message(STATUS "installed, and used as a consumer, a PCL consumer, a pkg-config consumer and the tools")
+
+# 5. The examples, as a robot stack builds them.
+if(EXAMPLES)
+  run("configuring the examples" ${CMAKE_COMMAND} -S ${EXAMPLES} -B ${SCRATCH}/examples
+      -DCMAKE_PREFIX_PATH=${prefix} -DCMAKE_BUILD_TYPE=Release "-DCMAKE_CXX_FLAGS=${CXX_FLAGS}")
+  run("building the examples" ${CMAKE_COMMAND} --build ${SCRATCH}/examples)
+  # The synthetic scans are instantaneous: no de-skewing.
+  run("the robot_odometry example" ${SCRATCH}/examples/robot_odometry ${SCRATCH}/seq --no-deskew)
+  string(FIND "${last_output}" "odom->base_link" at)
+  string(FIND "${last_output}" "${prefix}/share/dslo/dslo_default.safetensors" model_at)
+  if(at EQUAL -1 OR model_at EQUAL -1)
+    message(FATAL_ERROR "robot_odometry did not publish with the installed model:\n${last_output}")
+  endif()
+endif()
+message(STATUS "installed, and used as a consumer, a PCL consumer, a pkg-config consumer, the tools and the examples")
