@@ -13,6 +13,7 @@
 #   DROP=every2 (or gaps03) scripts/evaluate_default_model.sh   the frame-dropped sequences (every second
 #                                                        frame; random gaps of 0-3 frames), into
 #                                                        data/eval_full_DROP
+#   THREADS=2 scripts/evaluate_default_model.sh          dslo_run and KISS-ICP at 2 threads (default 1)
 #   DSLO_RUN=build-x/tools/dslo_run ...                  that dslo_run (default: the first built one
 #                                                        that passes the parity gate)
 # Needs the build (scripts/build.sh) and ../shared/kitti. Takes ~20 min on 2 quiet cores, most of it
@@ -35,5 +36,6 @@ out=data/eval_full${DROP:+_$DROP}
 mkdir -p "$out"
 $py -m dslo_train.evaluate --root "$sim" --seqs 07,08,09,10 --out "$out" \
   --methods "${METHODS:-dslo,dslo_no_temporal,kiss_icp,lagged_gt}" --drop "${DROP:-}" \
+  --threads "${THREADS:-1}" \
   ${DSLO_RUN:+--dslo-run "$DSLO_RUN"} \
   --weights "${WEIGHTS:-models/dslo_default.safetensors}" --reuse "${REUSE:-}" --json "$out/rows.json"

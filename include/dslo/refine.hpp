@@ -106,8 +106,10 @@ struct RefineOptions {
   int max_fallbacks = 3;              ///< in a row, then kMapRestarted
   /// When the prior and constant velocity differ by more than the threshold and both register,
   /// the one whose correction stayed within the threshold is taken; when both or neither did,
-  /// constant velocity if it matches more than this many times the prior's points.
-  double prefer_matches = 1.1;
+  /// the second start (constant velocity; the prior, when it was implausible and went second)
+  /// only if it has more than this many times the first's inliers (points within 0.1 m of their
+  /// plane).
+  double prefer_inliers = 1.1;
   /// A fallback takes the prior's pose unless the prior departs from constant velocity by more
   /// than these over the interval (0.5 a dt^2; at 10 Hz 0.1 m and 2.9 deg): constant velocity then.
   double max_acceleration = 20.0;          ///< [m/s^2]

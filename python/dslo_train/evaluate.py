@@ -9,7 +9,7 @@ Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
              on the same weights within 1e-3), else the PyTorch reference stream
              (dslo_ref.odometry); the table says which
   kiss_icp   KISS-ICP's Python API on the same Velodyne scans (defaults, no de-skewing since the
-             simulated scans are instantaneous, 1 thread), poses moved into camera 0 with Tr
+             simulated scans are instantaneous, --threads), poses moved into camera 0 with Tr
   lagged_gt  the floor: each frame moves as the previous frame truly moved
   dslo_no_temporal, dslo_relay_nearest, dslo_no_seq
              the engine with one of the paper's switches changed (C++ engine only)
@@ -22,8 +22,9 @@ Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
 0-3 frames, seed 0), written once as sequences of symbolic links beside --root (ROOT_every2/NN,
 with their own poses.txt and times.txt), so that every method runs the same frames.
 Metrics: dslo_eval EST GT --json when built, else dslo_train.metrics (the same devkit metric).
-ms/frame is wall time per frame of the method's own loop (dslo_run: the whole process, model
-load included), on whatever else the machine runs at the time.
+ms/frame is the median time of one frame in the method's own loop at --threads (dslo_run: the
+per-frame latency it reports, model load and file reading excluded; KISS-ICP: register_frame), on
+whatever else the machine runs at the time.
 """
 from __future__ import annotations
 
@@ -63,9 +64,21 @@ def find_binary(name: str) -> str | None:
     return hits[0] if hits else None
 
 
-def dslo_run_command(binary: str, seq_dir: Path, weights: str, out: Path, extra=()) -> list:
-    """dslo_run as every DSLO method and the parity gate run it: 1 thread, no progress display."""
-    return [binary, str(seq_dir), "--weights", weights, "--out", str(out), "--threads", "1", "--quiet", *extra]
+def dslo_run_command(binary: str, seq_dir: Path, weights: str, out: Path, extra=(), threads: int = 1) -> list:
+    """dslo_run as every DSLO method and the parity gate run it: no progress display."""
+    return [binary, str(seq_dir), "--weights", weights, "--out", str(out), "--threads", str(threads),
+            "--quiet", *extra]
+
+
+def reported_median_ms(log: str) -> float | None:
+    """The per-frame median latency dslo_run's summary reports ("latency  median 26.3 ms, ...")."""
+    for line in log.splitlines():
+        if line.startswith("latency"):
+            try:
+                return float(line.split("median", 1)[1].split("ms", 1)[0])
+            except (IndexError, ValueError):
+                return None
+    return None
 
 
 def engine_agrees(binary: str, seq_dir: Path, weights: str, frames: int = 6, tol: float = 1e-3) -> tuple:
@@ -137,13 +150,16 @@ def dropped_sequence(src: Path, dst: Path, mode: str) -> Path:
     return dst
 
 
-def run_dslo_cpp(binary: str, seq_dir: Path, weights: str, out: Path, n: int, extra: list = ()):
+def run_dslo_cpp(binary: str, seq_dir: Path, weights: str, out: Path, n: int, extra: list = (),
+                 threads: int = 1):
     t0 = time.perf_counter()
-    r = subprocess.run(dslo_run_command(binary, seq_dir, weights, out, extra), capture_output=True, text=True)
+    r = subprocess.run(dslo_run_command(binary, seq_dir, weights, out, extra, threads),
+                       capture_output=True, text=True)
     dt = time.perf_counter() - t0
     if r.returncode != 0:
         raise RuntimeError(f"dslo_run failed ({r.returncode}): {r.stderr.strip()[-500:]}")
-    return read_poses(out), 1e3 * dt / n
+    ms = reported_median_ms(r.stderr)
+    return read_poses(out), ms if ms is not None else 1e3 * dt / n
 
 
 def _python_poses(seq: KittiSequence, weights: str, frames: int | None = None, times: list | None = None):
@@ -173,12 +189,12 @@ def run_dslo_python(seq: KittiSequence, weights: str, out: Path):
     return poses, 1e3 * float(np.mean(times[1:] if len(times) > 1 else times))
 
 
-def run_kiss_icp(seq: KittiSequence, out: Path):
+def run_kiss_icp(seq: KittiSequence, out: Path, threads: int = 1):
     from kiss_icp.config import KISSConfig
     from kiss_icp.kiss_icp import KissICP
     cfg = KISSConfig()
     cfg.data.deskew = False
-    cfg.registration.max_num_threads = 1
+    cfg.registration.max_num_threads = threads
     cfg.mapping.voxel_size = cfg.data.max_range / 100.0   # what KISS-ICP's own pipeline picks
     odo = KissICP(cfg)
     Tr, Tr_inv = seq.Tr, np.linalg.inv(seq.Tr)
@@ -192,7 +208,7 @@ def run_kiss_icp(seq: KittiSequence, out: Path):
         poses.append(Tr @ odo.last_pose @ Tr_inv)
     poses = np.stack(poses)
     write_poses(out, poses)
-    return poses, 1e3 * float(np.mean(times))
+    return poses, 1e3 * float(np.median(times))
 
 
 def score(est_path: Path, gt_path: Path, est: np.ndarray, gt: np.ndarray, dslo_eval: str | None) -> dict:
@@ -219,6 +235,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     ap.add_argument("--dslo-run", default=None,
                     help="the dslo_run binary to use (default: the first built one that passes the parity gate)")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="threads of dslo_run and KISS-ICP (the parity gate runs at 1)")
     ap.add_argument("--drop", default="", help="every2 or gaps03: run on the frame-dropped sequences")
     ap.add_argument("--reuse", default="",
                     help="comma-separated methods whose poses and timing an earlier run left in OUT "
@@ -270,7 +288,7 @@ def main(argv=None) -> int:
                 if dslo_run:
                     try:
                         est, ms = run_dslo_cpp(dslo_run, seq_dir, args.weights, est_path, len(seq),
-                                               DSLO_VARIANTS["dslo"])
+                                               DSLO_VARIANTS["dslo"], args.threads)
                         engine = "C++ dslo_run"
                     except RuntimeError as e:
                         if args.engine == "cpp":
@@ -282,10 +300,11 @@ def main(argv=None) -> int:
             elif method in DSLO_VARIANTS:
                 if not dslo_run:
                     raise SystemExit(f"{method}: the switches run on the C++ engine only, and no built dslo_run passed the parity gate")
-                est, ms = run_dslo_cpp(dslo_run, seq_dir, args.weights, est_path, len(seq), DSLO_VARIANTS[method])
+                est, ms = run_dslo_cpp(dslo_run, seq_dir, args.weights, est_path, len(seq),
+                                       DSLO_VARIANTS[method], args.threads)
                 engine = "C++ dslo_run " + " ".join(DSLO_VARIANTS[method])
             elif method == "kiss_icp":
-                est, ms = run_kiss_icp(seq, est_path)
+                est, ms = run_kiss_icp(seq, est_path, args.threads)
                 engine = "kiss-icp (Python API)"
             elif method == "lagged_gt":
                 est, ms = lagged_ground_truth(gt), 0.0
@@ -294,7 +313,8 @@ def main(argv=None) -> int:
             else:
                 raise SystemExit(f"unknown method {method!r}")
             if method not in reuse:
-                sidecar.write_text(json.dumps({"engine": engine, "ms_per_frame": ms, "frames": len(seq)}))
+                sidecar.write_text(json.dumps({"engine": engine, "ms_per_frame": ms, "frames": len(seq),
+                                               "threads": args.threads}))
             m = score(est_path, gt_path, est, gt, dslo_eval)
             row = {"seq": name, "method": method, "engine": engine, "frames": len(seq), "path_m": path_m,
                    "ms_per_frame": ms, **m}

@@ -84,7 +84,7 @@ void check(const RefineOptions& o) {
     throw Error(
         "RefineOptions: need min_points >= 1, min_match_ratio and min_condition in [0, 1), "
         "max_correction, max_correction_angle and the accelerations > 0, max_fallbacks >= 1, "
-        "prefer_matches >= 1");
+        "prefer_inliers >= 1");
 }
 
 }  // namespace
@@ -221,19 +221,18 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
       options_.prior == RefinePrior::kConstantVelocity || is_constant_velocity || !prior_finite;
   const Eigen::Isometry3d cv = constant_velocity(elapsed);
   const Eigen::Isometry3d cv_vs_prior = motion.inverse() * cv;
+  // The prior departs from the recent motion by more than the vehicle can accelerate over the
+  // interval (a network failing on this scan, or over a gap): constant velocity goes first.
+  const double dt = elapsed * options_.scan_period;
+  const bool implausible =
+      !given_is_cv && have_motion_ &&
+      (cv_vs_prior.translation().norm() > 0.5 * options_.max_acceleration * dt * dt ||
+       rotation_angle(cv_vs_prior) > 0.5 * options_.max_angular_acceleration * dt * dt);
   auto fallback = [&](RefineStatus status) {
     r.status = status;
-    // The prior's pose, unless it departs from the recent motion by more than the vehicle can
-    // accelerate over the interval (the network failing on the same scan as the registration).
-    Eigen::Isometry3d pose = prior;
-    r.constant_velocity = given_is_cv;
-    const double dt = elapsed * options_.scan_period;
-    if (!given_is_cv && have_motion_ &&
-        (cv_vs_prior.translation().norm() > 0.5 * options_.max_acceleration * dt * dt ||
-         rotation_angle(cv_vs_prior) > 0.5 * options_.max_angular_acceleration * dt * dt)) {
-      pose = T_world_last_ * cv;
-      r.constant_velocity = true;
-    }
+    // The prior's pose, unless it is implausible: constant velocity then.
+    Eigen::Isometry3d pose = implausible ? T_world_last_ * cv : prior;
+    r.constant_velocity = given_is_cv || implausible;
     if (++fallbacks_ >= options_.max_fallbacks && m >= options_.min_points) {
       // The map has not matched for a while (or its matches were not trusted): restart it here.
       clock = std::chrono::steady_clock::now();
@@ -248,11 +247,12 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
   if (m < options_.min_points) return fallback(RefineStatus::kTooFewPoints);
 
   std::copy(scan_.begin(), scan_.begin() + 3 * m, raw_.begin());
-  // Attempts: the prior at the adaptive threshold; constant velocity, when it differs from the
-  // prior by more than that threshold; the prior again at the widest threshold. The first that
-  // passes every check is taken, except that when the prior passes and constant velocity differs,
-  // constant velocity is tried too, and the two compared (below): a network that failed on this
-  // scan can lead the registration into a wrong minimum that passes the checks. A degenerate or
+  // Attempts: the prior at the adaptive threshold; constant velocity at the widest, when it
+  // differs from the prior by more than the smallest threshold; the prior again at the widest.
+  // An implausible prior swaps the first two. The first that passes every check is taken, except
+  // that when the first passes and constant velocity differs by more than the threshold, the
+  // second is tried too, and the two compared (below): a network that failed on this scan can
+  // lead the registration into a wrong minimum that passes the checks. A degenerate or
   // non-finite result is not retried: the geometry, not the start, is at fault.
   struct Attempt {
     Eigen::Isometry3d motion;
@@ -262,11 +262,19 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
   Attempt attempts[3];
   int count_attempts = 0;
   attempts[count_attempts++] = {motion, r.threshold, given_is_cv};
-  const bool cv_differs =
-      !given_is_cv && have_motion_ &&
-      cv_vs_prior.translation().norm() + options_.reference_range * rotation_angle(cv_vs_prior) >
-          r.threshold;
-  if (cv_differs) attempts[count_attempts++] = {cv, options_.max_threshold, true};
+  // How far constant velocity starts from the prior, as a displacement at reference_range.
+  const double cv_distance = !given_is_cv && have_motion_
+                                 ? cv_vs_prior.translation().norm() +
+                                       options_.reference_range * rotation_angle(cv_vs_prior)
+                                 : 0.0;
+  // Farther than the threshold: both are registered even when the prior passes (compared
+  // below). Farther than the smallest threshold: constant velocity is a retry when the prior
+  // fails (a prior off by most of the threshold need not converge, or may slide into a wrong
+  // minimum at the widest threshold, where constant velocity starts close to the truth).
+  const bool cv_differs = cv_distance > r.threshold;
+  const bool cv_retry = cv_distance > options_.min_threshold;
+  if (cv_retry) attempts[count_attempts++] = {cv, options_.max_threshold, true};
+  if (implausible && cv_retry) std::swap(attempts[0], attempts[1]);
   if (r.threshold < options_.max_threshold)
     attempts[count_attempts++] = {motion, options_.max_threshold, given_is_cv};
 
@@ -354,7 +362,7 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
       };
       if (alt.status == RefineStatus::kApplied &&
           (close(alt) != close(o) ? close(alt)
-                                  : alt.reg.matched > options_.prefer_matches * o.reg.matched)) {
+                                  : alt.reg.inliers > options_.prefer_inliers * o.reg.inliers)) {
         o = alt;
         chosen = 1;
       }

@@ -20,9 +20,9 @@ namespace {
 
 // The matches of points [first, first + count) at pose (R, t): f(J, r, w, arm) for each point that
 // found a plane within the gate, with J the residual's Jacobian in (omega, v), r the residual
-// [m], w its weight (voxel weight times the robust kernel's). Three passes, so that the voxel
-// lookups' memory accesses overlap: the points and their home slots (prefetched), the voxel
-// indices (their cells prefetched), then the matches.
+// [m], w its weight (voxel weight times the robust kernel's), d2 the squared metric residual. Three
+// passes, so that the voxel lookups' memory accesses overlap: the points and their home slots
+// (prefetched), the voxel indices (their cells prefetched), then the matches.
 template <typename F>
 void visit_matches(const VoxelMap& map, const float* xyz, int first, int count,
                    const Eigen::Matrix3d& R, const Eigen::Vector3d& t, double gate2, double k2,
@@ -60,7 +60,7 @@ void visit_matches(const VoxelMap& map, const float* xyz, int first, int count,
     Vector6 J;
     J.head<3>() = arm.cross(normal);
     J.tail<3>() = normal;
-    f(J, r, s * s * wv, arm);
+    f(J, r, s * s * wv, arm, d2);
   }
 }
 
@@ -79,6 +79,7 @@ RegistrationResult Registration::run(const VoxelMap& map, const float* xyz, int 
   const int blocks = (n + kBlock - 1) / kBlock;
   const double gate2 = params.gate * params.gate;
   const double k2 = params.kernel * params.kernel;
+  const double inlier2 = params.inlier_distance * params.inlier_distance;
   Matrix6d H;
   Vector6 g;
   double range2 = 0;
@@ -91,28 +92,33 @@ RegistrationResult Registration::run(const VoxelMap& map, const float* xyz, int 
       part.g.setZero();
       part.range2 = 0;
       part.matched = 0;
+      part.inliers = 0;
       const int first = b * kBlock;
-      visit_matches(map, xyz, first, std::min(n, first + kBlock) - first, R, t, gate2, k2,
-                    [&](const Vector6& J, double r, double w, const Eigen::Vector3d& arm) {
-                      part.H.selfadjointView<Eigen::Upper>().rankUpdate(J, w);
-                      part.g.noalias() += (w * r) * J;
-                      part.range2 += arm.squaredNorm();
-                      ++part.matched;
-                    });
+      visit_matches(
+          map, xyz, first, std::min(n, first + kBlock) - first, R, t, gate2, k2,
+          [&](const Vector6& J, double r, double w, const Eigen::Vector3d& arm, double d2) {
+            part.H.selfadjointView<Eigen::Upper>().rankUpdate(J, w);
+            part.g.noalias() += (w * r) * J;
+            part.range2 += arm.squaredNorm();
+            ++part.matched;
+            part.inliers += d2 <= inlier2;
+          });
     });
     H.setZero();
     g.setZero();
     range2 = 0;
-    int matched = 0;
+    int matched = 0, inliers = 0;
     for (int b = 0; b < blocks; ++b) {  // in block order: the same sums at any thread count
       const Partial& part = partial_[sz(b)];
       H += part.H;
       g += part.g;
       range2 += part.range2;
       matched += part.matched;
+      inliers += part.inliers;
     }
     H.triangularView<Eigen::StrictlyLower>() = H.transpose();  // the blocks sum the upper half
     result.matched = matched;
+    result.inliers = inliers;
     result.iterations = iteration + 1;
     if (matched < 6) break;  // nothing to solve; the caller rejects too few matches
     const Vector6 delta = H.ldlt().solve(-g);

@@ -25,6 +25,7 @@ struct RegistrationParams {
   double translation_eps = 1e-3;  ///< [m]
   double gate = 1.0;              ///< [m] largest metric residual matched
   double kernel = 0.33;           ///< [m] Geman-McClure scale
+  double inlier_distance = 0.1;   ///< [m] a matched point this close to its plane is an inlier
   int num_threads = 1;
 };
 
@@ -35,6 +36,9 @@ struct RegistrationResult {
   bool finite = true;      ///< false: a step was not finite (T is then the last finite one)
   double last_rotation = 0, last_translation = 0;  ///< [rad], [m] the last step's size
   int matched = 0;                                 ///< points matched at the last linearisation
+  /// of them within inlier_distance of their plane: how well a result fits, comparable between
+  /// starts of the same scan (matched is not: it counts everything within the gate)
+  int inliers = 0;
   double rms_range = 0;  ///< [m] RMS distance of the matched points from the sensor
   /// Smallest over largest eigenvalue of H at the last linearisation, with the rotation scaled
   /// to a displacement at rms_range (1: as well constrained in every direction as in the best).
@@ -59,6 +63,7 @@ class Registration {
     Eigen::Matrix<double, 6, 1> g;
     double range2;
     int matched;
+    int inliers;
   };
   std::vector<Partial> partial_;  ///< (blocks)
 };

@@ -87,3 +87,15 @@ def test_dropped_sequences(tmp_path):
     assert np.fromfile(scans[2], np.float32)[0] == 4.0                 # frame 4's scan
     assert np.loadtxt(dst / "poses.txt")[:, 11].tolist() == [0, 2, 4, 6, 8]
     assert np.loadtxt(dst / "times.txt").tolist() == [0.0, 0.2, 0.4, 0.6, 0.8]
+
+
+def test_reported_median_is_read_from_the_dslo_run_summary():
+    # The table's ms/frame for dslo_run is the per-frame median of its own summary, not the
+    # process's wall time (which includes loading the model and reading every scan).
+    from dslo_train.evaluate import reported_median_ms
+    log = ("model          m.safetensors\nframes         5 (4 ok, 1 first)\n"
+           "latency        median 26.3 ms, p95 36.1 ms (4 frames after the first)\n"
+           "refinement     4 applied\n               median 4.1 ms, p95 6.5 ms of the latency\n")
+    assert reported_median_ms(log) == 26.3
+    assert reported_median_ms("frames 1\n") is None
+    assert reported_median_ms("latency        n/a\n") is None

@@ -332,6 +332,9 @@ TEST_CASE("registration recovers a known transform from a perturbed prior", "[re
   CHECK(translation_error(r.result.T, truth) < 0.01);
   CHECK(rotation_error_deg(r.result.T, truth) < 0.02);
   CHECK(r.result.condition > 10 * RefineOptions{}.min_condition);
+  // At the right pose most matches lie on their plane (what compares two starts' results).
+  CHECK(r.result.inliers <= r.result.matched);
+  CHECK(r.result.inliers > 0.8 * r.result.matched);
   // Thread count independent, bit for bit.
   const Registered two = register_scan(map, scene, origin, truth, prior, sensor, 2);
   CHECK(two.result.T.matrix() == r.result.T.matrix());
@@ -496,6 +499,38 @@ TEST_CASE("faults fall back to the prior, leave the map alone, never a NaN", "[r
   RefineOptions wrong = o;
   wrong.scan_voxel = 0;
   CHECK_THROWS(dslo::refine::Refiner(wrong, 1));
+}
+
+TEST_CASE("a prior that fails over a gap is retried from constant velocity", "[refine][stage]") {
+  // Over dropped frames the network's prior can be off by most of the threshold: too close to
+  // constant velocity for both starts to be compared, too far to register (here: a correction
+  // larger than allowed). Constant velocity, 0.1 m or more from the prior, is the retry.
+  const Drive d = drive(7);
+  RefineOptions o;
+  o.enabled = true;
+  o.min_threshold = 0.3;
+  o.max_correction = 0.2;
+  dslo::refine::Refiner refiner(o, 1);
+  dslo::refine::RefineResult before;
+  for (int k = 0; k < 5; ++k)
+    before = refiner.process(d.scans[k].data(), d.scans[k].size() / 4, 4, d.prior[k], 1.0);
+  const double threshold = refiner.threshold();
+  REQUIRE(threshold > 0.5);
+  // Frame 5 dropped: frame 6 comes two revolutions after frame 4, its prior 0.45 m off.
+  const Eigen::Isometry3d truth_motion = d.truth[4].inverse() * d.truth[6];
+  const Eigen::Isometry3d prior = truth_motion * dslo::refine::se3_exp(twist(0, 0, 0, 0.45, 0, 0));
+  const auto r = refiner.process(d.scans[6].data(), d.scans[6].size() / 4, 4, prior, 2.0);
+  INFO(dslo::to_string(r.status) << " after " << r.attempts << " attempts; threshold " << threshold
+                                 << " m; off by " << translation_error(r.T_world_cur, d.truth[6])
+                                 << " m, frame 4 off by "
+                                 << translation_error(before.T_world_cur, d.truth[4]) << " m");
+  CHECK(r.status == RefineStatus::kApplied);
+  CHECK(r.constant_velocity);
+  CHECK(r.attempts == 2);
+  // Within 5 cm of the frame before the gap (the prior: 0.45 m off; a registration at the
+  // widest threshold is a little less precise).
+  CHECK(translation_error(r.T_world_cur, d.truth[6]) <
+        translation_error(before.T_world_cur, d.truth[4]) + 0.05);
 }
 
 TEST_CASE("a tunnel falls back to the prior with kDegenerate", "[refine][stage]") {
