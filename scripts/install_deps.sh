@@ -5,8 +5,8 @@ set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 
 # The core library needs Eigen, OpenMP (GCC's libgomp) and nlohmann-json; Catch2 the tests; PCL
-# only the optional PCL adapter (dslo_pcl) and its test; clang and its runtimes (libFuzzer, the
-# sanitizers) the fuzz targets (scripts/fuzz.sh, the fuzz.smoke test).
+# only the optional PCL adapter (dslo_pcl), dslo_run's .pcd/.ply input and their tests; clang and
+# its runtimes (libFuzzer, the sanitizers) the fuzz targets (scripts/fuzz.sh, the fuzz.smoke test).
 apt_packages=(build-essential cmake ninja-build pkg-config libeigen3-dev libomp-dev nlohmann-json3-dev
               catch2 libpcl-dev python3-venv clang libclang-rt-14-dev)
 missing=()

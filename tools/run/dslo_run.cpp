@@ -56,7 +56,8 @@ options:
                      ground truth), summary.txt
   --sensor-to-body T the sensor -> camera-0 transform, instead of calib.txt: 12 numbers (3x4
                      row-major like KITTI's Tr), 7 numbers (tx ty tz qx qy qz qw), 'identity', or
-                     'flu' (a sensor with x forward, y left, z up: ROS REP 103, Velodyne)
+                     'flu' (the rotation alone of a sensor with x forward, y left, z up: ROS
+                     REP 103, Velodyne; right for one mounted about as high as KITTI's, 1.73 m)
   --calib FILE       a KITTI calib.txt elsewhere (its Tr: line), instead of SEQUENCE_DIR's
   --threads N        OpenMP threads inside the engine (default 0: OpenMP's default)
   --first I          first frame index to run (default 0)
@@ -77,8 +78,9 @@ options:
                      motion-compensated); de-skewing such scans costs accuracy
   -h, --help         this help
 
-The model works in camera 0's axes (x right, y down, z forward): scans of a sensor with other
-axes need their rotation (calib.txt, --sensor-to-body). Without either the transform is the
+The model works in camera 0's axes (x right, y down, z forward), the origin about 1.65 m above
+the road: scans of a sensor with other axes need their rotation (calib.txt, --sensor-to-body;
+a sensor h m up: "0 -1 0 0  0 0 -1 1.65-h  1 0 0 0"). Without either the transform is the
 identity, and the run says so.
 
 Every frame passes the library's health check (include/dslo/odometry.hpp, "Frame health"): a
