@@ -146,6 +146,35 @@ def test_result_object(model, seq):
     assert odo.model.path == model.path
 
 
+def header_fields(header: str, struct: str) -> list:
+    """The data members of `struct` in include/dslo/HEADER (one declaration a line, maybe several
+    declarators: `double a = 1, b = 2;`)."""
+    import re
+    text = (ROOT / "include" / "dslo" / header).read_text()
+    body = text[text.index(f"struct {struct} {{"):]
+    body = body[:body.index("\n};")]
+    names = []
+    for m in re.finditer(r"^  (?:bool|int|double|float|[A-Z]\w*) ([^;(]+);", body, re.M):
+        names += [d.split("=")[0].strip() for d in m.group(1).split(",")]
+    return names
+
+
+def test_options_bind_every_field():
+    """Every field of OdometryOptions and RefineOptions can be read and set from Python."""
+    for header, struct, cls in (("config.hpp", "OdometryOptions", dslo.OdometryOptions),
+                                ("refine.hpp", "RefineOptions", dslo.RefineOptions)):
+        fields = header_fields(header, struct)
+        assert len(fields) > 10, struct
+        missing = [f for f in fields if not hasattr(cls(), f)]
+        assert not missing, f"{struct} fields not bound in bindings/python/src/odometry.cpp: {missing}"
+    opts = dslo.OdometryOptions(max_speed=50.0, relay=dslo.RelayMode.nearest,
+                                refine=dslo.RefineOptions(enabled=True, map_voxel=0.5))
+    assert opts.max_speed == 50.0 and opts.relay == dslo.RelayMode.nearest
+    assert opts.refine.enabled and opts.refine.map_voxel == 0.5 and opts.refine.deskew
+    opts.refine.prior = dslo.RefinePrior.constant_velocity  # nested fields change in place
+    assert opts.refine.prior == dslo.RefinePrior.constant_velocity
+
+
 def test_input_copy_rules(model, seq):
     """push() reads float32 rows in place; other dtypes and layouts are copied once (the same
     points: float32 -> float64 -> float32 is exact), with the same poses."""

@@ -234,6 +234,7 @@ void bind_options(nb::module_& m) {
       .def_rw("max_correction", &RefineOptions::max_correction)
       .def_rw("max_correction_angle", &RefineOptions::max_correction_angle)
       .def_rw("max_fallbacks", &RefineOptions::max_fallbacks)
+      .def_rw("prefer_inliers", &RefineOptions::prefer_inliers)
       .def_rw("max_acceleration", &RefineOptions::max_acceleration)
       .def_rw("max_angular_acceleration", &RefineOptions::max_angular_acceleration);
   nb::class_<OdometryOptions>(m, "OdometryOptions",
