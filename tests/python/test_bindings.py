@@ -280,6 +280,20 @@ def test_streams_in_threads_match_sequential(model, seq):
         for a, b in zip(poses, expected):
             np.testing.assert_array_equal(a, b)
 
+    # One stream pushed from two threads: the pushes are serialised (a lock), never interleaved.
+    shared = dslo.Odometry(model, T_cam_lidar=seq.Tr, options=opts)
+    statuses = []
+
+    def pusher(scans):
+        statuses.extend(shared.push(s, timestamp=0.0).status for s in scans)
+
+    threads = [threading.Thread(target=pusher, args=(seq.scans[i::2],)) for i in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert len(statuses) == FRAMES and statuses.count(dslo.FrameStatus.first_frame) == 1
+
 
 # --- the selection kernels against the PyTorch reference ---------------------------------------
 

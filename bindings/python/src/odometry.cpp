@@ -345,12 +345,17 @@ void bind_stream(nb::module_& m) {
           "while it runs. Zero copy for float32 with contiguous rows, else one copy.")
       .def("reset",
            [](Stream& self) {
+             nb::gil_scoped_release release;
              std::lock_guard<std::mutex> lock(self.mutex);
              self.odometry.reset();
            })
       .def_prop_ro("options", [](const Stream& self) { return self.odometry.options(); })
       .def_prop_ro("frames_since_reset",
-                   [](const Stream& self) { return self.odometry.frames_since_reset(); })
+                   [](Stream& self) {
+                     nb::gil_scoped_release release;
+                     std::lock_guard<std::mutex> lock(self.mutex);
+                     return self.odometry.frames_since_reset();
+                   })
       .def_prop_ro("model", [](const Stream& self) { return self.model; });
 }
 
