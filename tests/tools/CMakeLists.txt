@@ -249,6 +249,15 @@ if(TARGET dslo_eval AND TARGET dslo_synth)
                 "${eval}|${cli}/tum/part.txt|${cli}/tum/seq/poses.txt")
   dslo_cli_test(dslo_eval.tum_no_match 1 "estimate pose 25 \\(t = 3.040000 s\\) has no ground-truth pose within 0.010000 s \\(the nearest: t = 3.000000 s"
                 "${eval}|${cli}/tum/part_late.txt|${cli}/tum/seq/poses_tum.txt")
+  # dslo_run's own TUM output of frames 1..2 against the sequence's whole TUM ground truth: paired
+  # (the run's timestamps are the scans'), then too short for a segment, not "different lengths".
+  if(TARGET dslo_run AND EXISTS ${small_model})
+    dslo_cli_test(dslo_eval.run_part 1 "poses_tum.txt: trajectory too short for any segment"
+                  "${eval}|${cli}/run_tum.txt|${cli}/seq/00/poses_tum.txt"
+                  "-DNOT_REGEX=different lengths")
+    set_tests_properties(tools.cli.dslo_eval.run_part PROPERTIES FIXTURES_REQUIRED cli_seq
+                                                                 DEPENDS tools.cli.dslo_run.tum_range)
+  endif()
   set_tests_properties(tools.cli.dslo_eval.tum_by_timestamp tools.cli.dslo_eval.tum_by_timestamp_json
                        tools.cli.dslo_eval.tum_by_index tools.cli.dslo_eval.kitti_part
                        tools.cli.dslo_eval.tum_no_match PROPERTIES FIXTURES_REQUIRED cli_tum)
