@@ -47,6 +47,8 @@ struct RefineReport {
   /// prior's pose (0 for a fallback)
   double correction = 0, correction_angle = 0;
   int map_voxels = 0;  ///< after the frame
+  /// The scan was de-skewed (RefineOptions::deskew, and deskew_auto's choice once made).
+  bool deskewed = false;
 };
 
 /// The refinement's settings. Lengths in metres, angles in radians, in the sensor frame.
@@ -67,8 +69,17 @@ struct RefineOptions {
   // De-skewing: the scan as one instant, by the prior's motion (a spinning sensor; each point's
   // time from its azimuth, since KITTI's scans carry none).
   bool deskew = true;
-  double scan_period = 0.1;  ///< [s] one revolution (10 Hz)
-  bool clockwise = true;     ///< sensor spin seen from above (z up); Velodynes spin clockwise
+  /// With deskew on: decide from the data whether the scans need it. The first moving frames
+  /// are registered both de-skewed and as they are (twice the refinement's time, a second map),
+  /// and the one whose points lie better on the map's planes goes on alone: scans that are
+  /// instantaneous already (simulated, or motion-compensated) are then not de-skewed.
+  /// `RefineReport::deskewed` says what was chosen; docs/refinement.md has the measurements.
+  bool deskew_auto = true;
+  int deskew_trial_frames = 20;       ///< moving frames compared before deciding
+  double deskew_trial_motion = 0.5;   ///< [m] a revolution's motion that makes a frame moving
+  int deskew_trial_max_frames = 600;  ///< without enough moving frames: de-skew stays on
+  double scan_period = 0.1;           ///< [s] one revolution (10 Hz)
+  bool clockwise = true;  ///< sensor spin seen from above (z up); Velodynes spin clockwise
   /// The azimuth [rad] the frame's timestamp and pose refer to (0: forward, where KITTI's
   /// cameras trigger); the scan starts and ends half a revolution from it.
   double reference_azimuth = 0.0;
@@ -107,7 +118,7 @@ struct RefineOptions {
   /// When the prior and constant velocity differ by more than the threshold and both register,
   /// the one whose correction stayed within the threshold is taken; when both or neither did,
   /// the second start (constant velocity; the prior, when it was implausible and went second)
-  /// only if it has more than this many times the first's inliers (points within 0.1 m of their
+  /// only if it has more than this many times the first's inliers (points within 5 cm of their
   /// plane).
   double prefer_inliers = 1.1;
   /// A fallback takes the prior's pose unless the prior departs from constant velocity by more

@@ -124,7 +124,7 @@ OdometryImpl::OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& 
     Tr_.linear() =
         Eigen::Quaterniond(Eigen::Matrix3d(T_cam_lidar.linear())).normalized().toRotationMatrix();
     Tr_inv_ = Tr_.inverse();
-    refiner_ = std::make_unique<refine::Refiner>(options_.refine, threads_);  // throws dslo::Error
+    refiner_ = std::make_unique<refine::Stage>(options_.refine, threads_);  // throws dslo::Error
   }
   reset();
 }
@@ -245,6 +245,7 @@ void OdometryImpl::refine(FrameResult& result, const float* points, std::size_t 
   report.correction = r.correction.translation().norm();
   report.correction_angle = refine::rotation_angle(r.correction);
   report.map_voxels = r.map_voxels;
+  report.deskewed = r.deskewed;
   result.timings.refine = ms_since(start);
 }
 

@@ -11,7 +11,7 @@
 #include "network/network.hpp"
 #include "network/preprocess.hpp"
 #include "odometry/health.hpp"
-#include "refine/refiner.hpp"
+#include "refine/stage.hpp"
 
 namespace dslo {
 
@@ -62,7 +62,7 @@ class OdometryImpl {
   // The scan-to-map refinement (OdometryOptions::refine; null when off). It works in the
   // sensor frame; Tr_ is T_cam_lidar with its rotation made orthonormal, so that poses convert
   // between the frames exactly.
-  std::unique_ptr<refine::Refiner> refiner_;
+  std::unique_ptr<refine::Stage> refiner_;
   Eigen::Isometry3d Tr_ = Eigen::Isometry3d::Identity(), Tr_inv_ = Eigen::Isometry3d::Identity();
   Isometry3 world_prev_ = Isometry3::Identity();         ///< the last reported T_world_cur
   Isometry3 refined_world_ref_ = Isometry3::Identity();  ///< ... of the network's reference

@@ -8,7 +8,8 @@ add_library(dslo_refine STATIC
   deskew.cpp
   voxel_map.cpp
   registration.cpp
-  refiner.cpp)
+  refiner.cpp
+  stage.cpp)
 target_include_directories(dslo_refine PUBLIC
   $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/src>
   $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>)

@@ -370,6 +370,7 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
     // Applied: the start's error feeds the threshold, the scan joins the map at the refined pose.
     prepare(chosen);
     r.matched = o.reg.matched;
+    r.inliers = o.reg.inliers;
     r.condition = o.reg.condition;
     const double error = o.correction.translation().norm() + options_.reference_range * o.angle;
     error2_ += (error * error - error2_) / options_.threshold_window;

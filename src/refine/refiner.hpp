@@ -34,6 +34,8 @@ struct RefineResult {
   int scan_points = 0;              ///< after downsampling at scan_voxel (what joins the map)
   int source_points = 0;            ///< registered (scan_voxel's points at source_voxel)
   int matched = 0;                  ///< source points matched at the last iteration
+  int inliers = 0;                  ///< of them within 5 cm of their plane
+  bool deskewed = false;            ///< the scan was de-skewed (Stage sets it)
   int iterations = 0;               ///< over every attempt
   int attempts = 0;  ///< registrations run (1, or up to 3 when the prior looked wrong)
   /// The pose started from constant velocity (the prior chosen, or a retry that passed where

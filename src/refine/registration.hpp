@@ -25,7 +25,7 @@ struct RegistrationParams {
   double translation_eps = 1e-3;  ///< [m]
   double gate = 1.0;              ///< [m] largest metric residual matched
   double kernel = 0.33;           ///< [m] Geman-McClure scale
-  double inlier_distance = 0.1;   ///< [m] a matched point this close to its plane is an inlier
+  double inlier_distance = 0.05;  ///< [m] a matched point this close to its plane is an inlier
   int num_threads = 1;
 };
 

@@ -15,6 +15,7 @@
 #include "refine/lie.hpp"
 #include "refine/refiner.hpp"
 #include "refine/registration.hpp"
+#include "refine/stage.hpp"
 #include "refine/voxel_map.hpp"
 #include "scene.hpp"
 
@@ -378,8 +379,8 @@ struct Drive {
 };
 
 // Speed 10-20 m/s and a weaving heading (up to 5 deg a revolution), so that the skew of a
-// sweep changes from frame to frame.
-Drive drive(int frames) {
+// sweep changes from frame to frame; `distorted` false: instantaneous scans (as simulated ones).
+Drive drive(int frames, bool distorted = true) {
   Drive d;
   const rt::Scene scene = rt::street();
   rt::SensorModel sensor;
@@ -392,7 +393,11 @@ Drive drive(int frames) {
     if (k > 0) Pk = Pk * dslo::refine::se3_exp(xi);
     d.truth.push_back(start.inverse() * Pk);
     d.scans.push_back(rt::scan(
-        scene, sensor, [&](double s) { return Pk * dslo::refine::se3_exp(s * xi); }, 100 + k));
+        scene, sensor,
+        [&](double s) {
+          return distorted ? Eigen::Isometry3d(Pk * dslo::refine::se3_exp(s * xi)) : Pk;
+        },
+        100 + k));
     const Eigen::Isometry3d noise = dslo::refine::se3_exp(
         twist(0.001 * std::sin(k), 0.0005, 0.0026, 0.02 * std::cos(0.7 * k), 0.01, 0.005));
     d.prior.push_back(dslo::refine::se3_exp(xi) * noise);
@@ -531,6 +536,52 @@ TEST_CASE("a prior that fails over a gap is retried from constant velocity", "[r
   // widest threshold is a little less precise).
   CHECK(translation_error(r.T_world_cur, d.truth[6]) <
         translation_error(before.T_world_cur, d.truth[4]) + 0.05);
+}
+
+TEST_CASE("de-skew decided from the data: on for skewed scans, off for instantaneous ones",
+          "[refine][stage]") {
+  for (const bool distorted : {true, false}) {
+    const Drive d = drive(24, distorted);
+    RefineOptions o;
+    o.enabled = true;
+    o.deskew_trial_frames = 5;
+    dslo::refine::Stage stage(o, 1);
+    CHECK(stage.deciding());
+    Eigen::Isometry3d reported = Eigen::Isometry3d::Identity();
+    for (std::size_t k = 0; k < d.scans.size(); ++k) {
+      const auto r = stage.process(d.scans[k].data(), d.scans[k].size() / 4, 4, d.prior[k], 1.0);
+      if (k == 0) continue;
+      INFO((distorted ? "skewed" : "instantaneous")
+           << " scans, frame " << k << ": " << dslo::to_string(r.status));
+      CHECK(r.status == RefineStatus::kApplied);
+      // Continuous through the decision: each reported motion is the truth's, within 5 cm.
+      const Eigen::Isometry3d truth_motion = d.truth[k - 1].inverse() * d.truth[k];
+      CHECK(translation_error(r.T_prev_cur, truth_motion) < 0.05);
+      CHECK(translation_error(reported.inverse() * r.T_world_cur, r.T_prev_cur) < 1e-9);
+      reported = r.T_world_cur;
+      if (k > 6) CHECK(r.deskewed == distorted);
+    }
+    CHECK_FALSE(stage.deciding());
+    CHECK(stage.deskews() == distorted);
+    // Against always de-skewing: the same poses for skewed scans (the trial changes nothing
+    // the de-skewing refiner does), better ones for instantaneous scans.
+    const auto always = run(d, o, 1);
+    const double stage_error = translation_error(reported, d.truth.back());
+    const double always_error = translation_error(always.back().T_world_cur, d.truth.back());
+    INFO("end off by " << stage_error << " m; always de-skewing: " << always_error << " m");
+    if (distorted) CHECK(reported.matrix() == always.back().T_world_cur.matrix());
+    if (!distorted) CHECK(stage_error < 0.7 * always_error);
+  }
+  // deskew off, or deskew_auto off: nothing to decide.
+  RefineOptions fixed;
+  fixed.enabled = true;
+  fixed.deskew_auto = false;
+  CHECK_FALSE(dslo::refine::Stage(fixed, 1).deciding());
+  fixed.deskew_auto = true;
+  fixed.deskew = false;
+  CHECK_FALSE(dslo::refine::Stage(fixed, 1).deciding());
+  fixed.deskew_trial_frames = 0;
+  CHECK_THROWS(dslo::refine::Stage(fixed, 1));
 }
 
 TEST_CASE("a tunnel falls back to the prior with kDegenerate", "[refine][stage]") {

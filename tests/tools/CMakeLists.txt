@@ -100,23 +100,30 @@ if(TARGET dslo_run AND EXISTS ${small_model})
                 "${run}|${cli}/seq/00|--weights|${small_model}|--relay|bogus")
   # The scan-to-map refinement (docs/refinement.md): after the network, and from constant
   # velocity alone; its switches need --refine.
-  dslo_cli_test(dslo_run.refine 0 "frames +4 \\(3 ok, 1 first.*refinement +[0-9]+ applied, 1 map_started"
+  dslo_cli_test(dslo_run.refine 0 "frames +4 \\(3 ok, 1 first.*refinement +[0-9]+ applied, 1 map_started.*de-skew +on"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--refine|--quiet|--out|${cli}/run_refine.txt"
                 -DOUT_FILE=${cli}/run_refine.txt -DOUT_LINES=4)
   dslo_cli_test(dslo_run.refine_cv 0 "refinement +3 applied, 1 map_started. 3 from constant velocity"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--refine|--refine-prior|cv|--no-deskew|--quiet|--out|${cli}/run_refine_cv.txt"
                 -DOUT_FILE=${cli}/run_refine_cv.txt -DOUT_LINES=4)
-  dslo_cli_test(dslo_run.refine_needed 2 "--refine-prior, --refine-seed and --no-deskew need the refinement"
+  dslo_cli_test(dslo_run.refine_needed 2 "--refine-prior, --refine-seed, --deskew and --no-deskew need the refinement"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--no-refine|--no-deskew")
   dslo_cli_test(dslo_run.no_refine 0 "frames +4 \\(3 ok, 1 first"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--no-refine|--quiet|--out|${cli}/run_no_refine.txt"
                 -DNOT_REGEX=refinement -DOUT_FILE=${cli}/run_no_refine.txt -DOUT_LINES=4)
   dslo_cli_test(dslo_run.bad_refine_prior 2 "--refine-prior: expected network or cv, got 'gps'"
                 "${run}|${cli}/seq/00|--weights|${small_model}|--refine|--refine-prior|gps")
+  # De-skewing: decided from the scans by default (too few moving frames here: it stays on),
+  # forced on or off by a flag, not both.
+  dslo_cli_test(dslo_run.deskew_on 0 "de-skew +on \\(--deskew\\)"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--deskew|--quiet|--out|${cli}/run_deskew.txt")
+  dslo_cli_test(dslo_run.deskew_both 2 "--deskew and --no-deskew exclude each other"
+                "${run}|${cli}/seq/00|--weights|${small_model}|--deskew|--no-deskew")
   set_tests_properties(tools.cli.dslo_run.small tools.cli.dslo_run.tum_range tools.cli.dslo_run.switches
                        tools.cli.dslo_run.bad_relay tools.cli.dslo_run.refine tools.cli.dslo_run.refine_cv
                        tools.cli.dslo_run.refine_needed tools.cli.dslo_run.bad_refine_prior
-                       tools.cli.dslo_run.no_refine
+                       tools.cli.dslo_run.no_refine tools.cli.dslo_run.deskew_on
+                       tools.cli.dslo_run.deskew_both
                        PROPERTIES FIXTURES_REQUIRED cli_seq)
   dslo_cli_test(dslo_run.missing_folder 1 "nowhere: no such sequence folder"
                 "${run}|${cli}/nowhere|--weights|${small_model}")

@@ -76,6 +76,8 @@ options:
   --refine-seed      the network's next pair starts from the refined pose
   --no-deskew        do not de-skew the scans: they are instantaneous already (simulated, or
                      motion-compensated); de-skewing such scans costs accuracy
+  --deskew           always de-skew (a spinning sensor's raw scans). Default: decided from the
+                     first 20 moving frames, registered both ways (the summary says which)
   -h, --help         this help
 
 The model works in camera 0's axes (x right, y down, z forward), the origin about 1.65 m above
@@ -94,7 +96,7 @@ struct RunArgs {
   std::string sequence_dir, weights, out, format = "kitti", threads = "0", first = "0", last, gt;
   std::string relay = "learned", refine_prior = "network", results, sensor_to_body, calib;
   bool quiet = false, no_reuse = false, no_sequential_init = false, no_temporal = false;
-  bool refine = false, no_refine = false, refine_seed = false, no_deskew = false;
+  bool refine = false, no_refine = false, refine_seed = false, no_deskew = false, deskew = false;
 };
 
 /// Picks the model file: --weights, else the default model (see --help).
@@ -178,7 +180,9 @@ struct RunReport {
   std::map<dslo::FrameStatus, std::size_t> by_status;   ///< frames of each status
   std::map<dslo::RefineStatus, std::size_t> by_refine;  ///< ... of each refinement status
   std::size_t refine_cv = 0;                            ///< refined from constant velocity
-  std::vector<double> refine_ms;                        ///< the refinement's time, after the first
+  bool deskewed = false;                                ///< the last refined frame was de-skewed
+  std::size_t deskew_changed = 0;  ///< the frame after which de-skewing stopped (0: it did not)
+  std::vector<double> refine_ms;   ///< the refinement's time, after the first
   [[nodiscard]] std::size_t count(dslo::FrameStatus s) const {
     const auto it = by_status.find(s);
     return it == by_status.end() ? 0 : it->second;
@@ -207,6 +211,8 @@ RunReport run_frames(const dslo::tools::ScanSequence& seq, dslo::Odometry& odome
     if (result.refine.status != dslo::RefineStatus::kOff) {
       ++report.by_refine[result.refine.status];
       if (result.refine.constant_velocity) ++report.refine_cv;
+      if (i > first && report.deskewed && !result.refine.deskewed) report.deskew_changed = i - 1;
+      report.deskewed = result.refine.deskewed;
       if (i > first) report.refine_ms.push_back(result.timings.refine);
       if (dslo::is_fallback(result.refine.status) && !quiet)
         log.say("%sframe %zu: refinement fell back (%s, %d of %d points matched)\n", after_bar, i,
@@ -321,6 +327,7 @@ int run_main(int argc, char** argv) {
   parser.option("--refine-prior", &a.refine_prior);
   parser.flag("--refine-seed", &a.refine_seed);
   parser.flag("--no-deskew", &a.no_deskew);
+  parser.flag("--deskew", &a.deskew);
   std::vector<std::string> args;
   if (!parser.parse(argc, argv, args, 1, 1)) return 0;
   a.sequence_dir = args[0];
@@ -346,7 +353,9 @@ int run_main(int argc, char** argv) {
   // are far better than the network's alone.
   if (a.refine && a.no_refine) throw UsageError("--refine and --no-refine exclude each other");
   options.refine.enabled = !a.no_refine;
+  if (a.deskew && a.no_deskew) throw UsageError("--deskew and --no-deskew exclude each other");
   options.refine.deskew = !a.no_deskew;
+  options.refine.deskew_auto = !a.deskew;
   options.refine.seed_network = a.refine_seed;
   if (a.refine_prior == "network") {
     options.refine.prior = dslo::RefinePrior::kNetwork;
@@ -355,8 +364,8 @@ int run_main(int argc, char** argv) {
   } else {
     throw UsageError("--refine-prior: expected network or cv, got '" + a.refine_prior + "'");
   }
-  if (a.no_refine && (a.refine_prior != "network" || a.refine_seed || a.no_deskew))
-    throw UsageError("--refine-prior, --refine-seed and --no-deskew need the refinement");
+  if (a.no_refine && (a.refine_prior != "network" || a.refine_seed || a.no_deskew || a.deskew))
+    throw UsageError("--refine-prior, --refine-seed, --deskew and --no-deskew need the refinement");
   const long first_arg = parse_long("--first", a.first, 0, 1L << 40);
   const long last_arg = a.last.empty() ? -1 : parse_long("--last", a.last, 0, 1L << 40);
   if (last_arg >= 0 && last_arg < first_arg) throw UsageError("--last is before --first");
@@ -445,7 +454,9 @@ int run_main(int argc, char** argv) {
                             {{"enabled", options.refine.enabled},
                              {"prior", a.refine_prior},
                              {"seed_network", options.refine.seed_network},
-                             {"deskew", options.refine.deskew}}},
+                             {"deskew", !options.refine.deskew       ? "off"
+                                        : options.refine.deskew_auto ? "auto"
+                                                                     : "on"}}},
                            {"health",
                             {{"max_speed", options.max_speed},
                              {"max_turn_rate", options.max_turn_rate},
@@ -492,6 +503,20 @@ int run_main(int argc, char** argv) {
     const LatencyStats rl = latency_stats(report.refine_ms);
     log.say("refinement     %s; %zu from constant velocity\n", counts.c_str(), report.refine_cv);
     log.say("               median %.1f ms, p95 %.1f ms of the latency\n", rl.p50, rl.p95);
+    if (!options.refine.deskew)
+      log.say("de-skew        off (--no-deskew)\n");
+    else if (!options.refine.deskew_auto)
+      log.say("de-skew        on (--deskew)\n");
+    else if (report.deskew_changed > 0)
+      log.say(
+          "de-skew        off after frame %zu: the scans registered better as they are "
+          "(instantaneous already)\n",
+          report.deskew_changed);
+    else
+      log.say("de-skew        on (%s)\n", report.deskewed
+                                              ? "the scans registered better de-skewed, "
+                                                "or too few moving frames to decide"
+                                              : "no frame refined");
     latency["refine"] = latency_json(rl);
   }
   if (!a.out.empty()) log.say("poses          %s\n", a.out.c_str());

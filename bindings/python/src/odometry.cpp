@@ -209,6 +209,10 @@ void bind_options(nb::module_& m) {
       .def_rw("scan_voxel", &RefineOptions::scan_voxel)
       .def_rw("source_voxel", &RefineOptions::source_voxel)
       .def_rw("deskew", &RefineOptions::deskew)
+      .def_rw("deskew_auto", &RefineOptions::deskew_auto)
+      .def_rw("deskew_trial_frames", &RefineOptions::deskew_trial_frames)
+      .def_rw("deskew_trial_motion", &RefineOptions::deskew_trial_motion)
+      .def_rw("deskew_trial_max_frames", &RefineOptions::deskew_trial_max_frames)
       .def_rw("scan_period", &RefineOptions::scan_period)
       .def_rw("clockwise", &RefineOptions::clockwise)
       .def_rw("reference_azimuth", &RefineOptions::reference_azimuth)
@@ -286,6 +290,7 @@ void bind_results(nb::module_& m) {
       .def_ro("correction", &RefineReport::correction)
       .def_ro("correction_angle", &RefineReport::correction_angle)
       .def_ro("map_voxels", &RefineReport::map_voxels)
+      .def_ro("deskewed", &RefineReport::deskewed)
       .def_prop_ro("is_fallback", [](const RefineReport& r) { return is_fallback(r.status); });
   nb::class_<Frame>(m, "FrameResult", "One push(): the poses, the frame's status, what it took")
       .def_ro("status", &Frame::status)
