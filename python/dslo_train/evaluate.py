@@ -17,7 +17,8 @@ Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
              docs/refinement.md); dslo_refine_seed: and the network's next pair starts from the
              refined pose; cv_refine: the same refinement from constant velocity, the network
              not run (what the network contributes). No de-skewing: the simulated scans are
-             instantaneous (as for kiss_icp)
+             instantaneous (as for kiss_icp); dslo_refine_default: dslo_run's own default, which
+             decides from the first moving frames whether to de-skew
 --drop every2 | gaps03: the sequences with frames dropped (every second one; random gaps of
 0-3 frames, seed 0), written once as sequences of symbolic links beside --root (ROOT_every2/NN,
 with their own poses.txt and times.txt), so that every method runs the same frames.
@@ -109,6 +110,7 @@ DSLO_VARIANTS = {"dslo": ["--no-refine"], "dslo_no_temporal": ["--no-refine", "-
                  "dslo_relay_nearest": ["--no-refine", "--relay", "nearest"],
                  "dslo_no_seq": ["--no-refine", "--no-sequential-init"],
                  "dslo_refine": ["--refine", "--no-deskew"],
+                 "dslo_refine_default": ["--refine"],
                  "dslo_refine_seed": ["--refine", "--refine-seed", "--no-deskew"],
                  "cv_refine": ["--refine", "--refine-prior", "cv", "--no-deskew"]}
 
