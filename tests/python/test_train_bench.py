@@ -1,0 +1,40 @@
+"""dslo_train.bench on its smallest setting: the fields exist (no timing asserts)."""
+import json
+
+from dslo_train import bench
+
+
+def test_bench_smallest_setting_reports_every_field(capsys):
+    argv = ["--config", "small", "--chain", "2", "--batch", "1", "--warmup", "1", "--steps", "1",
+            "--profile-steps", "1", "--data", "synthetic", "--json"]
+    assert bench.main(argv) == 0
+    r = json.loads(capsys.readouterr().out)
+    for key in ("date", "command", "config", "chain", "batch", "threads", "data", "data_load_s_per_sample",
+                "loadavg_start", "loadavg_end", "peak_rss_mb", "peak_rss_mb_after_data", "variants"):
+        assert key in r, key
+    assert r["chain"] == 2 and r["batch"] == 1 and r["threads"] == 1
+    assert r["data"].startswith("synthetic")
+    (v,) = r["variants"]
+    assert v["variant"] == "baseline"
+    assert v["samples_per_s"] > 0 and v["step_s_median"] > 0 and len(v["step_s"]) == 1
+    assert v["peak_rss_mb"] > 0 and v["loss_last"] == v["loss_last"]   # finite, not NaN
+    p = v["profile"]
+    assert set(p["shares"]) == set(bench.GROUPS)
+    assert abs(sum(p["shares"].values()) - 1.0) < 1e-6
+    assert p["groups_s_per_step"]["matrix products"] > 0
+    assert p["groups_s_per_step"]["FPS"] > 0 and p["groups_s_per_step"]["kNN/topk"] > 0
+    assert p["groups_s_per_step"]["optimizer"] > 0
+    # the table form prints too
+    assert "samples/s" in bench.format_result(r) and "peak RSS" in bench.format_result(r)
+
+
+def test_group_of_names():
+    assert bench.group_of("aten::mm") == "matrix products"
+    assert bench.group_of("aten::native_batch_norm_backward") == "BatchNorm fwd+bwd"
+    assert bench.group_of("aten::threshold_backward") == "ReLU fwd+bwd"
+    assert bench.group_of("aten::topk") == "kNN/topk"
+    assert bench.group_of("aten::gather") == "gather/index"
+    assert bench.group_of("aten::max") == "max/reductions"
+    assert bench.group_of("aten::cat") == "cat/copy"
+    assert bench.group_of("Optimizer.step#Adam.step") == "optimizer"
+    assert bench.group_of("aten::mul") == "other"
