@@ -2,6 +2,11 @@
 add_library(dslo_catch_main STATIC catch_main.cpp)
 target_link_libraries(dslo_catch_main PUBLIC Catch2::Catch2)
 include(Catch)
+# The process-wide allocation counter (alloc_counter.hpp) of the "allocates nothing" tests: an
+# object library, so its replacements of malloc and operator new are linked in whole.
+add_library(dslo_test_alloc_counter OBJECT alloc_counter.cpp)
+target_include_directories(dslo_test_alloc_counter PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(dslo_test_alloc_counter PRIVATE dslo_warnings)
 
 set(parts kernels layers engine robustness refine)
 if(DSLO_BUILD_TOOLS)

@@ -18,10 +18,10 @@ dslo_engine_test(test_engine_parity test_parity.cpp)
 # The stream tests feed the project's synthetic sequence (tools/synth).
 if(TARGET dslo_synth_lib)
   dslo_engine_test(test_engine_stream test_stream.cpp)
-  target_link_libraries(test_engine_stream PRIVATE dslo_synth_lib)
+  target_link_libraries(test_engine_stream PRIVATE dslo_synth_lib dslo_test_alloc_counter)
   # The stream with the scan-to-map refinement (its own binary: it counts allocations too).
   dslo_engine_test(test_engine_stream_refine test_stream_refine.cpp)
-  target_link_libraries(test_engine_stream_refine PRIVATE dslo_synth_lib)
+  target_link_libraries(test_engine_stream_refine PRIVATE dslo_synth_lib dslo_test_alloc_counter)
 endif()
 
 # The installed tree as a user meets it: find_package(dslo) consumers (plain, and with PCL when
