@@ -21,7 +21,13 @@ Eigen::Isometry3d se3_exp(const Vector6d& xi);
 /// The twist of a rigid motion (rotation angle below pi), the inverse of se3_exp.
 Vector6d se3_log(const Eigen::Isometry3d& T);
 
-/// Rotation angle [rad] of T and its translation's length [m].
+/// Rotation angle [rad] of T.
 double rotation_angle(const Eigen::Isometry3d& T);
+
+/// How far T moves a point at `range` from the origin, at most [m]: its translation plus its
+/// rotation as an arc at that range. One number for "how different are two poses".
+inline double displacement_at(const Eigen::Isometry3d& T, double range) {
+  return T.translation().norm() + range * rotation_angle(T);
+}
 
 }  // namespace dslo::refine

@@ -263,10 +263,8 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
   int count_attempts = 0;
   attempts[count_attempts++] = {motion, r.threshold, given_is_cv};
   // How far constant velocity starts from the prior, as a displacement at reference_range.
-  const double cv_distance = !given_is_cv && have_motion_
-                                 ? cv_vs_prior.translation().norm() +
-                                       options_.reference_range * rotation_angle(cv_vs_prior)
-                                 : 0.0;
+  const double cv_distance =
+      !given_is_cv && have_motion_ ? displacement_at(cv_vs_prior, options_.reference_range) : 0.0;
   // Farther than the threshold: both are registered even when the prior passes (compared
   // below). Farther than the smallest threshold: constant velocity is a retry when the prior
   // fails (a prior off by most of the threshold need not converge, or may slide into a wrong
@@ -357,8 +355,7 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
       // clearly more.
       Outcome alt = run(1);
       auto close = [&](const Outcome& x) {
-        return x.correction.translation().norm() + options_.reference_range * x.angle <=
-               r.threshold;
+        return displacement_at(x.correction, options_.reference_range) <= r.threshold;
       };
       if (alt.status == RefineStatus::kApplied &&
           (close(alt) != close(o) ? close(alt)
@@ -372,7 +369,7 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
     r.matched = o.reg.matched;
     r.inliers = o.reg.inliers;
     r.condition = o.reg.condition;
-    const double error = o.correction.translation().norm() + options_.reference_range * o.angle;
+    const double error = displacement_at(o.correction, options_.reference_range);
     error2_ += (error * error - error2_) / options_.threshold_window;
     fallbacks_ = 0;
     r.correction = o.correction;

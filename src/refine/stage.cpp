@@ -52,9 +52,7 @@ RefineResult Stage::process(const float* points, std::size_t count, std::size_t 
     // Only a moving sensor skews its scans: the frames that moved deskew_trial_motion or more in
     // a revolution (the rotation as a displacement at reference_range) are the evidence.
     const double revolutions = elapsed > 0 ? elapsed : 1.0;
-    const double moved = (r.T_prev_cur.translation().norm() +
-                          options_.reference_range * rotation_angle(r.T_prev_cur)) /
-                         revolutions;
+    const double moved = displacement_at(r.T_prev_cur, options_.reference_range) / revolutions;
     if (r.status == RefineStatus::kApplied && raw.status == RefineStatus::kApplied &&
         moved >= options_.deskew_trial_motion) {
       inliers_deskewed_ += inlier_fraction(r);
