@@ -156,25 +156,22 @@ def make_batches(cfg: dict, chain: int, batch: int, count: int, data: str, seed:
 
 # ---- step builders (VARIANTS) --------------------------------------------------------------------
 def build_baseline(cfg: dict, chain: int, device: torch.device, seed: int = 0, lr: float = 1e-3):
-    """Today's trainer step, as dslo_train/train.py's main() builds and runs it (single process).
+    """Today's trainer step: dslo_train/train.py's own build_optimizer and train_step (single process).
     -> step(batch) -> loss (float); the returned callable has .label_scopes() (a context manager)."""
     train_mod.selection_without_autograd()
     torch.manual_seed(seed)
     model = DSLO(copy.deepcopy(cfg)).to(device)
     loss_fn = PoseLoss().to(device)
-    opt = torch.optim.Adam(list(model.parameters()) + list(loss_fn.parameters()), lr=lr, betas=(0.9, 0.999))
+    opt = train_mod.build_optimizer(model, loss_fn, lr)
     net = train_mod.ChainForward(model, loss_fn, chain, 0)
     net.train()
     labels = {"on": False}
 
+    def optimizer_scope():
+        return torch.profiler.record_function("bench::optimizer") if labels["on"] else contextlib.nullcontext()
+
     def step(batch) -> float:
-        pts, q_gt, t_gt = (batch[k].to(device) for k in ("points", "q_gt", "t_gt"))
-        loss, _, _ = net(pts, q_gt, t_gt)
-        with (torch.profiler.record_function("bench::optimizer") if labels["on"] else contextlib.nullcontext()):
-            opt.zero_grad(set_to_none=True)
-        loss.backward()
-        with (torch.profiler.record_function("bench::optimizer") if labels["on"] else contextlib.nullcontext()):
-            opt.step()
+        loss, _, _ = train_mod.train_step(net, opt, batch, device, optimizer_scope)
         return loss.item()
 
     @contextlib.contextmanager

@@ -15,6 +15,7 @@ all four are options). Checkpoints are dslo_ref.export's format, so the exporter
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import json
 import math
@@ -75,6 +76,26 @@ def named_config(name: str) -> dict:
         validate_config(cfg)
         return cfg
     raise ValueError(f"unknown config {name!r} (full, small, sim2048 or a .json file)")
+
+
+def build_optimizer(model: nn.Module, loss_fn: nn.Module, lr: float) -> torch.optim.Optimizer:
+    """Adam over the model's parameters and the loss's (its learned weighting, PoseLoss)."""
+    return torch.optim.Adam(list(model.parameters()) + list(loss_fn.parameters()), lr=lr, betas=(0.9, 0.999))
+
+
+def train_step(net: "ChainForward", opt: torch.optim.Optimizer, batch: dict, device,
+               optimizer_scope=contextlib.nullcontext):
+    """One optimizer step on a batch: the chain's forward, backward, Adam. optimizer_scope() wraps
+    the optimizer's calls (the throughput benchmark, dslo_train.bench, labels them there).
+    -> (loss, pair losses, samples in the batch)"""
+    pts, q_gt, t_gt = (batch[k].to(device) for k in ("points", "q_gt", "t_gt"))
+    loss, pair_losses, _ = net(pts, q_gt, t_gt)
+    with optimizer_scope():
+        opt.zero_grad(set_to_none=True)
+    loss.backward()
+    with optimizer_scope():
+        opt.step()
+    return loss, pair_losses, len(pts)
 
 
 class ChainForward(nn.Module):
@@ -290,7 +311,7 @@ def main(argv=None) -> int:
     torch.manual_seed(args.seed + rank)
     model = DSLO(copy.deepcopy(cfg)).to(device)
     loss_fn = PoseLoss().to(device)
-    opt = torch.optim.Adam(list(model.parameters()) + list(loss_fn.parameters()), lr=args.lr, betas=(0.9, 0.999))
+    opt = build_optimizer(model, loss_fn, args.lr)
     state = {"epoch": 0, "batch_in_epoch": 0, "samples_in_epoch": 0, "step": 0, "samples": 0,
              "train_seconds": 0.0, "best_val_loss": math.inf}
     if args.resume and (out / "last.pt").exists():
@@ -377,15 +398,11 @@ def main(argv=None) -> int:
         loader = DataLoader(train_set, batch_sampler=batches[state["batch_in_epoch"]:], num_workers=args.workers)
         for batch in loader:
             t0 = time.perf_counter()
-            pts, q_gt, t_gt = (batch[k].to(device) for k in ("points", "q_gt", "t_gt"))
-            loss, pair_losses, _ = net(pts, q_gt, t_gt)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
+            loss, pair_losses, samples = train_step(net, opt, batch, device)
             state["step"] += 1
             state["batch_in_epoch"] += 1
-            state["samples"] += len(pts) * world
-            state["samples_in_epoch"] += len(pts) * world
+            state["samples"] += samples * world
+            state["samples_in_epoch"] += samples * world
             dt = time.perf_counter() - t0
             if state["step"] % args.log_every == 0 or state["step"] <= 3:
                 log({"event": "step", "step": state["step"], "epoch": epoch, "lr": lr, "loss": loss.item(),
