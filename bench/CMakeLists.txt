@@ -22,7 +22,7 @@ endif()
 # "Map search"): a comparison, built only where PCL's libraries are found; the library never
 # needs PCL. (Found by hand: PCLConfig with these components pulls in VTK's targets a second
 # time, which CMake refuses.)
-if(DSLO_WITH_PCL)
+if(DSLO_WITH_PCL AND DSLO_BUILD_TOOLS)  # it reads sequences with the tools' dslo_io
   find_path(DSLO_PCL_INCLUDE pcl/registration/gicp.h PATH_SUFFIXES pcl-1.15 pcl-1.14 pcl-1.13 pcl-1.12)
   set(pcl_libs)
   foreach(part common kdtree search filters registration)
@@ -33,7 +33,7 @@ if(DSLO_WITH_PCL)
      DSLO_PCL_filters AND DSLO_PCL_registration)
     add_executable(dslo_refine_pcl_bench refine_pcl_bench.cpp)
     target_include_directories(dslo_refine_pcl_bench SYSTEM PRIVATE ${DSLO_PCL_INCLUDE})
-    target_link_libraries(dslo_refine_pcl_bench PRIVATE dslo_refine ${pcl_libs} dslo_arch)
+    target_link_libraries(dslo_refine_pcl_bench PRIVATE dslo_refine dslo_io ${pcl_libs} dslo_arch)
     target_compile_options(dslo_refine_pcl_bench PRIVATE -O3 -Wno-maybe-uninitialized)
   endif()
 endif()

@@ -10,8 +10,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <fstream>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -20,6 +18,8 @@
 #include <pcl/point_types.h>
 #include <pcl/registration/gicp.h>
 
+#include "common/kitti_io.hpp"
+#include "common/pose_io.hpp"
 #include "refine/downsample.hpp"
 #include "refine/lie.hpp"
 #include "refine/refiner.hpp"
@@ -36,50 +36,13 @@ double median(std::vector<double> v) {
   return v.empty() ? 0 : v[v.size() / 2];
 }
 
-std::vector<Eigen::Isometry3d> read_poses(const std::string& path) {
-  std::ifstream in(path);
-  std::vector<Eigen::Isometry3d> out;
-  std::string line;
-  while (std::getline(in, line)) {
-    std::istringstream s(line);
-    Eigen::Matrix4d M = Eigen::Matrix4d::Identity();
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 4; ++c) s >> M(r, c);
-    Eigen::Isometry3d T(M);
-    T.linear() = Eigen::Quaterniond(Eigen::Matrix3d(M.topLeftCorner<3, 3>()))
-                     .normalized()
-                     .toRotationMatrix();
-    out.push_back(T);
-  }
-  return out;
-}
-
-Eigen::Isometry3d read_tr(const std::string& path) {
-  std::ifstream in(path);
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.rfind("Tr:", 0) != 0) continue;
-    std::istringstream s(line.substr(3));
-    Eigen::Matrix4d M = Eigen::Matrix4d::Identity();
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 4; ++c) s >> M(r, c);
-    Eigen::Isometry3d T(M);
-    T.linear() = Eigen::Quaterniond(Eigen::Matrix3d(M.topLeftCorner<3, 3>()))
-                     .normalized()
-                     .toRotationMatrix();
-    return T;
-  }
-  throw std::runtime_error(path + ": no Tr line");
-}
-
-std::vector<float> read_bin(const std::string& path) {
-  std::ifstream in(path, std::ios::binary | std::ios::ate);
-  if (!in) throw std::runtime_error(path + ": cannot open");
-  const auto bytes = static_cast<std::size_t>(in.tellg());
-  std::vector<float> v(bytes / 4);
-  in.seekg(0);
-  in.read(reinterpret_cast<char*>(v.data()), static_cast<std::streamsize>(bytes));
-  return v;
+// A pose file's or calib.txt's transform with its rotation made orthonormal (the files hold
+// ~9 digits): the map's poses must not inherit the rounding.
+Eigen::Isometry3d rigid(const Eigen::Matrix4d& M) {
+  Eigen::Isometry3d T(M);
+  T.linear() =
+      Eigen::Quaterniond(Eigen::Matrix3d(M.topLeftCorner<3, 3>())).normalized().toRotationMatrix();
+  return T;
 }
 
 }  // namespace
@@ -92,8 +55,11 @@ int main(int argc, char** argv) {
   const std::string seq = argv[1];
   const int first = argc > 2 ? std::atoi(argv[2]) : 100;
   const int frames = argc > 3 ? std::atoi(argv[3]) : 20;
-  const auto gt = read_poses(seq + "/poses.txt");
-  const Eigen::Isometry3d Tr = read_tr(seq + "/calib.txt"), Tr_inv = Tr.inverse();
+  std::vector<Eigen::Isometry3d> gt;
+  for (const auto& M : dslo::tools::read_trajectory(seq + "/poses.txt").poses)
+    gt.push_back(rigid(M));
+  const Eigen::Isometry3d Tr = rigid(dslo::tools::read_calib_tr(seq + "/calib.txt").matrix());
+  const Eigen::Isometry3d Tr_inv = Tr.inverse();
   auto scan_path = [&](int i) {
     char name[32];
     std::snprintf(name, sizeof name, "/velodyne/%06d.bin", i);
@@ -116,7 +82,8 @@ int main(int argc, char** argv) {
   std::size_t points = 0, own_points = 0, pcl_points = 0, map_planes = 0;
   int hash_hits = 0, tree_hits = 0, queries = 0;
   for (int i = 0; i < first + frames; ++i) {
-    const std::vector<float> raw = read_bin(scan_path(i));
+    std::vector<float> raw;
+    dslo::tools::read_velodyne_bin(scan_path(i), raw);
     const Eigen::Isometry3d truth = lidar_pose(0).inverse() * lidar_pose(i);
     if (i >= first) {
       // 1. downsampling
