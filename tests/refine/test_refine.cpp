@@ -572,6 +572,21 @@ TEST_CASE("de-skew decided from the data: on for skewed scans, off for instantan
     if (distorted) CHECK(reported.matrix() == always.back().T_world_cur.matrix());
     if (!distorted) CHECK(stage_error < 0.7 * always_error);
   }
+  // A sensor that does not move gives no evidence: after deskew_trial_max_frames frames the
+  // trial ends with de-skewing on, as asked.
+  {
+    const Drive d = drive(1);
+    RefineOptions o;
+    o.enabled = true;
+    o.deskew_trial_max_frames = 4;
+    dslo::refine::Stage stage(o, 1);
+    for (int k = 0; k < 4; ++k) {
+      CHECK(stage.deciding());
+      stage.process(d.scans[0].data(), d.scans[0].size() / 4, 4, Eigen::Isometry3d::Identity(), 1);
+    }
+    CHECK_FALSE(stage.deciding());
+    CHECK(stage.deskews());
+  }
   // deskew off, or deskew_auto off: nothing to decide.
   RefineOptions fixed;
   fixed.enabled = true;
