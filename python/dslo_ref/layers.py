@@ -8,6 +8,9 @@ module path with ".conv" removed (see weights.canonical_name).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -33,6 +36,50 @@ class MLPLayer(nn.Module):
         return F.relu(y)
 
 
+@dataclass
+class Part:
+    """One block of channels of a grouped MLP input (B, n, k, C_total), described by where it
+    comes from, so that a faster forward can apply the first layer to each block where it is
+    smallest (the engine's "split first layers"; dslo_train/fast.py):
+      pair      x (B, n, k, C): differs per pair;
+      point     x (B, n, C): the query point's own, the same for its k pairs;
+      gathered  x (B, m, C) and idx (B, n, k): row idx of x, i.e. gather_points(x, idx)."""
+    kind: str
+    x: torch.Tensor
+    idx: Optional[torch.Tensor] = None
+
+    def materialize(self, k: int) -> torch.Tensor:
+        if self.kind == "pair":
+            return self.x
+        if self.kind == "point":
+            return expand_k(self.x, k)
+        if self.kind == "gathered":
+            return gather_points(self.x, self.idx)
+        raise ValueError(f"unknown part kind {self.kind!r}")
+
+
+def pair(x: torch.Tensor) -> Part:
+    return Part("pair", x)
+
+
+def point(x: torch.Tensor) -> Part:
+    return Part("point", x)
+
+
+def gathered(x: torch.Tensor, idx: torch.Tensor) -> Part:
+    return Part("gathered", x, idx)
+
+
+def parts_k(parts: Sequence[Part]) -> int:
+    """The neighbour count k of a grouped input: from a pair block or a gathered block's idx."""
+    for p in parts:
+        if p.kind == "pair":
+            return p.x.shape[2]
+        if p.kind == "gathered":
+            return p.idx.shape[2]
+    raise ValueError("a grouped MLP input needs a pair or gathered block")
+
+
 class MLP(nn.Sequential):
     """docs/network.md "MLP": layers named 0, 1, ..., each followed by ReLU."""
 
@@ -43,6 +90,12 @@ class MLP(nn.Sequential):
             c_in = w
         super().__init__(*layers)
         self.c_out = c_in
+
+    def forward_parts(self, parts: Sequence[Part]) -> torch.Tensor:
+        """The MLP on the concatenation of `parts` along channels (the definition: build the
+        grouped input (B, n, k, C_total), then forward)."""
+        k = parts_k(parts)
+        return self(torch.cat([p.materialize(k) for p in parts], dim=-1))
 
 
 def geometry_code(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
@@ -78,8 +131,8 @@ class CostVolume(nn.Module):
         query_idx = knn(p, q, k_query)                                   # (B, n, k_q)
         q_j = gather_points(q, query_idx)                               # (B, n, k_q, 3)
         G_ij = geometry_code(p, q_j)                                    # (B, n, k_q, 10)
-        g_j = gather_points(g, query_idx)                               # (B, n, k_q, C)
-        e_ij = self.embed(torch.cat((G_ij, expand_k(f, k_query), g_j), dim=-1))   # (B, n, k_q, 64)
+        # [G_ij, f_i, g_j] (B, n, k_q, 10 + 2C)
+        e_ij = self.embed.forward_parts((pair(G_ij), point(f), gathered(g, query_idx)))   # (B, n, k_q, 64)
         a_ij = self.query_attn(torch.cat((self.query_geo(G_ij), e_ij), dim=-1))
         a_ij = torch.softmax(a_ij, dim=2)                               # over j, per channel
         e_i = (a_ij * e_ij).sum(dim=2)                                  # (B, n, 64)
@@ -88,7 +141,7 @@ class CostVolume(nn.Module):
         p_k = gather_points(p, self_idx)                                # (B, n, k_s, 3)
         G_ik = geometry_code(p, p_k)
         e_k = gather_points(e_i, self_idx)                              # (B, n, k_s, 64)
-        b_ik = self.self_attn(torch.cat((self.self_geo(G_ik), expand_k(f, k_self), e_k), dim=-1))
+        b_ik = self.self_attn.forward_parts((pair(self.self_geo(G_ik)), point(f), gathered(e_i, self_idx)))
         b_ik = torch.softmax(b_ik, dim=2)                               # over k, per channel
         cv = (b_ik * e_k).sum(dim=2)                                    # (B, n, 64)
         if trace is not None:
@@ -109,9 +162,9 @@ class SetUpconv(nn.Module):
     def forward(self, h_coarse, xyz_coarse, xyz_fine, f_fine, idx):
         """h_coarse (B, n1, 64) on xyz_coarse (B, n1, 3); xyz_fine (B, n, 3), f_fine (B, n, C_l);
         idx (B, n, k): nearest coarse points of each fine point (unwarped, decision 6)."""
-        h_k = gather_points(h_coarse, idx)                              # (B, n, k, 64)
         dx = gather_points(xyz_coarse, idx) - xyz_fine.unsqueeze(2)     # x_k - x_i
-        pooled = self.pair(torch.cat((h_k, dx), dim=-1)).max(dim=2).values
+        # [h_k, x_k - x_i] (B, n, k, 64 + 3)
+        pooled = self.pair.forward_parts((gathered(h_coarse, idx), pair(dx))).max(dim=2).values
         return self.point(torch.cat((pooled, f_fine), dim=-1))
 
 
@@ -164,8 +217,10 @@ class RelayPath(nn.Module):
         self.mlp = MLP(64 + 3, [64], folded)
         self.out = nn.Linear(64, 64)
 
-    def forward(self, state_k, dx):
-        return self.out(self.mlp(torch.cat((state_k, dx), dim=-1))).max(dim=2).values
+    def forward(self, state, idx, dx):
+        """state (B, m, 64) on the reference's level 3, idx (B, n, K) its relay_k nearest points
+        of each warped source point, dx (B, n, K, 3) = x_k - p_i."""
+        return self.out(self.mlp.forward_parts((gathered(state, idx), pair(dx)))).max(dim=2).values
 
 
 class Relay(nn.Module):

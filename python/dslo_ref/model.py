@@ -20,7 +20,7 @@ from torch import nn
 from .config import get_config, validate_config
 from .geometry import compose_residual, identity_pose, warp
 from .layers import (Coarse, CostVolume, GRULevel, MLP, PeepholeLSTM, PoseHead, PyramidLevel,
-                     Relay, UpLevel)
+                     Relay, UpLevel, gathered, pair)
 from .selection import farthest_point_sample, gather_points, group, knn
 
 FEATURE_WIDTHS = (16, 32, 64, 128)   # C_0..C_3
@@ -120,8 +120,9 @@ class DSLO(nn.Module):
             gidx = group(xyz_in, centroids, lv["k"], lv["grouping"], lv["radius"])
             x_j = gather_points(xyz_in, gidx)                                # (B, n_l, k, 3)
             rel = x_j - centroids.unsqueeze(2)                               # x_j - x_c
-            f_j = x_j if f_in is None else gather_points(f_in, gidx)
-            feats = self.pyramid[f"l{l}"].mlp(torch.cat((rel, f_j), dim=-1)).max(dim=2).values
+            # [x_j - x_c, f_j] with f_j = x_j at level 0
+            f_j = gathered(xyz_in if f_in is None else f_in, gidx)
+            feats = self.pyramid[f"l{l}"].mlp.forward_parts((pair(rel), f_j)).max(dim=2).values
             pyr.xyz.append(centroids)
             pyr.features.append(feats)
             pyr.fps_idx.append(fps)
@@ -152,7 +153,7 @@ class DSLO(nn.Module):
         cv2 = self._cost_volume("coarse", src, ref, 2, src.xyz[2], self.cfg["coarse_cv"], trace)
         idx = self.coarse_sa_idx(src)                                        # (B, n_3, k)
         rel = gather_points(src.xyz[2], idx) - src.xyz[3].unsqueeze(2)       # x_j - x_c
-        E_c = self.coarse.sa(torch.cat((rel, gather_points(cv2, idx)), dim=-1)).max(dim=2).values
+        E_c = self.coarse.sa.forward_parts((pair(rel), gathered(cv2, idx))).max(dim=2).values
         M_c = self.coarse.mask(torch.cat((src.features[3], E_c), dim=-1))
         q_d, t_d = self.head["coarse"](E_c, M_c)
         q_i, t_i = identity_pose(q_d.shape[0], q_d.dtype, q_d.device)
@@ -176,8 +177,8 @@ class DSLO(nn.Module):
         if relay != "learned":
             raise ValueError(f"relay must be 'learned' or 'nearest', got {relay!r}")
         dx = gather_points(ref.xyz[3], idx) - p3.unsqueeze(2)               # x_k - p_i
-        c_r = self.relay.cell(gather_points(c_prev, idx), dx)
-        E_r = self.relay.hidden(gather_points(E_prev, idx), dx)
+        c_r = self.relay.cell(c_prev, idx, dx)
+        E_r = self.relay.hidden(E_prev, idx, dx)
         return c_r, E_r
 
     def forward_pair(self, src: FramePyramid, ref: FramePyramid, init: Optional[Pose] = None,

@@ -10,6 +10,34 @@ import torch
 
 from .geometry import pairwise_squared_distance
 
+# The library's own selection kernels (the `dslo` module, bindings/python), when switched on by
+# use_native_selection(): the same indices as the torch code below (tests/python/
+# test_selection_native.py checks them on random, tie-heavy and duplicated points), 30-200x
+# faster on the CPU. The torch code stays the definition and runs for tensors on other devices.
+_native = None
+
+
+def use_native_selection(enabled: bool = True) -> bool:
+    """Route farthest_point_sample, knn and ball_query of CPU tensors to the library's kernels
+    (needs `import dslo`: scripts/install_bindings.sh). Returns the previous setting."""
+    global _native
+    previous = _native is not None
+    if enabled:
+        import dslo  # ImportError names the missing module: the bindings are not installed
+        _native = dslo
+    else:
+        _native = None
+    return previous
+
+
+def _native_for(t: torch.Tensor):
+    """The kernels compute in float32 on the CPU: other tensors take the torch path."""
+    return _native if _native is not None and t.device.type == "cpu" and t.dtype == torch.float32 else None
+
+
+def _points_arg(t: torch.Tensor) -> torch.Tensor:
+    return t.detach().contiguous()
+
 # Upper bound on B * queries * points per distance block. On the CPU a block of d2 that stays in
 # cache (1 MB) is about twice as fast as one big block; on a GPU large blocks (128 MB) keep the
 # launches few while bounding memory. The choice never changes a result.
@@ -35,6 +63,9 @@ def farthest_point_sample(xyz: torch.Tensor, m: int) -> torch.Tensor:
     B, n, _ = xyz.shape
     if m > n:
         raise ValueError(f"FPS of {m} points from {n}")
+    native = _native_for(xyz)
+    if native is not None:
+        return torch.from_numpy(native.fps(_points_arg(xyz), m, num_threads=torch.get_num_threads()))
     planes = [xyz[..., c].contiguous() for c in range(3)]             # 3 x (B, n)
     idx = torch.zeros(B, m, dtype=torch.long, device=xyz.device)
     min_d2 = torch.full((B, n), float("inf"), dtype=xyz.dtype, device=xyz.device)
@@ -60,6 +91,10 @@ def knn(query: torch.Tensor, points: torch.Tensor, k: int) -> torch.Tensor:
     """Decision 3: the k nearest `points` of every query, ordered by squared distance, then by
     index (a stable sort of d2 in index order). query (B, m, 3), points (B, n, 3) -> (B, m, k).
     When k > n the row is padded with its first (nearest) neighbour."""
+    native = _native_for(query) if points.dtype == query.dtype else None
+    if native is not None:
+        return torch.from_numpy(native.knn(_points_arg(query), _points_arg(points), k,
+                                           num_threads=torch.get_num_threads()))
     B, m, _ = query.shape
     n = points.shape[1]
     kk = min(k, n)
@@ -102,6 +137,10 @@ def ball_query(query: torch.Tensor, points: torch.Tensor, radius: float, k: int)
     """Decision 4 (PointNet++ semantics): the first k points in index order with d2 <= r*r
     (r and r*r in float32); a short group is padded with its first member; a group with no member
     is filled with the nearest point (lowest index on ties). -> (B, m, k) int64."""
+    native = _native_for(query) if points.dtype == query.dtype else None
+    if native is not None:
+        return torch.from_numpy(native.ball_query(_points_arg(query), _points_arg(points), radius, k,
+                                                  num_threads=torch.get_num_threads()))
     B, m, _ = query.shape
     n = points.shape[1]
     r = torch.tensor(radius, dtype=torch.float32)

@@ -6,8 +6,7 @@
 
 The step is the one `python -m dslo_train` runs (dslo_train/train.py's loop): the batch to the
 device, ChainForward (the chain's pairs as a stream, then the skip pair, the losses summed),
-zero_grad, backward, Adam step; with train.py's selection_without_autograd and the model in
-train mode. The inputs are prepared before any step is timed (data loading is measured apart and
+zero_grad, backward, Adam step; the model in train mode. The inputs are prepared before any step is timed (data loading is measured apart and
 is not in samples/s), from the first source that exists:
   cache      data/cache/07.npy (the trainer's --cache path, CachedSequence),
   sim        data/sim_full/sequences/07 (simulated scans, the trainer's --kitti-root path,
@@ -155,12 +154,17 @@ def make_batches(cfg: dict, chain: int, batch: int, count: int, data: str, seed:
 
 
 # ---- step builders (VARIANTS) --------------------------------------------------------------------
-def build_baseline(cfg: dict, chain: int, device: torch.device, seed: int = 0, lr: float = 1e-3):
-    """Today's trainer step: dslo_train/train.py's own build_optimizer and train_step (single process).
-    -> step(batch) -> loss (float); the returned callable has .label_scopes() (a context manager)."""
-    train_mod.selection_without_autograd()
+def build_step(cfg: dict, chain: int, device: torch.device, seed: int = 0, lr: float = 1e-3,
+               native_selection: bool = False, fast_layers: bool = False):
+    """A trainer step: dslo_train/train.py's own build_optimizer and train_step (single process),
+    with the library's selection kernels (native_selection) and dslo_train.fast's layers
+    (fast_layers) or the reference's. -> step(batch) -> loss (float); the returned callable has
+    .label_scopes() (a context manager)."""
+    from dslo_ref import selection
     torch.manual_seed(seed)
     model = DSLO(copy.deepcopy(cfg)).to(device)
+    train_mod.speed_up(model, device, "native" if native_selection else "torch",
+                       "fast" if fast_layers else "reference")
     loss_fn = PoseLoss().to(device)
     opt = train_mod.build_optimizer(model, loss_fn, lr)
     net = train_mod.ChainForward(model, loss_fn, chain, 0)
@@ -171,6 +175,7 @@ def build_baseline(cfg: dict, chain: int, device: torch.device, seed: int = 0, l
         return torch.profiler.record_function("bench::optimizer") if labels["on"] else contextlib.nullcontext()
 
     def step(batch) -> float:
+        selection.use_native_selection(native_selection)   # a process-wide switch: set per step
         loss, _, _ = train_mod.train_step(net, opt, batch, device, optimizer_scope)
         return loss.item()
 
@@ -214,7 +219,15 @@ def build_baseline(cfg: dict, chain: int, device: torch.device, seed: int = 0, l
     return step
 
 
-VARIANTS = {"baseline": build_baseline}
+def _variant(**options):
+    return lambda cfg, chain, device, seed=0: build_step(cfg, chain, device, seed, **options)
+
+
+# baseline is today's trainer as it was before issue 14 (the reference's selection and layers);
+# "fast" is what `python -m dslo_train` runs by default.
+VARIANTS = {"baseline": _variant(),
+            "native_selection": _variant(native_selection=True),
+            "split": _variant(native_selection=True, fast_layers=True)}
 
 
 # ---- profile grouping ----------------------------------------------------------------------------

@@ -37,26 +37,30 @@ from dslo_ref.model import DSLO
 from .data import Augmentation, CachedSequence, ChainDataset, KittiSequence, LiveSequence, chain_pairs
 
 
-def selection_without_autograd() -> None:
-    """Run dslo_ref's kNN outside autograd during training (a workaround, idempotent).
-
-    dslo_ref.selection.knn computes distances with in-place ops; on queries that require grad
-    (warped points: the pose is learned) the autograd graph of those ops is never freed, about
-    45 MB a batch at sim2048 / batch 4 (measured: live tensor bytes and RSS grow every step,
-    and stop growing with this wrapper). Selections are integer indices, so no gradient is lost
-    and the result is bit for bit the same. To be removed once dslo_ref does this itself."""
-    import dslo_ref.layers as ref_layers
-    import dslo_ref.model as ref_model
-    for mod in (ref_model, ref_layers):
-        fn = mod.knn
-        if getattr(fn, "_no_autograd", False):
-            continue
-
-        def knn_no_grad(query, points, k, _fn=fn):
-            with torch.no_grad():
-                return _fn(query, points, k)
-        knn_no_grad._no_autograd = True
-        mod.knn = knn_no_grad
+def speed_up(model: DSLO, device, selection: str = "auto", layers: str = "fast") -> dict:
+    """The trainer's faster paths, each the same function as the reference (issue 14):
+    selection "native": the library's FPS / kNN / ball query kernels (`import dslo`, the same
+    indices), "torch": dslo_ref's own, "auto": native when the bindings import and the device is
+    the CPU; layers "fast": dslo_train.fast (split first layers), "reference": dslo_ref's.
+    -> what was chosen, for the log."""
+    from dslo_ref import selection as sel
+    from .fast import accelerate
+    if selection not in ("auto", "native", "torch"):
+        raise ValueError(f"--selection must be auto, native or torch, got {selection!r}")
+    if layers not in ("fast", "reference"):
+        raise ValueError(f"--layers must be fast or reference, got {layers!r}")
+    native = selection == "native" or (selection == "auto" and torch.device(device).type == "cpu")
+    if native:
+        try:
+            sel.use_native_selection(True)
+        except ImportError:
+            if selection == "native":
+                raise ImportError("--selection native needs the bindings: bash scripts/install_bindings.sh")
+            native = False
+    if not native:
+        sel.use_native_selection(False)
+    accelerate(model, layers == "fast")
+    return {"selection": "native" if native else "torch", "layers": layers}
 
 
 def named_config(name: str) -> dict:
@@ -281,6 +285,11 @@ def parse_args(argv=None):
     ap.add_argument("--skip-missing", action="store_true",
                     help="leave out sequences whose cache is not (yet) built, with a warning")
     ap.add_argument("--max-steps", type=int, default=0, help="stop after this many optimizer steps (0: none)")
+    ap.add_argument("--selection", default="auto", choices=("auto", "native", "torch"),
+                    help="FPS/kNN/ball query: the library's kernels (native; auto: when the bindings import "
+                         "and the device is the CPU) or dslo_ref's torch code; the same indices")
+    ap.add_argument("--layers", default="fast", choices=("fast", "reference"),
+                    help="dslo_train.fast's forward (split first layers) or dslo_ref's; the same function")
     return ap.parse_args(argv)
 
 
@@ -291,7 +300,6 @@ def main(argv=None) -> int:
         import resource
         cap = int(args.max_vm_gb * 2**30)
         resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
-    selection_without_autograd()
     torch.set_num_threads(args.threads)
     rank, world, device = setup_distributed(args.backend)
     if args.device:
@@ -310,6 +318,7 @@ def main(argv=None) -> int:
     cfg = named_config(args.config)
     torch.manual_seed(args.seed + rank)
     model = DSLO(copy.deepcopy(cfg)).to(device)
+    paths = speed_up(model, device, args.selection, args.layers)
     loss_fn = PoseLoss().to(device)
     opt = build_optimizer(model, loss_fn, args.lr)
     state = {"epoch": 0, "batch_in_epoch": 0, "samples_in_epoch": 0, "step": 0, "samples": 0,
@@ -351,7 +360,7 @@ def main(argv=None) -> int:
     log({"event": "start", "config": cfg, "train_samples": len(train_set), "chain": args.chain,
          "train_seqs": [s.name for s in train_set.sequences],
          "val_samples": len(val_set) if val_set else 0, "world_size": world, "device": str(device),
-         "params": sum(p.numel() for p in model.parameters()), "args": vars(args)})
+         "params": sum(p.numel() for p in model.parameters()), "args": vars(args), **paths})
 
     last_ckpt = time.perf_counter()
     description = (f"dslo_train: config {args.config}, chain {args.chain}, train {args.train_seqs} "

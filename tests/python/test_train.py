@@ -291,8 +291,7 @@ def test_training_steps_do_not_accumulate_memory():
     (a retained autograd graph, e.g. of the kNN distances, grows them every step)."""
     from dslo_ref.loss import PoseLoss
     from dslo_ref.model import DSLO
-    from dslo_train.train import ChainForward, selection_without_autograd
-    selection_without_autograd()
+    from dslo_train.train import ChainForward
     torch.manual_seed(0)
     net = ChainForward(DSLO(TINY_CONFIG), PoseLoss())
     opt = torch.optim.Adam(net.parameters())

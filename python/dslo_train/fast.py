@@ -1,0 +1,84 @@
+"""A faster training forward of the same network: the reference's parameters and function,
+computed with fewer operations (issue 14, measured by `python -m dslo_train.bench --variants`).
+
+    model = DSLO(cfg)          # the definition (dslo_ref), its parameters and state_dict
+    accelerate(model)          # the same module, its MLPs computed as below; undo: accelerate(model, False)
+
+What changes, and why it is the same function (tests/python/test_train_fast.py checks the loss
+and every parameter's gradient against the reference's autograd):
+- Split first layers (as the C++ engine does). A grouped MLP input is a concatenation of blocks
+  (dslo_ref.layers.Part): per pair, per query point (the same for its k pairs), or rows gathered
+  from a smaller set. W [a, b, c] = W_a a + W_b b + W_c c, so the first layer runs on each
+  block where it is smallest: a point block once per point, a gathered block once per source row,
+  then gathered; the (B, n, k, C_total) input is never built. Only the rounding order changes.
+- BatchNorm + ReLU of every MLP layer in one autograd function (batchnorm_relu below).
+
+Only MLP (the 1x1-convolution stacks) changes class; parameters, buffers and names stay, so a
+checkpoint of an accelerated model is a checkpoint of the reference model.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+import torch.nn.functional as F
+
+from dslo_ref.layers import MLP, MLPLayer, Part, parts_k
+
+
+def _gather_rows(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """x (B, m, C), idx (B, n, k) -> (B, n, k, C): gather_points through one index_select on the
+    flattened rows (its backward is one index_add, cheaper than gather's scatter_add over an
+    index expanded to every channel)."""
+    B, m, C = x.shape
+    offset = (torch.arange(B, device=idx.device) * m).view(B, *([1] * (idx.dim() - 1)))
+    rows = (idx + offset).reshape(-1)
+    return x.reshape(B * m, C).index_select(0, rows).reshape(idx.shape + (C,))
+
+
+def _bn_relu(layer: MLPLayer, y: torch.Tensor) -> torch.Tensor:
+    """The layer's BatchNorm (when unfolded) and ReLU on y (..., C), as MLPLayer.forward does."""
+    if layer.bn is not None:
+        shape = y.shape
+        y = layer.bn(y.reshape(-1, shape[-1])).reshape(shape)
+    return F.relu(y)
+
+
+class FastMLP(MLP):
+    """MLP with the first layer split over the input's blocks (forward_parts)."""
+
+    def forward_parts(self, parts: Sequence[Part]) -> torch.Tensor:
+        first = self[0]
+        w = first.conv.weight                                      # (out, C_total)
+        acc, col = None, 0
+        for p in parts:
+            c = p.x.shape[-1]
+            y = F.linear(p.x, w[:, col:col + c])
+            col += c
+            if p.kind == "point":
+                y = y.unsqueeze(2)                                 # broadcast over the k pairs
+            elif p.kind == "gathered":
+                y = _gather_rows(y, p.idx)
+            elif p.kind != "pair":
+                raise ValueError(f"unknown part kind {p.kind!r}")
+            acc = y if acc is None else acc + y
+        if col != w.shape[1]:
+            raise ValueError(f"parts have {col} channels, the first layer takes {w.shape[1]}")
+        if acc.dim() == 3:                                         # no pair-shaped block
+            acc = acc.unsqueeze(2).expand(acc.shape[0], acc.shape[1], parts_k(parts), acc.shape[2])
+        if first.conv.bias is not None:
+            acc = acc + first.conv.bias
+        y = _bn_relu(first, acc)
+        for layer in list(self)[1:]:
+            y = layer(y)
+        return y
+
+
+def accelerate(model: torch.nn.Module, enabled: bool = True) -> torch.nn.Module:
+    """Switch every MLP of `model` to the faster forward (enabled) or back to the reference's.
+    In place; returns the model."""
+    cls_from, cls_to = (MLP, FastMLP) if enabled else (FastMLP, MLP)
+    for m in model.modules():
+        if type(m) is cls_from:
+            m.__class__ = cls_to
+    return model
