@@ -6,9 +6,18 @@ target_link_libraries(dslo_kernel_bench PRIVATE dslo_kernels dslo_warnings)
 # The stream benchmark (a tool users run: tools/README.md): per-stage latency of dslo::Odometry,
 # the paper's schedules side by side, FLOP rate, peak RSS. It uses the tools' libraries.
 if(DSLO_BUILD_TOOLS)
+  # The matrix products a frame executes, from the layer table (frame_gemms), and their rate on
+  # this machine through the engine's own product (gemm_rate): dslo_bench's FLOPs and bound
+  # (issue 15), tested in tests/tools (test_frame_gemms).
+  add_library(dslo_bench_gemms STATIC frame_gemms.cpp gemm_rate.cpp)
+  target_include_directories(dslo_bench_gemms PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(dslo_bench_gemms PUBLIC dslo_internal dslo_tool_util dslo_arch
+                                         PRIVATE dslo_warnings)
+  target_compile_options(dslo_bench_gemms PRIVATE -O3)
+
   add_executable(dslo_bench dslo_bench.cpp)
-  target_link_libraries(dslo_bench PRIVATE dslo dslo_synth_lib dslo_tool_util dslo_cli
-                                           nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX
+  target_link_libraries(dslo_bench PRIVATE dslo dslo_bench_gemms dslo_synth_lib dslo_tool_util
+                                           dslo_cli nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX
                                            dslo_arch dslo_warnings)
   target_include_directories(dslo_bench PRIVATE ${PROJECT_BINARY_DIR}/include)  # dslo/version.hpp
   # The default model of this source tree (see dslo_run --help).

@@ -14,6 +14,13 @@ target_compile_definitions(test_tools_metrics PRIVATE
   DSLO_SHARED_DIR="${DSLO_SHARED_DIR}")
 catch_discover_tests(test_tools_metrics TEST_PREFIX "tools.")
 
+# dslo_bench's FLOP count and GEMM timer (bench/frame_gemms, bench/gemm_rate; issue 15).
+if(TARGET dslo_bench_gemms)
+  add_executable(test_bench_gemms test_frame_gemms.cpp)
+  target_link_libraries(test_bench_gemms PRIVATE dslo_bench_gemms dslo_catch_main dslo_warnings)
+  catch_discover_tests(test_bench_gemms TEST_PREFIX "tools.")
+endif()
+
 # Reading scans (issue 13): the tools' reader (.pcd and .ply through PCL where it was found), and
 # scan_io.cpp compiled once more without PCL, where .pcd and .ply must be refused, saying why.
 set(tools_with_pcl 0)
@@ -276,6 +283,19 @@ if(TARGET dslo_bench AND EXISTS ${small_model})
   dslo_cli_test(dslo_bench.short_sequence 1 "4 scans, the benchmark needs warm-up \\+ timed = 102"
                 "$<TARGET_FILE:dslo_bench>|${cli}/seq/00|--weights|${small_model}|--warmup|2")
   set_tests_properties(tools.cli.dslo_bench.short_sequence PROPERTIES FIXTURES_REQUIRED cli_seq)
+  # Issue 15: executed FLOPs, the GEMM bound, p99/p50, and several N in one run (the small
+  # model's config scaled; N = 128 breaks its coarse cost volume's k_query = 16).
+  set(bench_quick "--frames|2|--warmup|2|--threads|1|--schedules|full|--columns|120|--gemm-reps|1")
+  dslo_cli_test(dslo_bench.points 0 "N = 512, levels 128/64/32/16 \\(scaled.*N  1024  threads 1  full .*p99/p50 [0-9.]+.*bound [0-9.]+ ms, p50/bound [0-9.]+.*executed \\(pyramid.*nominal.*GEMM bound.*GFLOP/s.*latency spread.*scaling.*full +1 +512 .*full +1 +1024 "
+                "$<TARGET_FILE:dslo_bench>|--weights|${small_model}|${bench_quick}|--points|512,1024")
+  dslo_cli_test(dslo_bench.points_json 0 "\"flops_nominal_unsplit\".*\"gemm_bound\": {[^}]*\"p50_over_bound\".*\"p99_over_p50\".*\"points\": 512"
+                "$<TARGET_FILE:dslo_bench>|--weights|${small_model}|${bench_quick}|--points|512|--json")
+  dslo_cli_test(dslo_bench.no_gemm 0 "\"gemm_bound\": null"
+                "$<TARGET_FILE:dslo_bench>|--weights|${small_model}|${bench_quick}|--no-gemm|--json")
+  dslo_cli_test(dslo_bench.points_refused 1 "N = 128: the model's config \\(N = 1024\\) scaled to levels 32/16/8/4 \\(every k unchanged\\) is one the engine refuses: config: coarse_cv.k_query = 16 must be in \\[1, 8\\]"
+                "$<TARGET_FILE:dslo_bench>|--weights|${small_model}|--points|1024,128")
+  dslo_cli_test(dslo_bench.bad_points 2 "--points expects an integer"
+                "$<TARGET_FILE:dslo_bench>|--weights|${small_model}|--points|2048,many")
 endif()
 
 # dslo_run end to end against the library on the same files (needs the engine and the model).
