@@ -10,7 +10,10 @@ Layout, by horizontal distance D [m] from the driven trajectory (the road's cent
   up to the block's setback    trees, poles, fences, clutter (the pavement and front yards)
   setback .. setback + depth   building facades (1 m cells); blocks may be missing: gaps and side
                                streets between them
-Ground follows the trajectory's height (camera height above the road subtracted).
+Ground follows the trajectory's height (camera height above the road subtracted). Off by default
+(the world of earlier versions bit for bit), WorldParams.kitti() turns on: ground that is not a
+smooth height field (rolling undulation, a cambered road, banks rising beside it), hedges along
+the pavement, and moving cars (dslo_sim.traffic, driven by the Simulator).
 """
 from __future__ import annotations
 
@@ -22,8 +25,9 @@ from scipy.spatial import cKDTree
 from . import geometry
 
 # Material reflectivities (drive the simulated intensity channel).
-MAT_GROUND, MAT_BUILDING, MAT_CAR, MAT_TREE, MAT_POLE, MAT_FENCE, MAT_CLUTTER = range(7)
-REFLECTIVITY = np.array([0.18, 0.45, 0.85, 0.25, 0.6, 0.5, 0.35], dtype=np.float32)
+MAT_GROUND, MAT_BUILDING, MAT_CAR, MAT_TREE, MAT_POLE, MAT_FENCE, MAT_CLUTTER, MAT_FOLIAGE = range(8)
+# Foliage (tree crowns, hedges) reflects like tree trunks; the sensor makes its returns porous.
+REFLECTIVITY = np.array([0.18, 0.45, 0.85, 0.25, 0.6, 0.5, 0.35, 0.25], dtype=np.float32)
 
 
 @dataclass(frozen=True)
@@ -39,6 +43,16 @@ class WorldParams:
     facade_cell: float = 1.0         # [m]
     ground_cell: float = 2.0         # [m]
     objects_per_tile: int = 90       # candidate positions for street furniture a tile
+    ground_undulation: float = 0.0   # amplitude of the ground's rolling undulation [m]
+    road_camber: float = 0.0         # the road falls this much a metre from its centre line
+    bank_slope_max: float = 0.0      # ground beside the road rises by up to this a metre (per block)
+    hedges: bool = False             # foliage hedges along the pavement
+    traffic_per_km: float = 0.0      # moving cars a km of trajectory (dslo_sim.traffic)
+
+    @staticmethod
+    def kitti(camera_height: float = 1.65) -> "WorldParams":
+        return WorldParams(camera_height=camera_height, ground_undulation=0.06, road_camber=0.02,
+                           bank_slope_max=0.04, hedges=True, traffic_per_km=12.0)
 
 
 def _hash_uniform(seed: int, salt: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -156,7 +170,10 @@ class TiledWorld:
         dist, _ = self.traj.query(gx, gz)
         bump = 0.08 * (_hash_uniform(self.seed, 11, np.round(gx * 10), np.round(gz * 10)) - 0.5)
         kerb = np.where(dist > p.road_half_width + 1.0, 0.12, 0.0)   # raised pavement
-        verts, faces = geometry.grid_surface(x0 + g, z0 + g, gh + kerb + np.where(dist > p.road_half_width, bump, 0.0))
+        gh = gh + kerb + np.where(dist > p.road_half_width, bump, 0.0)
+        if p.ground_undulation or p.road_camber or p.bank_slope_max:
+            gh = gh + self._relief(gx, gz, dist)
+        verts, faces = geometry.grid_surface(x0 + g, z0 + g, gh)
         parts.append((verts, faces, MAT_GROUND))
 
         # Facades: 1 m cells within [setback, setback + depth] of the road, in present blocks.
@@ -211,7 +228,7 @@ class TiledWorld:
             crown = 2.5 + 3.0 * s[:, 1]
             v, f = geometry.octahedra(ox[tree_sel], oz[tree_sel], oh[tree_sel], s[:, 3] * np.pi,
                                       crown, crown * (0.8 + 0.4 * s[:, 2]), crown * 1.1, trunk_h - 0.3)
-            parts.append((v, f, MAT_TREE))
+            parts.append((v, f, MAT_FOLIAGE))
         if poles.any():
             s = size_u[poles]
             v, f = geometry.boxes(ox[poles], oz[poles], oh[poles], s[:, 3] * np.pi, 0.2, 0.2, 3.5 + 5.0 * s[:, 0])
@@ -227,7 +244,34 @@ class TiledWorld:
                                   0.4 + 1.6 * s[:, 0], 0.4 + 1.2 * s[:, 1], 0.5 + 1.5 * s[:, 2])
             parts.append((v, f, MAT_CLUTTER))
 
+        hedges = side_zone & (kind_u >= 0.9) if p.hedges else np.zeros(n, bool)
+        if hedges.any():
+            s = size_u[hedges]
+            v, f = geometry.boxes(ox[hedges], oz[hedges], oh[hedges], road_yaw[hedges], 3.0 + 5.0 * s[:, 0],
+                                  0.6 + 0.5 * s[:, 1], 0.8 + 0.8 * s[:, 2])
+            parts.append((v, f, MAT_FOLIAGE))
+
         return _merge(parts)
+
+    def _relief(self, x: np.ndarray, z: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        """Height added to the ground [m]: a rolling undulation (two seeded waves, 15-40 m), the
+        road's camber (falling from the centre line, which stays at the trajectory's height) and
+        banks rising beside the road, a slope per building block."""
+        p = self.params
+        u = lambda salt: float(_hash_uniform(self.seed, salt, np.array(0), np.array(0)))
+        h = np.zeros_like(x)
+        if p.ground_undulation:
+            for salt in (21, 22):
+                lx, lz = 15.0 + 25.0 * u(salt), 15.0 + 25.0 * u(salt + 10)
+                h += 0.5 * p.ground_undulation * np.sin(2 * np.pi * (x / lx + u(salt + 20))) \
+                    * np.sin(2 * np.pi * (z / lz + u(salt + 30)))
+        if p.road_camber:
+            h -= p.road_camber * np.minimum(dist, p.road_half_width)
+        if p.bank_slope_max:
+            bx, bz = np.floor(x / p.block_size), np.floor(z / p.block_size)
+            slope = p.bank_slope_max * _hash_uniform(self.seed, 23, bx, bz)
+            h += slope * np.maximum(dist - (p.road_half_width + 2.5), 0.0)
+        return h
 
 
 def _merge(parts) -> TileMesh:

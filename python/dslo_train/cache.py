@@ -12,11 +12,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import zlib
 from pathlib import Path
 
 from dslo_ref.config import get_config
 from dslo_sim.kitti_io import read_calib_tr, read_poses
-from dslo_sim.simulate import iter_scans, parse_frames
+from dslo_sim.simulate import REALISM, iter_scans, parse_frames
 
 from .data import KittiSequence, build_cache
 
@@ -35,6 +36,9 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", default=None, help="a:b, frame range to cache (default: all)")
     ap.add_argument("--seed", type=int, default=0, help="simulator world seed")
     ap.add_argument("--num-points", type=int, default=8192)
+    ap.add_argument("--realism", default="none", choices=REALISM,
+                    help="dslo_sim's realism profile for simulated sequences (random: the sensor drawn per "
+                         "sequence, the sequence number its variant)")
     args = ap.parse_args(argv)
     cfg = get_config("full")
     cfg["num_points"] = args.num_points
@@ -52,7 +56,9 @@ def main(argv=None) -> int:
             calib = root / "sequences" / name / "calib.txt"
             poses = read_poses(poses_path)
             frames = parse_frames(args.frames, len(poses))
-            build_cache(iter_scans(poses_path, calib, frames, args.seed), len(frames), read_calib_tr(calib), poses, cfg,
+            variant = int(name) if name.isdigit() else zlib.crc32(name.encode())
+            build_cache(iter_scans(poses_path, calib, frames, args.seed, args.realism, variant=variant), len(frames),
+                        read_calib_tr(calib), poses, cfg,
                         Path(args.outdir) / name, log)
         n = len(frames)
         dt = time.perf_counter() - t0

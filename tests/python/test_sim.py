@@ -118,3 +118,97 @@ def test_writes_kitti_layout(tmp_path, calib_path):
     # The written scan is the one the simulator makes for original frame 12.
     sim = Simulator(read_poses(poses_path), read_calib_tr(calib_path), seed=2)
     np.testing.assert_array_equal(read_velodyne_bin(bins[2]), sim.scan(12))
+
+
+# ---- realism (SensorModel.kitti, WorldParams.kitti, traffic) ---------------------------------------
+def _wall_mesh(x: float = 10.0) -> TileMesh:
+    quad = np.array([[x, -50, -50], [x, 50, -50], [x, -50, 50], [x, 50, 50]], np.float32)
+    return TileMesh(quad, np.array([[0, 1, 2], [1, 3, 2]], np.int32), np.array([1, 1], np.int8))
+
+
+def test_motion_distortion_follows_the_deskew_convention():
+    """Moving +1 m along x during a sweep, clockwise: a column at azimuth a fires at s = -a / 2 pi
+    of the period (src/refine/deskew.cpp), from x = s, so the wall at x = 10 comes back at
+    10 - s = 10 + a / 2 pi in the sensor frame of that moment; at a = 0 exactly at 10."""
+    sensor = SensorModel(dropout=0.0, range_noise_sigma=0.0, azimuth_jitter=0.0, motion_distortion=True)
+    pts = scan(RayCaster(_wall_mesh()), sensor, np.eye(4), np.random.default_rng(0),
+               motion=(np.zeros(3), np.array([1.0, 0.0, 0.0])))
+    front = pts[pts[:, 0] > 0]
+    az = np.arctan2(front[:, 1], front[:, 0])
+    np.testing.assert_allclose(front[:, 0], 10.0 + az / (2 * np.pi), atol=2e-4)
+    # Off, or without a motion, the scan is instantaneous.
+    flat = scan(RayCaster(_wall_mesh()), SensorModel(dropout=0.0, range_noise_sigma=0.0, azimuth_jitter=0.0),
+                np.eye(4), np.random.default_rng(0), motion=(np.zeros(3), np.array([1.0, 0.0, 0.0])))
+    np.testing.assert_allclose(flat[flat[:, 0] > 0, 0], 10.0, atol=2e-4)
+
+
+def test_rotation_during_the_sweep_turns_the_columns():
+    """Yawing +0.1 rad a sweep (left), the column fired at s sees the world turned by 0.1 s: a
+    wall point's azimuth in the sensor frame of its moment is its world azimuth minus 0.1 s."""
+    sensor = SensorModel(dropout=0.0, range_noise_sigma=0.0, azimuth_jitter=0.0, motion_distortion=True)
+    pts = scan(RayCaster(_wall_mesh()), sensor, np.eye(4), np.random.default_rng(0),
+               motion=(np.array([0.0, 0.0, 0.1]), np.zeros(3)))
+    front = pts[pts[:, 0] > 0]
+    az = np.arctan2(front[:, 1], front[:, 0])            # the column's azimuth
+    s = -az / (2 * np.pi)
+    world_az = az + 0.1 * s
+    # The hit on the wall x = 10 along world azimuth world_az, seen from the turned sensor.
+    np.testing.assert_allclose(np.hypot(front[:, 0], front[:, 1]) * np.cos(world_az), 10.0, atol=2e-3)
+
+
+def test_lasers_differ_by_unit():
+    from dslo_sim.sensor import LaserUnit
+    sensor = SensorModel(dropout=0.0, azimuth_jitter=0.0, beam_noise_spread=0.5, range_noise_sigma=0.03)
+    lasers = LaserUnit.draw(sensor, np.random.default_rng(7))
+    assert not lasers.alike and lasers.noise_factor.std() > 0.2
+    pts = scan(RayCaster(_wall_mesh()), sensor, np.eye(4), np.random.default_rng(0), lasers=lasers)
+    front = pts[pts[:, 0] > 0]
+    el = np.arcsin(front[:, 2] / np.linalg.norm(front[:, :3], axis=1))
+    laser = np.argmin(np.abs(el[:, None] - sensor.elevations_rad()[None]), axis=1)
+    err = np.linalg.norm(front[:, :3], axis=1) - 10.0 * np.linalg.norm(front[:, :3], axis=1) / front[:, 0]
+    lo, hi = np.argmin(lasers.noise_factor), np.argmax(lasers.noise_factor)
+    assert err[laser == hi].std() > 1.5 * err[laser == lo].std()
+    assert LaserUnit.draw(SensorModel(), np.random.default_rng(7)).alike
+
+
+def test_realistic_profiles_are_deterministic_and_vary(calib_path, tmp_path):
+    from dslo_sim.simulate import make_simulator
+    poses_path = tmp_path / "poses.txt"
+    write_poses(poses_path, straight_poses(260, step_m=1.2))
+    a = make_simulator(poses_path, calib_path, seed=2, realism="random", variant=3)
+    b = make_simulator(poses_path, calib_path, seed=2, realism="random", variant=3)
+    c = make_simulator(poses_path, calib_path, seed=2, realism="random", variant=4)
+    np.testing.assert_array_equal(a.scan(150), b.scan(150))
+    assert a.sensor != c.sensor or a.world.params != c.world.params
+    kinds = {a.segment_sensor(i).motion_distortion for i in range(0, 260, 100)}
+    assert kinds <= {True, False}
+    with pytest.raises(ValueError, match="realism"):
+        make_simulator(poses_path, calib_path, realism="photoreal")
+
+
+def test_traffic_is_cast_where_it_can_be_seen(calib_path, tmp_path):
+    """Only the columns towards a moving car are cast against the cars; casting every ray gives
+    the same scan; and every car moves."""
+    from dslo_sim.simulate import make_simulator
+    poses_path = tmp_path / "poses.txt"
+    write_poses(poses_path, straight_poses(400, step_m=1.0, yaw_rate=0.0))
+    sim = make_simulator(poses_path, calib_path, seed=1, realism="kitti")
+    seen = 0
+    for i in range(40, 400, 40):
+        T = sim.T_world_velo(i)
+        cars = sim.traffic.mesh_at(float(sim.times[i]), T[0, 3], T[2, 3], 120.0)
+        if cars is None:
+            continue
+        seen += 1
+        sim._ensure_scene(T[0, 3], T[2, 3])
+        motion = sim.motion(i)
+        cols = Simulator._columns_towards(T, cars[1], cars[2], sim.sensor, motion)
+        assert 0 < cols.sum() < len(cols)
+        lasers = None if sim.lasers.alike else sim.lasers
+        part = scan(sim._caster, sim.sensor, T, np.random.default_rng(5), motion, lasers, (RayCaster(cars[0]), cols))
+        full = scan(sim._caster, sim.sensor, T, np.random.default_rng(5), motion, lasers,
+                    (RayCaster(cars[0]), np.ones_like(cols)))
+        np.testing.assert_array_equal(part, full)
+    assert seen >= 3
+    t0, t1 = sim.traffic.s0 + sim.traffic.speed * 0.0, sim.traffic.s0 + sim.traffic.speed * 1.0
+    assert np.all(np.abs(t1 - t0) >= 4.0)           # every car moves 4-15 m a second
