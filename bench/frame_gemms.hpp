@@ -29,7 +29,7 @@
 
 namespace dslo::bench {
 
-/// Which push of a stream (as tools::FrameKind): the first frame only builds its pyramid; the
+/// Which push of a stream: the first frame only builds its pyramid; the
 /// first pair runs the coarse estimate and has no relayed state; a steady-state frame follows
 /// the options.
 enum class FrameKind { kFirstFrame, kFirstPair, kSteady };

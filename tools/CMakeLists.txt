@@ -4,7 +4,7 @@
 #   dslo_scan_io  reading a .bin, .pcd or .ply scan (PCL for the last two, where found)
 #   dslo_metrics  the KITTI devkit metric, ATE, RPE, the SVG trajectory plot
 #   dslo_cli      argument parsing and the exit-code policy (0 ok, 1 runtime, 2 usage)
-#   dslo_tool_util latency statistics, the progress bar, the analytic FLOP count
+#   dslo_tool_util latency statistics, the progress bar
 #   dslo_synth_lib the synthetic KITTI-format sequence generator (CLI: dslo_synth)
 # dslo_bench (the stream benchmark) lives with the other benchmarks in bench/.
 
@@ -53,8 +53,9 @@ add_library(dslo_cli STATIC common/cli.cpp)
 target_include_directories(dslo_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(dslo_cli PUBLIC dslo_arch PRIVATE dslo_warnings)
 
-# Latency statistics, progress display, FLOP count (config only: no engine needed).
-add_library(dslo_tool_util STATIC common/stats.cpp common/progress.cpp common/flops.cpp)
+# Latency statistics and the progress display. (dslo_bench's FLOP count, from the network's
+# layer table, is bench/frame_gemms.)
+add_library(dslo_tool_util STATIC common/stats.cpp common/progress.cpp)
 target_include_directories(dslo_tool_util PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
                                                  ${CMAKE_CURRENT_SOURCE_DIR}/../include)
 target_link_libraries(dslo_tool_util PUBLIC dslo_arch PRIVATE dslo_warnings)

@@ -7,7 +7,7 @@ endif()
 get_filename_component(DSLO_SHARED_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../../../shared ABSOLUTE)
 
 add_executable(test_tools_metrics test_metrics.cpp test_io.cpp test_scan_sequence.cpp
-                                  test_synth.cpp test_stats_flops.cpp test_plot.cpp)
+                                  test_synth.cpp test_stats.cpp test_plot.cpp)
 target_link_libraries(test_tools_metrics PRIVATE dslo_metrics dslo_synth_lib dslo_tool_util
                                                  dslo_catch_main dslo_warnings)
 target_compile_definitions(test_tools_metrics PRIVATE

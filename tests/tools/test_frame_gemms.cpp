@@ -159,6 +159,50 @@ TEST_CASE("bench: executed FLOPs of a frame equal the count by hand", "[tools][b
   CHECK(sum_flops(frame_gemms(c, {}, FrameKind::kSteady, false)).total() == 5065717760.0);
 }
 
+TEST_CASE("bench: FLOPs of single layers and parts, by hand", "[tools][bench][flops]") {
+  // The pyramid of the full config: rows x (sum of in x out) x 2, rows = centroids x k:
+  //   l0: 2048*32 x (6*8 + 8*8 + 8*16 = 240)         x 2 = 31 457 280
+  //   l1: 1024*32 x (19*16 + 16*16 + 16*32 = 1072)   x 2 = 70 254 592
+  //   l2:  256*16 x (35*32 + 32*32 + 32*64 = 4192)   x 2 = 34 340 864
+  //   l3:   64*16 x (67*64 + 64*64 + 64*128 = 16576) x 2 = 33 947 648   sum 170 000 384
+  const auto c = full_config();
+  dslo::OdometryOptions full, no_reuse, no_temporal, nearest;
+  no_reuse.reuse_pyramid = false;
+  no_temporal.temporal = false;
+  nearest.relay = dslo::RelayMode::kNearest;
+  const auto first = sum_flops(frame_gemms(c, full, FrameKind::kFirstFrame));
+  CHECK(first.pyramid == 170000384.0);
+  CHECK(first.total() == first.pyramid);  // a first frame only builds its pyramid
+  CHECK(sum_flops(frame_gemms(c, no_reuse, FrameKind::kSteady)).pyramid == 2 * 170000384.0);
+
+  // The learned relay: 2 paths x 64*4 pairs x (67*64 + 64*64 = 8384) x 2 = 8 585 216 FLOPs, on
+  // steady-state frames only.
+  const auto steady = sum_flops(frame_gemms(c, full, FrameKind::kSteady));
+  const auto first_pair = sum_flops(frame_gemms(c, full, FrameKind::kFirstPair));
+  CHECK(steady.coarse == 0);     // sequential initialisation skips the coarse estimate
+  CHECK(first_pair.coarse > 0);  // the first pair runs it
+  CHECK(steady.level3 - first_pair.level3 == 8585216.0);
+  CHECK(sum_flops(frame_gemms(c, no_temporal, FrameKind::kSteady)).level3 == first_pair.level3);
+  CHECK(sum_flops(frame_gemms(c, nearest, FrameKind::kSteady)).level3 == first_pair.level3);
+
+  // Level 0 with one point in every set and every k = 1 (so split and unsplit agree), C_0 = 16:
+  //   cv.l0:   embed 42*128 + 128*64 + 64*64 = 17664; query_geo 10*64 = 640; query_attn
+  //            128*128 + 128*64 = 24576; self_geo 640; self_attn 144*128 + 128*64 = 26624 -> 70144
+  //   up.l0:   2 x (pair 67*128 + 128*64 = 16768, point 80*64 = 5120)                  -> 43776
+  //   gru.l0:  3 x 144*64                                                              -> 27648
+  //   mask.l0: [E_0 (64), F_0 (16), CM (64)]: 144*128 + 128*64                          -> 26624
+  //   head.l0: 64*256 + 256*4 + 256*3                                                  -> 18176
+  //   total 186368 multiply-adds = 372 736 FLOPs. (tools/common/flops.cpp, removed, counted
+  //   mask.l{2,1,0} over 192 + C inputs: 208*128 here, 8192 multiply-adds too many.)
+  dslo::ModelConfig one;
+  one.num_points = 1;
+  one.levels = {{{1, 1}, {1, 1}, {1, 1}, {1, 1}}};
+  one.coarse_k_query = one.coarse_k_self = one.refine_k_query = one.refine_k_self = 1;
+  one.coarse_sa_k = one.upconv_k = one.relay_k = 1;
+  CHECK(sum_flops(frame_gemms(one, {}, FrameKind::kSteady)).level0 == 372736.0);
+  CHECK(sum_flops(frame_gemms(one, {}, FrameKind::kSteady, false)).level0 == 372736.0);
+}
+
 TEST_CASE("bench: the products cover every layer of the layer table, split parts tile it",
           "[tools][bench][flops]") {
   const auto c = full_config();
