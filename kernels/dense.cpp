@@ -138,13 +138,19 @@ void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, A
 }
 
 void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
-                    Activation act, bool accumulate, int num_threads) {
-  const int blocks = (rows + kRowBlock - 1) / kRowBlock;
-  parallel_for(blocks, num_threads, [&](int b, int /*thread*/) {
+                    Activation act, bool accumulate, Team& team) {
+  team.for_each((rows + kRowBlock - 1) / kRowBlock, [&](int b) {
     const int r0 = b * kRowBlock, n = std::min(kRowBlock, rows - r0);
     float* yb = y + sz(r0) * sz(ld_y);
     linear(yb, ld_y, x + sz(r0) * sz(ld_x), ld_x, n, w, accumulate);
     activate(yb, ld_y, n, w.out, act);
+  });
+}
+
+void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
+                    Activation act, bool accumulate, int num_threads) {
+  parallel_region(rows > kRowBlock ? num_threads : 1, [&](Team& team) {
+    dense_parallel(y, ld_y, x, ld_x, rows, w, act, accumulate, team);
   });
 }
 
@@ -153,13 +159,19 @@ std::size_t mlp_parallel_scratch_floats(const Mlp& m, int num_threads) {
 }
 
 void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m,
-                  Activation act, float* scratch, int num_threads) {
-  const int blocks = (rows + kRowBlock - 1) / kRowBlock;
+                  Activation act, float* scratch, Team& team) {
   const std::size_t per_thread = mlp_scratch_floats(m, kRowBlock);
-  parallel_for(blocks, num_threads, [&](int b, int thread) {
+  team.for_each((rows + kRowBlock - 1) / kRowBlock, [&](int b) {
     const int r0 = b * kRowBlock, n = std::min(kRowBlock, rows - r0);
     mlp(y + sz(r0) * sz(ld_y), ld_y, x + sz(r0) * sz(ld_x), ld_x, n, m, act,
-        scratch + per_thread * sz(thread));
+        scratch + per_thread * sz(team.rank()));
+  });
+}
+
+void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m,
+                  Activation act, float* scratch, int num_threads) {
+  parallel_region(rows > kRowBlock ? num_threads : 1, [&](Team& team) {
+    mlp_parallel(y, ld_y, x, ld_x, rows, m, act, scratch, team);
   });
 }
 

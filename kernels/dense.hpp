@@ -19,6 +19,8 @@
 
 namespace dslo::kernels {
 
+class Team;  // kernels/parallel.hpp
+
 /// A view of one layer's weights (not owned).
 struct Dense {
   const float* weight = nullptr;  ///< (out, ld) row-major; the layer uses columns [0, in)
@@ -77,12 +79,19 @@ void mlp(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m, A
 void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
                     Activation act, bool accumulate, int num_threads);
 
+/// The same, this team thread's share of the row blocks only (inside a region; no barrier).
+void dense_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
+                    Activation act, bool accumulate, Team& team);
+
 /// Floats of scratch mlp_parallel() needs (per thread, times threads).
 std::size_t mlp_parallel_scratch_floats(const Mlp& m, int num_threads);
 
 /// Parallel over fixed row blocks: y = MLP(x). scratch: mlp_parallel_scratch_floats(m, threads).
 void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m,
                   Activation act, float* scratch, int num_threads);
+/// The same, this team thread's share of the row blocks only (inside a region; no barrier).
+void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m,
+                  Activation act, float* scratch, Team& team);
 
 /// Plain serial reference of dense(): triple loop in double accumulation. y (rows, w.out)
 /// contiguous, x (rows, ld_x). Allocates nothing.

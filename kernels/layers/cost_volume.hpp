@@ -11,6 +11,7 @@
 
 #include "kernels/dense.hpp"
 #include "kernels/layers/layout.hpp"
+#include "kernels/parallel.hpp"
 
 namespace dslo::layers {
 
@@ -24,9 +25,47 @@ struct CostVolumeWeights {
   [[nodiscard]] int c() const { return (embed.in() - kGeometryWidth) / 2; }
 };
 
-/// Floats of workspace cost_volume() needs for n source and m reference points.
+/// Floats of workspace cost_volume() needs for n source and m reference points:
+/// cost_volume_point_floats(w, n, m) + threads x cost_volume_thread_floats(w, k_query, k_self).
 std::size_t cost_volume_workspace_floats(const CostVolumeWeights& w, int n, int m, int k_query,
                                          int k_self, int num_threads);
+/// The per-point buffers of one cost volume (alive from its first step to its last).
+std::size_t cost_volume_point_floats(const CostVolumeWeights& w, int n, int m);
+/// The scratch of one thread (used inside one step only, so other layers' steps on the same
+/// thread may share it).
+std::size_t cost_volume_thread_floats(const CostVolumeWeights& w, int k_query, int k_self);
+
+/// The cost volume as four steps of a team (kernels/parallel.hpp), for a stage that runs it in
+/// its own region beside other layers: each step computes this thread's share and needs every
+/// point of the step before it, so the caller puts a team.barrier() between them (and before
+/// point_parts where the source features or the reference were written by the team, and before
+/// attend where `query` was). Arguments as cost_volume(); `points`: cost_volume_point_floats
+/// floats; `scratch` + rank x `thread_floats`: a thread's scratch (>= cost_volume_thread_floats).
+class CostVolumeSteps {
+ public:
+  CostVolumeSteps(float* out, float* out_e, const PointSet& source, const PointSet& reference,
+                  const Neighbours& query, const Neighbours& self, const CostVolumeWeights& w,
+                  float* points, float* scratch, std::size_t thread_floats);
+  /// W_f f_i and W_g g_j + b of embed.0, W_f f_i + b of self_attn.0 (fixed row blocks).
+  void point_parts(kernels::Team& team) const;
+  /// Step 1 per pair: e_ij, a_ij, e_i = sum_j softmax_j(a_ij) e_ij (fixed query blocks).
+  void attend(kernels::Team& team) const;
+  /// W_e e_k of self_attn.0 (fixed row blocks).
+  void attended_parts(kernels::Team& team) const;
+  /// Step 2 per pair: b_ik, CV_i = sum_k softmax_k(b_ik) e_k (blocks of queries_per_block(k_s)
+  /// queries; out_e copied over this thread's share of the points).
+  void aggregate(kernels::Team& team) const;
+
+ private:
+  float* out_;
+  float* out_e_;
+  PointSet source_, reference_;
+  Neighbours query_, self_;
+  const CostVolumeWeights& w_;
+  float *f_part_, *g_part_, *e_att_, *pf_part_, *pe_part_;
+  float* scratch_;
+  std::size_t thread_floats_;
+};
 
 ///   out        (n, 64)  CV_i
 ///   out_e      (n, 64)  e_i of step 1 (the attended embedding), for inspection; may be nullptr
@@ -34,7 +73,8 @@ std::size_t cost_volume_workspace_floats(const CostVolumeWeights& w, int n, int 
 ///   reference  reference points q (m, 3) and features g (m, C)
 ///   query      (n, k_q) indices into the reference: the k_q nearest to each p_i
 ///   self       (n, k_s) indices into the source: the k_s nearest (found unwarped)
-/// Threads: OpenMP over fixed blocks of source points; thread-count independent. Allocates nothing.
+/// Threads: one region (CostVolumeSteps with barriers between) over fixed blocks of source
+/// points; thread-count independent. Allocates nothing.
 void cost_volume(float* out, float* out_e, const PointSet& source, const PointSet& reference,
                  const Neighbours& query, const Neighbours& self, const CostVolumeWeights& w,
                  float* workspace, int num_threads);

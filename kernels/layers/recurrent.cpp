@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "kernels/gather.hpp"
+#include "kernels/parallel.hpp"
 #include "kernels/reduce.hpp"
 
 namespace dslo::layers {
@@ -50,25 +51,39 @@ std::size_t gru_workspace_floats(int n, int x_width) {
   return sz(n) * sz(kWidth + x_width + 3 * kWidth);
 }
 
-void gru(float* out, const float* ce, const float* x, int x_width, int n, const GruWeights& w,
-         float* workspace, int num_threads) {
+void gru_rows(float* out, const float* ce, const float* x, int x_width, int rows,
+              const GruWeights& w, float* workspace) {
   const int cat_w = kWidth + x_width;
   float* cat = workspace;
-  float* z = cat + sz(n) * sz(cat_w);
-  float* r = z + sz(n) * kWidth;
-  float* cand = r + sz(n) * kWidth;
-  kernels::copy_rows(cat, cat_w, ce, kWidth, n, kWidth);
-  kernels::copy_rows(cat + kWidth, cat_w, x, x_width, n, x_width);
-  kernels::dense_parallel(z, kWidth, cat, cat_w, n, w.update, Activation::kSigmoid, false,
-                          num_threads);
-  kernels::dense_parallel(r, kWidth, cat, cat_w, n, w.reset, Activation::kSigmoid, false,
-                          num_threads);
-  for (int i = 0; i < n; ++i)
+  float* z = cat + sz(rows) * sz(cat_w);
+  float* r = z + sz(rows) * kWidth;
+  float* cand = r + sz(rows) * kWidth;
+  kernels::copy_rows(cat, cat_w, ce, kWidth, rows, kWidth);
+  kernels::copy_rows(cat + kWidth, cat_w, x, x_width, rows, x_width);
+  kernels::linear(z, kWidth, cat, cat_w, rows, w.update, false);
+  kernels::activate(z, kWidth, rows, kWidth, Activation::kSigmoid);
+  kernels::linear(r, kWidth, cat, cat_w, rows, w.reset, false);
+  kernels::activate(r, kWidth, rows, kWidth, Activation::kSigmoid);
+  for (int i = 0; i < rows; ++i)
     for (int ch = 0; ch < kWidth; ++ch)
       cat[sz(i) * sz(cat_w) + sz(ch)] = r[sz(i) * kWidth + sz(ch)] * ce[sz(i) * kWidth + sz(ch)];
-  kernels::dense_parallel(cand, kWidth, cat, cat_w, n, w.candidate, Activation::kTanh, false,
-                          num_threads);
-  for (std::size_t e = 0; e < sz(n) * kWidth; ++e) out[e] = (1.f - z[e]) * ce[e] + z[e] * cand[e];
+  kernels::linear(cand, kWidth, cat, cat_w, rows, w.candidate, false);
+  kernels::activate(cand, kWidth, rows, kWidth, Activation::kTanh);
+  for (std::size_t e = 0; e < sz(rows) * kWidth; ++e)
+    out[e] = (1.f - z[e]) * ce[e] + z[e] * cand[e];
+}
+
+void gru(float* out, const float* ce, const float* x, int x_width, int n, const GruWeights& w,
+         float* workspace, int num_threads) {
+  using kernels::kRowBlock;
+  const int blocks = block_count(n, kRowBlock);
+  kernels::parallel_region(blocks > 1 ? num_threads : 1, [&](kernels::Team& team) {
+    team.for_each(blocks, [&](int b) {
+      const int r0 = b * kRowBlock, rows = std::min(kRowBlock, n - r0);
+      gru_rows(out + sz(r0) * kWidth, ce + sz(r0) * kWidth, x + sz(r0) * sz(x_width), x_width,
+               rows, w, workspace + gru_workspace_floats(r0, x_width));
+    });
+  });
 }
 
 std::size_t relay_workspace_floats(int n, int k) {

@@ -36,8 +36,13 @@ std::size_t gru_workspace_floats(int n, int x_width);
 
 /// Gated refinement unit: z = sig(L_z[CE, x]), r = sig(L_r[CE, x]), E~ = tanh(L_E[r*CE, x]),
 /// E = (1-z)*CE + z*E~.    out (n, 64); ce (n, 64); x (n, x_width)
+/// Threads: one region over fixed blocks of kernels::kRowBlock points (gru_rows each).
 void gru(float* out, const float* ce, const float* x, int x_width, int n, const GruWeights& w,
          float* workspace, int num_threads);
+/// Serial gru() of rows <= kernels::kRowBlock points (one of gru()'s blocks, for a stage region
+/// that runs the GRU block by block); workspace: gru_workspace_floats(rows, x_width).
+void gru_rows(float* out, const float* ce, const float* x, int x_width, int rows,
+              const GruWeights& w, float* workspace);
 
 struct RelayPathWeights {
   kernels::Mlp mlp;    ///< [64] over [s_k (64), x_k - p_i (3)]

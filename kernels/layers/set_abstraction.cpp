@@ -22,14 +22,14 @@ std::size_t set_abstraction_workspace_floats(const kernels::Mlp& mlp, int k, int
 
 void set_abstraction(float* out, const float* centroids, int m, const PointSet& grouped,
                      const Neighbours& groups, const kernels::Mlp& net, float* workspace,
-                     int num_threads) {
+                     kernels::Team& team) {
   const int k = groups.k, per_block = queries_per_block(k);
   const int in_width = 3 + grouped.c, out_width = net.out();
   const std::size_t per_thread = per_thread_floats(net, k);
-  kernels::parallel_for(block_count(m, per_block), num_threads, [&](int b, int thread) {
-    float* pair_in = workspace + per_thread * sz(thread);
-    float* pair_out = pair_in + sz(per_block * k) * sz(in_width);
-    float* mlp_scratch = pair_out + sz(per_block * k) * sz(out_width);
+  float* pair_in = workspace + per_thread * sz(team.rank());
+  float* pair_out = pair_in + sz(per_block * k) * sz(in_width);
+  float* mlp_scratch = pair_out + sz(per_block * k) * sz(out_width);
+  team.for_each(block_count(m, per_block), [&](int b) {
     const int c0 = b * per_block, count = std::min(per_block, m - c0), rows = count * k;
     // Pair inputs [x_j - x_c, f_j], one row per (centroid, member).
     kernels::relative_xyz(pair_in, in_width, grouped.xyz, groups.row(c0), centroids + 3 * sz(c0),
@@ -39,6 +39,15 @@ void set_abstraction(float* out, const float* centroids, int m, const PointSet& 
                  mlp_scratch);
     kernels::max_over_neighbours(out + sz(c0) * sz(out_width), out_width, pair_out, out_width,
                                  count, k, out_width);
+  });
+}
+
+void set_abstraction(float* out, const float* centroids, int m, const PointSet& grouped,
+                     const Neighbours& groups, const kernels::Mlp& net, float* workspace,
+                     int num_threads) {
+  const int blocks = block_count(m, queries_per_block(groups.k));
+  kernels::parallel_region(blocks > 1 ? num_threads : 1, [&](kernels::Team& team) {
+    set_abstraction(out, centroids, m, grouped, groups, net, workspace, team);
   });
 }
 

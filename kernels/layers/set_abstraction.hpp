@@ -7,6 +7,7 @@
 
 #include "kernels/dense.hpp"
 #include "kernels/layers/layout.hpp"
+#include "kernels/parallel.hpp"
 
 namespace dslo::layers {
 
@@ -21,5 +22,12 @@ std::size_t set_abstraction_workspace_floats(const kernels::Mlp& mlp, int k, int
 void set_abstraction(float* out, const float* centroids, int m, const PointSet& grouped,
                      const Neighbours& groups, const kernels::Mlp& mlp, float* workspace,
                      int num_threads);
+/// The same, this team thread's share only (inside a region; no barrier): blocks b of
+/// queries_per_block(k) centroids, team.for_each(block_count(m, per_block)), so a step over the
+/// same blocks just before (the groups' search) needs no barrier. `workspace` as above for the
+/// team's size.
+void set_abstraction(float* out, const float* centroids, int m, const PointSet& grouped,
+                     const Neighbours& groups, const kernels::Mlp& mlp, float* workspace,
+                     kernels::Team& team);
 
 }  // namespace dslo::layers

@@ -6,6 +6,7 @@
 #include "kernels/fps.hpp"
 #include "kernels/gather.hpp"
 #include "kernels/layers/set_abstraction.hpp"
+#include "kernels/parallel.hpp"
 
 namespace dslo::network {
 namespace {
@@ -72,6 +73,41 @@ kernels::Pose head_residual(const float* embedding, const float* mask, int n,
   return residual;
 }
 
+// Threads. A stage (the pyramid, one refinement level) is one parallel region: its layers'
+// steps split their fixed blocks statically over the team, with a barrier only where a step
+// reads points other threads wrote (kernels/parallel.hpp). A stage over fewer than
+// kMinParallelPoints points runs on the calling thread: at 2 threads level 2 (256 points) and
+// level 3 (64) were slower than at 1 (bench/PROFILE.md, section 1).
+constexpr int kMinParallelPoints = 512;
+int stage_threads(int points, int num_threads) {
+  return points >= kMinParallelPoints ? num_threads : 1;
+}
+
+// Where a refinement level's region keeps its buffers in Workspace::arena [floats]: the cost
+// volume's and the two set upconvs' per-point parts, then one scratch a thread, shared by the
+// thread's steps (each uses it inside one block only), a multiple of 16 floats so that every
+// thread's scratch has the same alignment.
+struct LevelArena {
+  std::size_t up_embedding = 0, up_mask = 0, scratch = 0, per_thread = 0, total = 0;
+};
+LevelArena level_arena(const NetworkWeights& w, const ModelConfig& c, int l, int threads) {
+  const auto L = sz(l);
+  const int n = c.levels[L].points, n_coarse = c.levels[L + 1].points;
+  LevelArena a;
+  a.up_embedding = layers::cost_volume_point_floats(w.cv[L], n, n);
+  a.up_mask = a.up_embedding + layers::set_upconv_coarse_floats(w.up_embedding[L], n_coarse);
+  a.scratch = a.up_mask + layers::set_upconv_coarse_floats(w.up_mask[L], n_coarse);
+  a.per_thread = std::max(
+      {layers::cost_volume_thread_floats(w.cv[L], c.refine_k_query, c.refine_k_self),
+       layers::set_upconv_thread_floats(w.up_embedding[L], c.upconv_k),
+       layers::set_upconv_thread_floats(w.up_mask[L], c.upconv_k),
+       layers::gru_workspace_floats(kernels::kRowBlock, kWidth + feature_width(l)),
+       kernels::mlp_scratch_floats(w.mask[L], kernels::kRowBlock)});
+  a.per_thread = (a.per_thread + 15) / 16 * 16;
+  a.total = a.scratch + sz(threads) * a.per_thread;
+  return a;
+}
+
 // One pair's forward, step by step (docs/network.md "Level 3" and "Levels 2, 1, 0").
 class PairForward {
  public:
@@ -88,7 +124,7 @@ class PairForward {
     const Neighbours groups{S_.coarse_sa_groups.data(), config_.coarse_sa_k};
     layers::set_abstraction(ws_.coarse_embedding.data(), S_.xyz[3].data(), n3,
                             PointSet{S_.xyz[2].data(), ws_.cv_out.data(), S_.n[2], kWidth}, groups,
-                            w_.coarse_sa, ws_.arena.data(), ws_.num_threads);
+                            w_.coarse_sa, ws_.arena.data(), stage_threads(n3, ws_.num_threads));
     concat(ws_.mask_in.data(), n3, S_.feat[3].data(), feature_width(3), ws_.coarse_embedding.data(),
            kWidth);
     mask_mlp(ws_.coarse_mask.data(), feature_width(3) + kWidth, n3, w_.coarse_mask);
@@ -117,7 +153,7 @@ class PairForward {
     relay_state(state_in, relay);
     layers::lstm(state_out.cell.data(), ws_.embedding[3].data(), ws_.relay_cell.data(),
                  ws_.relay_hidden.data(), ws_.x.data(), kWidth + c3, n3, w_.lstm, ws_.arena.data(),
-                 ws_.num_threads);
+                 stage_threads(n3, ws_.num_threads));
     std::copy(ws_.embedding[3].begin(), ws_.embedding[3].end(), state_out.hidden.begin());
     state_out.valid = true;
     concat(ws_.mask_in.data(), n3, ws_.embedding[3].data(), kWidth, S_.feat[3].data(), c3);
@@ -138,32 +174,63 @@ class PairForward {
 
   // "Levels 2, 1, 0": warp S_l by the pose of level l+1, RE_l = CV(warped S_l, R_l), upsample
   // E_{l+1} and M_{l+1} (CE, CM), the GRU over [CE; x = [RE_l, F_l]] gives E_l, the mask M_l
-  // over [E_l, F_l, CM], and the level's head.
+  // over [E_l, F_l, CM], and the level's head. One region: warp, kNN and every per-point part
+  // first; barriers where the cost volume's next step gathers other points' rows; the GRU and
+  // the mask per block of points; the head (a softmax over all points) after it.
   kernels::Pose refine_level(int l, const kernels::Pose& pose_above) {
     const auto L = sz(l);
     const std::string name = "l" + std::to_string(l);
-    const int n = S_.n[L], cl = feature_width(l);
-    kernels::warp_points(ws_.warped.data(), S_.xyz[L].data(), n, pose_above);
-    cost_volume(name, w_.cv[L], l, ws_.warped.data(),
-                {S_.self_nbr[L].data(), config_.refine_k_self}, config_.refine_k_query);
-    // CE and CM over one shared (unwarped) neighbour search.
+    const int n = S_.n[L], kq = config_.refine_k_query;
+    const Neighbours query{ws_.nbr_query.data(), kq};
+    const Neighbours self{S_.self_nbr[L].data(), config_.refine_k_self};
     const Neighbours up{S_.up_nbr[L].data(), config_.upconv_k};
+    const PointSet source{ws_.warped.data(), S_.feat[L].data(), n, feature_width(l)};
     const PointSet fine = S_.level(l);
     const PointSet coarse_e{S_.xyz[L + 1].data(), ws_.embedding[L + 1].data(), S_.n[L + 1], kWidth};
     const PointSet coarse_m{S_.xyz[L + 1].data(), ws_.mask[L + 1].data(), S_.n[L + 1], kWidth};
-    layers::set_upconv(ws_.up_embedding.data(), fine, coarse_e, up, w_.up_embedding[L],
-                       ws_.arena.data(), ws_.num_threads);
-    layers::set_upconv(ws_.up_mask.data(), fine, coarse_m, up, w_.up_mask[L], ws_.arena.data(),
-                       ws_.num_threads);
-    concat(ws_.x.data(), n, ws_.cv_out.data(), kWidth, S_.feat[L].data(), cl);
-    layers::gru(ws_.embedding[L].data(), ws_.up_embedding.data(), ws_.x.data(), kWidth + cl, n,
-                w_.gru[L], ws_.arena.data(), ws_.num_threads);
-    concat(ws_.mask_in.data(), n, ws_.embedding[L].data(), kWidth, S_.feat[L].data(), cl,
-           ws_.up_mask.data(), kWidth);
-    mask_mlp(ws_.mask[L].data(), 2 * kWidth + cl, n, w_.mask[L]);
+    const LevelArena a = level_arena(w_, config_, l, ws_.num_threads);
+    float* arena = ws_.arena.data();
+    const layers::CostVolumeSteps cv(ws_.cv_out.data(),
+                                     trace_.on() ? ws_.cv_embedding.data() : nullptr, source,
+                                     R_.level(l), query, self, w_.cv[L], arena, arena + a.scratch,
+                                     a.per_thread);
+    // CE and CM over one shared (unwarped) neighbour search.
+    const layers::SetUpconvSteps up_e(ws_.up_embedding.data(), fine, coarse_e, up,
+                                      w_.up_embedding[L], arena + a.up_embedding,
+                                      arena + a.scratch, a.per_thread);
+    const layers::SetUpconvSteps up_m(ws_.up_mask.data(), fine, coarse_m, up, w_.up_mask[L],
+                                      arena + a.up_mask, arena + a.scratch, a.per_thread);
+    // The cost volume's last step and the GRU blocks share their items when its query blocks
+    // are the GRU's row blocks (k_s = 4): then each thread's CV_i rows are its own.
+    const bool same_blocks = layers::queries_per_block(self.k) == kernels::kRowBlock;
+    kernels::parallel_region(stage_threads(n, ws_.num_threads), [&](kernels::Team& team) {
+      team.for_share(n, [&](int i0, int i1) {
+        float* p = ws_.warped.data() + 3 * sz(i0);
+        kernels::warp_points(p, S_.xyz[L].data() + 3 * sz(i0), i1 - i0, pose_above);
+        R_.knn(l).search(ws_.nbr_query.data() + sz(i0) * sz(kq), p, i1 - i0, kq, 1);
+      });
+      cv.point_parts(team);
+      up_e.coarse_parts(team);
+      up_m.coarse_parts(team);
+      team.barrier();
+      cv.attend(team);
+      up_e.pairs(team);
+      up_m.pairs(team);
+      team.barrier();
+      cv.attended_parts(team);
+      team.barrier();
+      cv.aggregate(team);
+      if (!same_blocks) team.barrier();
+      float* scratch = arena + a.scratch + a.per_thread * sz(team.rank());
+      team.for_each(layers::block_count(n, kernels::kRowBlock), [&](int b) {
+        const int r0 = b * kernels::kRowBlock;
+        gru_and_mask(l, r0, std::min(kernels::kRowBlock, n - r0), scratch);
+      });
+    });
     const kernels::Pose pose = kernels::compose_pose(
         head_residual(ws_.embedding[L].data(), ws_.mask[L].data(), n, w_.head[L]), pose_above);
     if (trace_.on()) {
+      trace_cost_volume(name, n, query, self);
       trace_.floats("warped." + name, ws_.warped.data(), n, 3);
       trace_.indices("up." + name + ".idx", up.idx, n, up.k);
       trace_.floats("up." + name + ".embedding", ws_.up_embedding.data(), n, kWidth);
@@ -182,17 +249,38 @@ class PairForward {
                    const float* p, const Neighbours& self, int k_query) {
     const auto L = sz(level);
     const int n = S_.n[L];
-    R_.knn(level).search(ws_.nbr_query.data(), p, n, k_query, ws_.num_threads);
+    R_.knn(level).search(ws_.nbr_query.data(), p, n, k_query, stage_threads(n, ws_.num_threads));
     const Neighbours query{ws_.nbr_query.data(), k_query};
     const PointSet source{p, S_.feat[L].data(), n, feature_width(level)};
     layers::cost_volume(ws_.cv_out.data(), trace_.on() ? ws_.cv_embedding.data() : nullptr, source,
-                        R_.level(level), query, self, w, ws_.arena.data(), ws_.num_threads);
-    if (trace_.on()) {
-      trace_.floats("cv." + name, ws_.cv_out.data(), n, kWidth);
-      trace_.indices("cv." + name + ".query_idx", query.idx, n, query.k);
-      trace_.indices("cv." + name + ".self_idx", self.idx, n, self.k);
-      trace_.floats("cv." + name + ".embedding", ws_.cv_embedding.data(), n, kWidth);
-    }
+                        R_.level(level), query, self, w, ws_.arena.data(),
+                        stage_threads(n, ws_.num_threads));
+    if (trace_.on()) trace_cost_volume(name, n, query, self);
+  }
+  void trace_cost_volume(const std::string& name, int n, const Neighbours& query,
+                         const Neighbours& self) const {
+    trace_.floats("cv." + name, ws_.cv_out.data(), n, kWidth);
+    trace_.indices("cv." + name + ".query_idx", query.idx, n, query.k);
+    trace_.indices("cv." + name + ".self_idx", self.idx, n, self.k);
+    trace_.floats("cv." + name + ".embedding", ws_.cv_embedding.data(), n, kWidth);
+  }
+
+  // Rows [r0, r0 + rows) of level l (one block of kRowBlock): x = [RE_l, F_l], the GRU,
+  // [E_l, F_l, CM] and the mask MLP, on one thread's scratch.
+  void gru_and_mask(int l, int r0, int rows, float* scratch) {
+    const auto L = sz(l);
+    const int cl = feature_width(l), x_width = kWidth + cl, mask_width = 2 * kWidth + cl;
+    const auto row = [&](const float* v, int width) { return v + sz(r0) * sz(width); };
+    float* x = ws_.x.data() + sz(r0) * sz(x_width);
+    float* embedding = ws_.embedding[L].data() + sz(r0) * kWidth;
+    concat(x, rows, row(ws_.cv_out.data(), kWidth), kWidth, row(S_.feat[L].data(), cl), cl);
+    layers::gru_rows(embedding, row(ws_.up_embedding.data(), kWidth), x, x_width, rows, w_.gru[L],
+                     scratch);
+    float* mask_in = ws_.mask_in.data() + sz(r0) * sz(mask_width);
+    concat(mask_in, rows, embedding, kWidth, row(S_.feat[L].data(), cl), cl,
+           row(ws_.up_mask.data(), kWidth), kWidth);
+    kernels::mlp(ws_.mask[L].data() + sz(r0) * kWidth, kWidth, mask_in, mask_width, rows,
+                 w_.mask[L], kernels::Activation::kRelu, scratch);
   }
 
   // "Motion information relay": the previous pair's (c, E) on R_3, gathered by each warped p_i;
@@ -204,7 +292,8 @@ class PairForward {
       std::fill(ws_.relay_hidden.begin(), ws_.relay_hidden.end(), 0.f);
       return;
     }
-    R_.knn(3).search(ws_.relay_nbr.data(), ws_.warped.data(), n3, config_.relay_k, ws_.num_threads);
+    R_.knn(3).search(ws_.relay_nbr.data(), ws_.warped.data(), n3, config_.relay_k,
+                     stage_threads(n3, ws_.num_threads));
     const Neighbours nbr{ws_.relay_nbr.data(), config_.relay_k};
     if (relay == RelayMode::kNearest) {
       layers::relay_nearest(ws_.relay_cell.data(), n3, state_in->cell.data(), nbr);
@@ -223,7 +312,8 @@ class PairForward {
   // A level's mask MLP over the concatenation in ws.mask_in (in_width columns).
   void mask_mlp(float* out, int in_width, int rows, const kernels::Mlp& m) {
     kernels::mlp_parallel(out, kWidth, ws_.mask_in.data(), in_width, rows, m,
-                          kernels::Activation::kRelu, ws_.arena.data(), ws_.num_threads);
+                          kernels::Activation::kRelu, ws_.arena.data(),
+                          stage_threads(rows, ws_.num_threads));
   }
 
   const FramePyramid& S_;
@@ -259,12 +349,7 @@ void Workspace::allocate(const ModelConfig& c, const NetworkWeights& w, int thre
     need(layers::cost_volume_workspace_floats(w.cv[L], nl, nl, c.refine_k_query, c.refine_k_self,
                                               threads));
     need(kernels::mlp_parallel_scratch_floats(w.mask[L], threads));
-    if (l < 3) {
-      const int n_coarse = c.levels[L + 1].points;
-      need(layers::set_upconv_workspace_floats(w.up_embedding[L], n_coarse, c.upconv_k, threads));
-      need(layers::set_upconv_workspace_floats(w.up_mask[L], n_coarse, c.upconv_k, threads));
-      need(layers::gru_workspace_floats(nl, kWidth + cl));
-    }
+    if (l < 3) need(level_arena(w, c, l, threads).total);  // refine_level's region
   }
   // The coarse estimate: CV2 at level 2, the set abstraction onto level 3, its mask.
   need(layers::cost_volume_workspace_floats(w.cv_coarse, n2, n2, c.coarse_k_query, c.coarse_k_self,
@@ -294,58 +379,109 @@ void Workspace::allocate(const ModelConfig& c, const NetworkWeights& w, int thre
   arena.assign(arena_floats, 0.f);
 }
 
+namespace {
+
+// Level l's groups and features F_l, this thread's blocks (layers::set_abstraction's): each
+// block's groups are searched by the thread that abstracts them, so no barrier between.
+void abstract_level(FramePyramid& f, const NetworkWeights& weights, const ModelConfig& config,
+                    int l, Workspace& ws, kernels::Team& team) {
+  const auto L = sz(l);
+  const LevelConfig& level = config.levels[L];
+  const float* xyz_in = l == 0 ? f.points.data() : f.xyz[L - 1].data();
+  const int n_in = l == 0 ? f.num_points : f.n[L - 1];
+  const int per_block = layers::queries_per_block(level.k);
+  team.for_each(layers::block_count(f.n[L], per_block), [&](int b) {
+    const int c0 = b * per_block, count = std::min(per_block, f.n[L] - c0);
+    std::int32_t* groups = f.groups[L].data() + sz(c0) * sz(level.k);
+    const float* centroids = f.xyz[L].data() + 3 * sz(c0);
+    if (level.grouping == Grouping::kKnn)
+      f.knn(l - 1).search(groups, centroids, count, level.k, 1);
+    else
+      f.ball[L].search(groups, centroids, count, level.radius, level.k, 1);
+  });
+  // Level 0 groups [x_j - x_c, x_j]: the points are their own features.
+  const PointSet grouped{xyz_in, l == 0 ? xyz_in : f.feat[L - 1].data(), n_in,
+                         l == 0 ? 3 : feature_width(l - 1)};
+  layers::set_abstraction(f.feat[L].data(), f.xyz[L].data(), f.n[L], grouped,
+                          {f.groups[L].data(), level.k}, weights.pyramid[L], ws.arena.data(), team);
+}
+
+// kNN of `m` queries in `grid`, this thread's share of the queries.
+void search_share(const kernels::GridKnn& grid, std::int32_t* out, const float* queries, int m,
+                  int k, kernels::Team& team) {
+  team.for_share(m, [&](int i0, int i1) {
+    grid.search(out + sz(i0) * sz(k), queries + 3 * sz(i0), i1 - i0, k, 1);
+  });
+}
+
+}  // namespace
+
+// docs/network.md "Point feature pyramid": FPS centroids of the level below, grouping, MLP, max.
+// One region: one thread samples every level (FPS is serial: a pick costs less than a barrier)
+// while another bins the points; then the grids over the levels, and level by level the groups
+// and features, a barrier between levels (a level groups all of the features below); the
+// frame's own neighbour tables beside level 3.
 void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelConfig& config,
                    bool source_neighbourhoods, Workspace& ws, const Tap* tap) {
   const Tracer trace(tap);
-  const int nt = ws.num_threads;
-  f.grid[0].set_points(f.points.data(), f.num_points);
-  // docs/network.md "Point feature pyramid": FPS centroids of the level below, grouping, MLP, max.
-  for (int l = 0; l < 4; ++l) {
-    const auto L = sz(l);
-    const LevelConfig& level = config.levels[L];
-    const float* xyz_in = l == 0 ? f.points.data() : f.xyz[L - 1].data();
-    const int n_in = l == 0 ? f.num_points : f.n[L - 1];
-    // Level 0 groups [x_j - x_c, x_j]: the points are their own features.
-    const PointSet grouped{xyz_in, l == 0 ? xyz_in : f.feat[L - 1].data(), n_in,
-                           l == 0 ? 3 : feature_width(l - 1)};
-    kernels::fps(f.fps_idx[L].data(), xyz_in, n_in, f.n[L], ws.arena.data(), nt);
-    kernels::gather_rows(f.xyz[L].data(), 3, xyz_in, 3, f.fps_idx[L].data(), f.n[L]);
-    if (level.grouping == Grouping::kKnn) {
-      f.knn(l - 1).search(f.groups[L].data(), f.xyz[L].data(), f.n[L], level.k, nt);
-    } else {
-      f.ball[L].set_points(xyz_in, n_in);  // reserved: no allocation
-      f.ball[L].search(f.groups[L].data(), f.xyz[L].data(), f.n[L], level.radius, level.k, nt);
+  auto ball = [&](int l) { return config.levels[sz(l)].grouping == Grouping::kBall; };
+  kernels::parallel_region(stage_threads(f.n[0], ws.num_threads), [&](kernels::Team& team) {
+    team.single(0, [&] {
+      for (int l = 0; l < 4; ++l) {
+        const auto L = sz(l);
+        const float* xyz_in = l == 0 ? f.points.data() : f.xyz[L - 1].data();
+        const int n_in = l == 0 ? f.num_points : f.n[L - 1];
+        kernels::fps(f.fps_idx[L].data(), xyz_in, n_in, f.n[L], ws.arena.data(), 1);
+        kernels::gather_rows(f.xyz[L].data(), 3, xyz_in, 3, f.fps_idx[L].data(), f.n[L]);
+      }
+    });
+    team.single(team.size() - 1, [&] {
+      f.grid[0].set_points(f.points.data(), f.num_points);
+      if (ball(0)) f.ball[0].set_points(f.points.data(), f.num_points);  // reserved: no allocation
+    });
+    team.barrier();
+    team.for_each(4, [&](int l) {  // the grid (and ball set) over level l
+      const auto L = sz(l);
+      f.grid[L + 1].set_points(f.xyz[L].data(), f.n[L]);
+      if (l < 3 && ball(l + 1)) f.ball[L + 1].set_points(f.xyz[L].data(), f.n[L]);
+    });
+    for (int l = 0; l < 4; ++l) {
+      abstract_level(f, weights, config, l, ws, team);
+      if (l < 3) team.barrier();
     }
-    layers::set_abstraction(f.feat[L].data(), f.xyz[L].data(), f.n[L], grouped,
-                            {f.groups[L].data(), level.k}, weights.pyramid[L], ws.arena.data(), nt);
-    f.grid[L + 1].set_points(f.xyz[L].data(), f.n[L]);
-    if (trace.on()) {
+    if (!source_neighbourhoods) return;
+    // Decision 5: CV step-2 neighbours on the unwarped source; decision 6: upconv neighbours.
+    for (int l = 0; l < 4; ++l) {
+      const auto L = sz(l);
+      search_share(f.knn(l), f.self_nbr[L].data(), f.xyz[L].data(), f.n[L], config.refine_k_self,
+                   team);
+      if (l < 3)
+        search_share(f.knn(l + 1), f.up_nbr[L].data(), f.xyz[L].data(), f.n[L], config.upconv_k,
+                     team);
+    }
+    if (config.coarse_k_self != config.refine_k_self)
+      search_share(f.knn(2), f.coarse_self_nbr.data(), f.xyz[2].data(), f.n[2],
+                   config.coarse_k_self, team);
+    // Decision 12: level 3's own groups when they are the same kNN search.
+    if (config.levels[3].grouping != Grouping::kKnn || config.levels[3].k != config.coarse_sa_k)
+      search_share(f.knn(2), f.coarse_sa_groups.data(), f.xyz[3].data(), f.n[3], config.coarse_sa_k,
+                   team);
+  });
+  f.has_source_neighbourhoods = source_neighbourhoods;
+  if (source_neighbourhoods) {
+    if (config.coarse_k_self == config.refine_k_self) f.coarse_self_nbr = f.self_nbr[2];
+    if (config.levels[3].grouping == Grouping::kKnn && config.levels[3].k == config.coarse_sa_k)
+      f.coarse_sa_groups = f.groups[3];
+  }
+  if (trace.on())
+    for (int l = 0; l < 4; ++l) {
+      const auto L = sz(l);
       const std::string name = "pyramid.l" + std::to_string(l);
       trace.floats(name + ".xyz", f.xyz[L].data(), f.n[L], 3);
       trace.floats(name + ".features", f.feat[L].data(), f.n[L], feature_width(l));
       trace.indices(name + ".fps_idx", f.fps_idx[L].data(), 1, f.n[L]);
-      trace.indices(name + ".group_idx", f.groups[L].data(), f.n[L], level.k);
+      trace.indices(name + ".group_idx", f.groups[L].data(), f.n[L], config.levels[L].k);
     }
-  }
-  f.has_source_neighbourhoods = source_neighbourhoods;
-  if (source_neighbourhoods) {
-    // Decision 5: CV step-2 neighbours on the unwarped source; decision 6: upconv neighbours.
-    for (int l = 0; l < 4; ++l) {
-      const auto L = sz(l);
-      f.knn(l).search(f.self_nbr[L].data(), f.xyz[L].data(), f.n[L], config.refine_k_self, nt);
-      if (l < 3)
-        f.knn(l + 1).search(f.up_nbr[L].data(), f.xyz[L].data(), f.n[L], config.upconv_k, nt);
-    }
-    if (config.coarse_k_self == config.refine_k_self)
-      f.coarse_self_nbr = f.self_nbr[2];
-    else
-      f.knn(2).search(f.coarse_self_nbr.data(), f.xyz[2].data(), f.n[2], config.coarse_k_self, nt);
-    // Decision 12: level 3's own groups when they are the same kNN search.
-    if (config.levels[3].grouping == Grouping::kKnn && config.levels[3].k == config.coarse_sa_k)
-      f.coarse_sa_groups = f.groups[3];
-    else
-      f.knn(2).search(f.coarse_sa_groups.data(), f.xyz[3].data(), f.n[3], config.coarse_sa_k, nt);
-  }
   f.valid = true;
 }
 
