@@ -7,7 +7,8 @@ add_library(dslo_kernels STATIC
   ball_query.cpp
   gather.cpp
   reduce.cpp
-  quaternion.cpp)
+  quaternion.cpp
+  batchnorm.cpp)
 
 # The selecting kernels (and the geometry/warps that feed them) must round exactly like the
 # PyTorch reference: no FMA contraction (docs/layer_graph.md "Numeric conventions").
@@ -16,6 +17,9 @@ set_source_files_properties(fps.cpp knn.cpp ball_query.cpp gather.cpp quaternion
 # The softmax loops call exp_nonpositive(), whose float -> int conversion GCC keeps scalar while
 # FP traps are honoured; values are unchanged by this flag, only trap semantics.
 set_source_files_properties(reduce.cpp PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
+# The trainer's BatchNorm + ReLU recomputes the forward's ReLU mask in its backward: both must
+# round x * scale + shift alike.
+set_source_files_properties(batchnorm.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 # GCC 12 reports -Wmaybe-uninitialized inside its own avx512fintrin.h when Eigen's packet code is
 # inlined here (a known false positive); keep the rest of the warnings.
 set_source_files_properties(dense.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")

@@ -15,7 +15,8 @@ endif()
 nanobind_add_module(_dslo NB_STATIC NB_SUPPRESS_WARNINGS
   src/module.cpp
   src/odometry.cpp
-  src/selection.cpp)
+  src/selection.cpp
+  src/training.cpp)
 # The selection kernels are linked in from their static library (they are not libdslo's API,
 # although libdslo.so happens to export them), hence before dslo on the link line; their symbols
 # stay inside the extension, so they never interpose on libdslo's own copies.

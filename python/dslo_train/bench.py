@@ -155,16 +155,18 @@ def make_batches(cfg: dict, chain: int, batch: int, count: int, data: str, seed:
 
 # ---- step builders (VARIANTS) --------------------------------------------------------------------
 def build_step(cfg: dict, chain: int, device: torch.device, seed: int = 0, lr: float = 1e-3,
-               native_selection: bool = False, fast_layers: bool = False):
+               native_selection: bool = False, fast_layers: bool = False, fused_batchnorm: bool = True):
     """A trainer step: dslo_train/train.py's own build_optimizer and train_step (single process),
     with the library's selection kernels (native_selection) and dslo_train.fast's layers
     (fast_layers) or the reference's. -> step(batch) -> loss (float); the returned callable has
     .label_scopes() (a context manager)."""
     from dslo_ref import selection
+    from . import fast
     torch.manual_seed(seed)
     model = DSLO(copy.deepcopy(cfg)).to(device)
-    train_mod.speed_up(model, device, "native" if native_selection else "torch",
-                       "fast" if fast_layers else "reference")
+    chosen = train_mod.speed_up(model, device, "native" if native_selection else "torch",
+                                "fast" if fast_layers else "reference")
+    fused = chosen["batchnorm"] == "fused" and fused_batchnorm
     loss_fn = PoseLoss().to(device)
     opt = train_mod.build_optimizer(model, loss_fn, lr)
     net = train_mod.ChainForward(model, loss_fn, chain, 0)
@@ -175,7 +177,8 @@ def build_step(cfg: dict, chain: int, device: torch.device, seed: int = 0, lr: f
         return torch.profiler.record_function("bench::optimizer") if labels["on"] else contextlib.nullcontext()
 
     def step(batch) -> float:
-        selection.use_native_selection(native_selection)   # a process-wide switch: set per step
+        selection.use_native_selection(native_selection)   # process-wide switches: set per step
+        fast.use_fused_batchnorm(fused)
         loss, _, _ = train_mod.train_step(net, opt, batch, device, optimizer_scope)
         return loss.item()
 
@@ -227,7 +230,8 @@ def _variant(**options):
 # "fast" is what `python -m dslo_train` runs by default.
 VARIANTS = {"baseline": _variant(),
             "native_selection": _variant(native_selection=True),
-            "split": _variant(native_selection=True, fast_layers=True)}
+            "split": _variant(native_selection=True, fast_layers=True, fused_batchnorm=False),
+            "fast": _variant(native_selection=True, fast_layers=True)}
 
 
 # ---- profile grouping ----------------------------------------------------------------------------

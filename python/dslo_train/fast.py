@@ -11,7 +11,12 @@ and every parameter's gradient against the reference's autograd):
   from a smaller set. W [a, b, c] = W_a a + W_b b + W_c c, so the first layer runs on each
   block where it is smallest: a point block once per point, a gathered block once per source row,
   then gathered; the (B, n, k, C_total) input is never built. Only the rounding order changes.
-- BatchNorm + ReLU of every MLP layer in one autograd function (batchnorm_relu below).
+- BatchNorm (batch statistics) + ReLU of every MLP layer in training in one autograd function
+  whose forward and backward are the library's C++ kernels (kernels/batchnorm.hpp, through the
+  bindings: `dslo.batchnorm_relu_forward` / `_backward`): two passes over the activations
+  forward and two backward (the ReLU's mask recomputed from the input), against torch's
+  separate BatchNorm and ReLU. Used for float32 CPU tensors when the bindings import (use_fused_batchnorm);
+  otherwise, and in eval mode, torch's BatchNorm and ReLU as in the reference.
 
 Only MLP (the 1x1-convolution stacks) changes class; parameters, buffers and names stay, so a
 checkpoint of an accelerated model is a checkpoint of the reference model.
@@ -24,6 +29,66 @@ import torch
 import torch.nn.functional as F
 
 from dslo_ref.layers import MLP, MLPLayer, Part, parts_k
+
+# The `dslo` module when the fused BatchNorm + ReLU is on (use_fused_batchnorm).
+_kernels = None
+
+
+def use_fused_batchnorm(enabled: bool = True) -> bool:
+    """Fused BatchNorm + ReLU through the bindings (needs `import dslo`). -> the previous setting."""
+    global _kernels
+    previous = _kernels is not None
+    if enabled:
+        import dslo  # ImportError names the missing module: scripts/install_bindings.sh
+        _kernels = dslo
+    else:
+        _kernels = None
+    return previous
+
+
+class _BatchNormReLU(torch.autograd.Function):
+    """relu(batch_norm(x, batch statistics)) on x (m, c) float32; also returns the batch's mean
+    and biased variance (for the running statistics, not differentiable)."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, eps: float):
+        x = x.contiguous()
+        m, c = x.shape
+        y = torch.empty_like(x)
+        mean, var, invstd = (x.new_empty(c) for _ in range(3))
+        w, b = weight.detach().contiguous(), bias.detach().contiguous()
+        _kernels.batchnorm_relu_forward(x.detach(), w, b, eps, y, mean, var, invstd,
+                                        num_threads=torch.get_num_threads())
+        ctx.save_for_backward(x, mean, invstd, w, b)
+        ctx.mark_non_differentiable(mean, var)
+        return y, mean, var
+
+    @staticmethod
+    def backward(ctx, dy, _dmean, _dvar):
+        x, mean, invstd, w, b = ctx.saved_tensors
+        dx = torch.empty_like(x)
+        dweight, dbias = torch.empty_like(w), torch.empty_like(w)
+        _kernels.batchnorm_relu_backward(dy.contiguous(), x.detach(), mean, invstd, w, b, dx, dweight, dbias,
+                                         num_threads=torch.get_num_threads())
+        return dx, dweight, dbias, None
+
+
+def _fused_applies(bn, y: torch.Tensor) -> bool:
+    return (_kernels is not None and bn.training and bn.affine and bn.track_running_stats
+            and y.dtype == torch.float32 and y.device.type == "cpu" and y.numel() > y.shape[-1])
+
+
+def _fused_bn_relu(bn, y2d: torch.Tensor) -> torch.Tensor:
+    """What bn(y2d) then relu does in training, running statistics included (nn.BatchNorm's rule:
+    momentum, or the cumulative mean when momentum is None; the unbiased variance)."""
+    out, mean, var = _BatchNormReLU.apply(y2d, bn.weight, bn.bias, bn.eps)
+    with torch.no_grad():
+        bn.num_batches_tracked.add_(1)
+        factor = bn.momentum if bn.momentum is not None else 1.0 / float(bn.num_batches_tracked)
+        m = y2d.shape[0]
+        bn.running_mean.mul_(1.0 - factor).add_(mean, alpha=factor)
+        bn.running_var.mul_(1.0 - factor).add_(var * (m / (m - 1)), alpha=factor)
+    return out
 
 
 def _gather_rows(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -40,6 +105,8 @@ def _bn_relu(layer: MLPLayer, y: torch.Tensor) -> torch.Tensor:
     """The layer's BatchNorm (when unfolded) and ReLU on y (..., C), as MLPLayer.forward does."""
     if layer.bn is not None:
         shape = y.shape
+        if _fused_applies(layer.bn, y):
+            return _fused_bn_relu(layer.bn, y.reshape(-1, shape[-1])).reshape(shape)
         y = layer.bn(y.reshape(-1, shape[-1])).reshape(shape)
     return F.relu(y)
 
@@ -70,8 +137,13 @@ class FastMLP(MLP):
             acc = acc + first.conv.bias
         y = _bn_relu(first, acc)
         for layer in list(self)[1:]:
-            y = layer(y)
+            y = _bn_relu(layer, layer.conv(y))
         return y
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for layer in self:
+            x = _bn_relu(layer, layer.conv(x))
+        return x
 
 
 def accelerate(model: torch.nn.Module, enabled: bool = True) -> torch.nn.Module:

@@ -41,10 +41,11 @@ def speed_up(model: DSLO, device, selection: str = "auto", layers: str = "fast")
     """The trainer's faster paths, each the same function as the reference (issue 14):
     selection "native": the library's FPS / kNN / ball query kernels (`import dslo`, the same
     indices), "torch": dslo_ref's own, "auto": native when the bindings import and the device is
-    the CPU; layers "fast": dslo_train.fast (split first layers), "reference": dslo_ref's.
+    the CPU; layers "fast": dslo_train.fast (split first layers, and BatchNorm + ReLU fused in
+    the library's kernels when the bindings import), "reference": dslo_ref's.
     -> what was chosen, for the log."""
     from dslo_ref import selection as sel
-    from .fast import accelerate
+    from .fast import accelerate, use_fused_batchnorm
     if selection not in ("auto", "native", "torch"):
         raise ValueError(f"--selection must be auto, native or torch, got {selection!r}")
     if layers not in ("fast", "reference"):
@@ -60,7 +61,17 @@ def speed_up(model: DSLO, device, selection: str = "auto", layers: str = "fast")
     if not native:
         sel.use_native_selection(False)
     accelerate(model, layers == "fast")
-    return {"selection": "native" if native else "torch", "layers": layers}
+    fused = False
+    if layers == "fast" and torch.device(device).type == "cpu":
+        try:
+            use_fused_batchnorm(True)
+            fused = True
+        except ImportError:
+            pass
+    if not fused:
+        use_fused_batchnorm(False)
+    return {"selection": "native" if native else "torch", "layers": layers,
+            "batchnorm": "fused" if fused else "torch"}
 
 
 def named_config(name: str) -> dict:

@@ -6,6 +6,7 @@ add_executable(dslo_kernel_tests
   test_dense.cpp
   test_reduce.cpp
   test_quaternion.cpp
+  test_batchnorm.cpp
   test_golden.cpp)
 target_link_libraries(dslo_kernel_tests PRIVATE dslo_kernels dslo_catch_main dslo_warnings
   nlohmann_json::nlohmann_json)

@@ -133,13 +133,74 @@ def test_accelerate_keeps_the_parameters_and_undoes():
 
 @pytest.mark.parametrize("selection", ["torch", pytest.param("native", marks=needs_bindings)])
 def test_trainer_speed_up_reports_what_it_chose(selection):
+    from dslo_train import fast
     from dslo_train.train import speed_up
     model = DSLO(TINY_CONFIG)
     try:
         chosen = speed_up(model, "cpu", selection, "fast")
-        assert chosen == {"selection": selection, "layers": "fast"}
+        assert chosen == {"selection": selection, "layers": "fast",
+                          "batchnorm": "fused" if HAVE_BINDINGS else "torch"}
         assert (sel._native is not None) == (selection == "native")
+        assert speed_up(model, "cpu", selection, "reference")["batchnorm"] == "torch"
+        assert fast._kernels is None and not any(type(m) is FastMLP for m in model.modules())
     finally:
         sel.use_native_selection(False)
+        fast.use_fused_batchnorm(False)
     with pytest.raises(ValueError, match="--layers"):
         speed_up(model, "cpu", "torch", "quick")
+
+
+@needs_bindings
+def test_fused_batchnorm_relu_matches_float64_and_updates_running_stats():
+    import copy
+    import torch.nn.functional as F
+    from dslo_train import fast
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(3000, 32, generator=g) * 2.0 + 5.0
+    dy = torch.randn(3000, 32, generator=g)
+    bn = torch.nn.BatchNorm1d(32)
+    with torch.no_grad():
+        bn.weight.uniform_(0.5, 1.5, generator=g)
+        bn.bias.uniform_(-0.5, 0.5, generator=g)
+    ref_bn = copy.deepcopy(bn).double()
+    previous = fast.use_fused_batchnorm(True)
+    try:
+        xf = x.clone().requires_grad_()
+        assert fast._fused_applies(bn, xf)
+        y = fast._fused_bn_relu(bn, xf)
+        y.backward(dy)
+    finally:
+        fast.use_fused_batchnorm(previous)
+    xd = x.double().requires_grad_()
+    yd = F.relu(ref_bn(xd))
+    yd.backward(dy.double())
+    torch.testing.assert_close(y.double(), yd, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(xf.grad.double(), xd.grad, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(bn.weight.grad.double(), ref_bn.weight.grad, rtol=1e-5, atol=1e-3)
+    torch.testing.assert_close(bn.bias.grad.double(), ref_bn.bias.grad, rtol=1e-5, atol=1e-3)
+    torch.testing.assert_close(bn.running_mean.double(), ref_bn.running_mean, rtol=1e-6, atol=1e-6)
+    torch.testing.assert_close(bn.running_var.double(), ref_bn.running_var, rtol=1e-6, atol=1e-6)
+    assert int(bn.num_batches_tracked) == int(ref_bn.num_batches_tracked) == 1
+
+
+@needs_bindings
+def test_fast_layers_with_fused_batchnorm_train_like_the_reference():
+    """float32 with the fused kernels against the float64 reference: the loss and the gradients
+    agree to float32 BatchNorm's rounding (the float32 reference itself is as far)."""
+    from dslo_train import fast
+    torch.manual_seed(3)
+    ref = DSLO(TINY_CONFIG).double()
+    model = DSLO(TINY_CONFIG)
+    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ref.state_dict().items()})
+    batch = _batch(5)
+    ref_loss, ref_grads = _loss_and_grads(ref, PoseLoss().double(), tuple(t.double() for t in batch), seed=11)
+    accelerate(model)
+    previous = fast.use_fused_batchnorm(True)
+    try:
+        loss, grads = _loss_and_grads(model, PoseLoss(), batch, seed=11)
+    finally:
+        fast.use_fused_batchnorm(previous)
+    assert abs(loss.item() - ref_loss.item()) <= 1e-4 * (1 + abs(ref_loss.item()))
+    worst = max(((grads[n].double() - g).abs().max() / (g.abs().max() + 1e-6)).item() for n, g in ref_grads.items())
+    print(f"worst relative gradient difference {worst:.2e}")
+    assert worst < 2e-2, worst

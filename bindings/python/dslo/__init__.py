@@ -33,6 +33,8 @@ from ._dslo import (  # noqa: F401
     StageTimings,
     __version__,
     ball_query,
+    batchnorm_relu_backward,
+    batchnorm_relu_forward,
     fps,
     knn,
 )

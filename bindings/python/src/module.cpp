@@ -13,4 +13,5 @@ NB_MODULE(_dslo, m) {
   nanobind::exception<dslo::Error>(m, "Error", PyExc_RuntimeError);
   dslo::python::bind_odometry(m);
   dslo::python::bind_selection(m);
+  dslo::python::bind_training(m);
 }

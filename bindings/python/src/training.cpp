@@ -1,0 +1,91 @@
+// The trainer's kernels (kernels/batchnorm.hpp) on CPU float32 arrays of any DLPack framework
+// (torch tensors pass without a copy), for python/dslo_train/fast.py. The caller allocates every
+// output; nothing is returned. The GIL is released while they run.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include <string>
+#include <vector>
+
+#include "bindings.hpp"
+#include "kernels/batchnorm.hpp"
+#include "kernels/types.hpp"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+
+namespace dslo::python {
+namespace {
+
+using In = nb::ndarray<const float, nb::c_contig, nb::device::cpu>;
+using Out = nb::ndarray<float, nb::c_contig, nb::device::cpu>;
+
+/// (m, c) of a 2-D array, checked against the expected shape of the others.
+void check_rows(const char* name, std::size_t ndim, std::size_t rows, std::size_t cols, int m,
+                int c) {
+  if (ndim != 2 || rows != static_cast<std::size_t>(m) || cols != static_cast<std::size_t>(c))
+    value_error(std::string("batchnorm_relu: ") + name + " must be (" + std::to_string(m) + ", " +
+                std::to_string(c) + ")");
+}
+
+void check_vec(const char* name, std::size_t ndim, std::size_t n, int c) {
+  if (ndim != 1 || n != static_cast<std::size_t>(c))
+    value_error(std::string("batchnorm_relu: ") + name + " must be (" + std::to_string(c) + ",)");
+}
+
+std::pair<int, int> rows_of(const In& x) {
+  if (x.ndim() != 2 || x.shape(0) < 1 || x.shape(1) < 1 || x.shape(0) >= (std::size_t{1} << 31) ||
+      x.shape(1) >= (std::size_t{1} << 20))
+    value_error("batchnorm_relu: x must be a non-empty (m, c) float32 array");
+  return {static_cast<int>(x.shape(0)), static_cast<int>(x.shape(1))};
+}
+
+void forward(const In& x, const In& weight, const In& bias, float eps, Out y, Out mean, Out var,
+             Out invstd, int num_threads) {
+  const auto [m, c] = rows_of(x);
+  check_vec("weight", weight.ndim(), weight.shape(0), c);
+  check_vec("bias", bias.ndim(), bias.shape(0), c);
+  check_rows("y", y.ndim(), y.shape(0), y.ndim() > 1 ? y.shape(1) : 0, m, c);
+  check_vec("mean", mean.ndim(), mean.shape(0), c);
+  check_vec("var", var.ndim(), var.shape(0), c);
+  check_vec("invstd", invstd.ndim(), invstd.shape(0), c);
+  if (!(eps > 0.f)) value_error("batchnorm_relu: eps must be > 0");
+  std::vector<float> scratch(kernels::batchnorm_scratch_floats(m, c));
+  nb::gil_scoped_release release;
+  kernels::batchnorm_relu_forward(y.data(), mean.data(), var.data(), invstd.data(), x.data(),
+                                  weight.data(), bias.data(), m, c, eps, scratch.data(),
+                                  num_threads);
+}
+
+void backward(const In& dy, const In& x, const In& mean, const In& invstd, const In& weight,
+              const In& bias, Out dx, Out dweight, Out dbias, int num_threads) {
+  const auto [m, c] = rows_of(x);
+  check_rows("dy", dy.ndim(), dy.shape(0), dy.ndim() > 1 ? dy.shape(1) : 0, m, c);
+  check_vec("bias", bias.ndim(), bias.shape(0), c);
+  check_rows("dx", dx.ndim(), dx.shape(0), dx.ndim() > 1 ? dx.shape(1) : 0, m, c);
+  check_vec("mean", mean.ndim(), mean.shape(0), c);
+  check_vec("invstd", invstd.ndim(), invstd.shape(0), c);
+  check_vec("weight", weight.ndim(), weight.shape(0), c);
+  check_vec("dweight", dweight.ndim(), dweight.shape(0), c);
+  check_vec("dbias", dbias.ndim(), dbias.shape(0), c);
+  std::vector<float> scratch(kernels::batchnorm_scratch_floats(m, c));
+  nb::gil_scoped_release release;
+  kernels::batchnorm_relu_backward(dx.data(), dweight.data(), dbias.data(), dy.data(), x.data(),
+                                   mean.data(), invstd.data(), weight.data(), bias.data(), m, c,
+                                   scratch.data(), num_threads);
+}
+
+}  // namespace
+
+void bind_training(nb::module_& m) {
+  m.def("batchnorm_relu_forward", &forward, "x"_a, "weight"_a, "bias"_a, "eps"_a, "y"_a,
+        "mean"_a, "var"_a, "invstd"_a, nb::kw_only(), "num_threads"_a = 0,
+        "BatchNorm with batch statistics, then ReLU, over the rows of x (m, c): writes y (m, c) "
+        "and the per-channel mean, biased var and invstd (c)");
+  m.def("batchnorm_relu_backward", &backward, "dy"_a, "x"_a, "mean"_a, "invstd"_a, "weight"_a,
+        "bias"_a, "dx"_a, "dweight"_a, "dbias"_a, nb::kw_only(), "num_threads"_a = 0,
+        "The gradients of batchnorm_relu_forward (given its x, mean, invstd, weight and bias): "
+        "dx (m, c), dweight and dbias (c)");
+}
+
+}  // namespace dslo::python
