@@ -288,6 +288,10 @@ def parse_args(argv=None):
     ap.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
     ap.add_argument("--backend", default=None, help="torch.distributed backend (default gloo on CPU, nccl on CUDA)")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    ap.add_argument("--init-weights", default=None,
+                    help="start a new run from this weights file (folded, e.g. models/dslo_default.safetensors; "
+                         "BatchNorm calibrated on the first training batch: dslo_train.warm_start); "
+                         "ignored when --resume finds a checkpoint")
     ap.add_argument("--max-rss-mb", type=float, default=0.0,
                     help="stop with a checkpoint when the resident set exceeds this (0: no limit)")
     ap.add_argument("--max-vm-gb", type=float, default=0.0,
@@ -350,6 +354,7 @@ def main(argv=None) -> int:
                  "restarts at its first sample and the best validation loss is reset"})
             state.update(batch_in_epoch=0, samples_in_epoch=0, best_val_loss=math.inf)
     state["chain"] = args.chain
+    resumed = args.resume and (out / "last.pt").exists()
 
     train_set = ChainDataset(load_sequences(args, args.train_seqs.split(","), cfg, log), cfg["num_points"],
                              None if args.no_augment else Augmentation(), seed=args.seed, chain=args.chain)
@@ -365,6 +370,19 @@ def main(argv=None) -> int:
     epoch_samples = args.epoch_samples or len(train_set)
 
     net = ChainForward(model, loss_fn, args.chain, args.bptt)
+    if args.init_weights and not resumed:
+        from torch.utils.data import default_collate
+        from .warm_start import unfold_into
+        # A batch spread over the training set (every sequence's share), without augmentation
+        # draws of its own: the dataset's item for epoch 0.
+        stride = max(1, len(train_set) // args.batch_size)
+        calib = default_collate([train_set[i] for i in range(0, len(train_set), stride)][:args.batch_size])
+        pts, q, t = (calib[k].to(device) for k in ("points", "q_gt", "t_gt"))
+        net.eval()   # no dropout: every layer calibrated on the folded network's own activations
+        done = unfold_into(model, args.init_weights, lambda: net(pts, q, t))
+        net.train()
+        log({"event": "init_weights", "file": args.init_weights, "batchnorm_layers_calibrated": done["layers"],
+             "calibration_samples": len(pts)})
     if is_distributed():
         net = nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
     net.train()

@@ -316,3 +316,34 @@ def test_relay_drift_table_from_a_checkpoint(tmp_path, capsys):
     assert [int(r[1]) for r in rows] == [1, 1, 5]
     first = [float(x) for x in rows[0][2:]]
     assert first[0] == first[4] and first[1] == first[5]
+
+
+def test_a_run_starts_from_a_weights_file(tmp_path):
+    """--init-weights: a new run starts from a folded weights file (BatchNorm calibrated), logs it,
+    and logs which fast paths it runs; a resumed run ignores it."""
+    from dslo_ref import selection
+    from dslo_ref.model import DSLO
+    from dslo_ref.weights import fold_batchnorm, write_weights
+    from dslo_train import fast
+    from dslo_train.train import main
+    cache, run = tmp_path / "cache", tmp_path / "run"
+    _tiny_cache(cache)
+    (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
+    torch.manual_seed(4)
+    weights = tmp_path / "w.safetensors"
+    write_weights(str(weights), fold_batchnorm(DSLO(TINY_CONFIG)), TINY_CONFIG, "test")
+    args = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
+            "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--device", "cpu",
+            "--val-batches", "1", "--init-weights", str(weights)]
+    try:
+        assert main(args + ["--max-steps", "1"]) == 0
+        assert main(args + ["--max-steps", "2", "--resume"]) == 0
+    finally:
+        selection.use_native_selection(False)
+        fast.use_fused_batchnorm(False)
+    recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    inits = [r for r in recs if r["event"] == "init_weights"]
+    assert len(inits) == 1 and inits[0]["batchnorm_layers_calibrated"] == 90
+    start = [r for r in recs if r["event"] == "start"][0]
+    assert start["layers"] == "fast" and start["selection"] in ("native", "torch")
+    assert torch.load(run / "last.pt", weights_only=False)["trainer"]["step"] == 2

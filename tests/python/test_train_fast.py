@@ -204,3 +204,36 @@ def test_fast_layers_with_fused_batchnorm_train_like_the_reference():
     worst = max(((grads[n].double() - g).abs().max() / (g.abs().max() + 1e-6)).item() for n, g in ref_grads.items())
     print(f"worst relative gradient difference {worst:.2e}")
     assert worst < 2e-2, worst
+
+
+def test_warm_start_reproduces_the_folded_model(tmp_path):
+    """A trainable model unfolded from a weights file gives the folded model's poses in eval mode
+    on any input (BatchNorm calibrated on one batch), and trains from there."""
+    from dslo_ref.weights import fold_batchnorm, load_folded_model, write_weights
+    from dslo_train.warm_start import unfold_into
+    torch.manual_seed(1)
+    source = DSLO(TINY_CONFIG)
+    for m in source.modules():           # non-trivial BatchNorm statistics before folding
+        if isinstance(m, torch.nn.BatchNorm1d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.2, 0.2)
+    path = tmp_path / "w.safetensors"
+    write_weights(str(path), fold_batchnorm(source), TINY_CONFIG, "test")
+    model = DSLO(TINY_CONFIG)
+    net = ChainForward(model, PoseLoss(), chain=3)
+    calib = _batch(5)
+    net.eval()
+    assert unfold_into(model, str(path), lambda: net(*calib))["layers"] == sum(
+        isinstance(m, torch.nn.BatchNorm1d) for m in model.modules())
+    folded = ChainForward(load_folded_model(str(path)), PoseLoss(), chain=3).eval()
+    other = _batch(9)
+    with torch.no_grad():
+        _, _, got = net(*other)
+        _, _, want = folded(*other)
+    for (q, t), (q0, t0) in zip(got, want):
+        torch.testing.assert_close(t, t0, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(q, q0, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="config"):
+        unfold_into(DSLO(dict(TINY_CONFIG, relay_k=3)), str(path), lambda: None)
