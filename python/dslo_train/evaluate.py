@@ -22,7 +22,9 @@ Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
 --drop every2 | gaps03: the sequences with frames dropped (every second one; random gaps of
 0-3 frames, seed 0), written once as sequences of symbolic links beside --root (ROOT_every2/NN,
 with their own poses.txt and times.txt), so that every method runs the same frames.
-Metrics: dslo_eval EST GT --json when built, else dslo_train.metrics (the same devkit metric).
+Metrics: dslo_eval EST GT --json when built, else dslo_train.metrics (the same devkit metric);
+"forward ratio" is dslo_train.metrics.forward_motion_ratio's mean per-frame ratio of estimated to
+true forward motion (below 1: motion under-estimated).
 ms/frame is the median time of one frame in the method's own loop at --threads (dslo_run: the
 per-frame latency it reports, model load and file reading excluded; KISS-ICP: register_frame), on
 whatever else the machine runs at the time.
@@ -43,7 +45,7 @@ import numpy as np
 from dslo_sim.kitti_io import read_poses, write_poses
 
 from .data import KittiSequence
-from .metrics import kitti_metrics, lagged_ground_truth
+from .metrics import forward_motion_ratio, kitti_metrics, lagged_ground_truth
 
 REPO = Path(__file__).resolve().parents[2]   # python/dslo_train/evaluate.py -> the checkout
 
@@ -317,7 +319,7 @@ def main(argv=None) -> int:
             if method not in reuse:
                 sidecar.write_text(json.dumps({"engine": engine, "ms_per_frame": ms, "frames": len(seq),
                                                "threads": args.threads}))
-            m = score(est_path, gt_path, est, gt, dslo_eval)
+            m = {**score(est_path, gt_path, est, gt, dslo_eval), **forward_motion_ratio(est, gt)}
             row = {"seq": name, "method": method, "engine": engine, "frames": len(seq), "path_m": path_m,
                    "ms_per_frame": ms, **m}
             rows.append(row)
@@ -329,17 +331,18 @@ def main(argv=None) -> int:
 
 
 def print_table(rows: list) -> None:
-    print("| seq | method | engine | frames | path [m] | RTE [%] | RRE [deg/100 m] | ms/frame | metric |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| seq | method | engine | frames | path [m] | RTE [%] | RRE [deg/100 m] | forward ratio | ms/frame | metric |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['seq']} | {r['method']} | {r['engine']} | {r['frames']} | {r['path_m']:.0f} | "
-              f"{r['rte_pct']:.3f} | {r['rre_deg_per_100m']:.3f} | {r['ms_per_frame']:.0f} | {r['metric']} |")
+              f"{r['rte_pct']:.3f} | {r['rre_deg_per_100m']:.3f} | {r['forward_ratio_mean']:.3f} | "
+              f"{r['ms_per_frame']:.0f} | {r['metric']} |")
     methods = list(dict.fromkeys(r["method"] for r in rows))
     for m in methods:
         sel = [r for r in rows if r["method"] == m]
         print(f"| mean | {m} | | {sum(r['frames'] for r in sel)} | {sum(r['path_m'] for r in sel):.0f} | "
               f"{np.mean([r['rte_pct'] for r in sel]):.3f} | {np.mean([r['rre_deg_per_100m'] for r in sel]):.3f} | "
-              f"{np.mean([r['ms_per_frame'] for r in sel]):.0f} | |")
+              f"{np.mean([r['forward_ratio_mean'] for r in sel]):.3f} | {np.mean([r['ms_per_frame'] for r in sel]):.0f} | |")
 
 
 if __name__ == "__main__":

@@ -62,3 +62,22 @@ def lagged_ground_truth(gt: np.ndarray) -> np.ndarray:
     for t in range(2, len(gt)):
         est[t] = est[t - 1] @ (np.linalg.inv(gt[t - 2]) @ gt[t - 1])
     return est
+
+
+def forward_motion_ratio(est: np.ndarray, gt: np.ndarray, min_step_m: float = 0.2) -> dict:
+    """How much of the true forward motion an estimate recovers, frame to frame, in camera 0's
+    frame (z forward): over the frames whose true step moves at least min_step_m forward,
+      ratio_sum   sum of estimated forward steps / sum of true ones (what a path length shows),
+      ratio_mean  the mean of the per-frame ratios (issue 14's "mean ratio of estimated to true
+                  forward motion").
+    Below 1: the estimate under-estimates motion. NaN when no frame moves that much."""
+    if est.shape != gt.shape:
+        raise ValueError(f"estimate has {len(est)} poses, ground truth {len(gt)}")
+    step_est = np.array([(np.linalg.inv(est[i - 1]) @ est[i])[2, 3] for i in range(1, len(est))])
+    step_gt = np.array([(np.linalg.inv(gt[i - 1]) @ gt[i])[2, 3] for i in range(1, len(gt))])
+    moving = step_gt >= min_step_m
+    if not moving.any():
+        return {"forward_ratio_sum": float("nan"), "forward_ratio_mean": float("nan"), "moving_frames": 0}
+    return {"forward_ratio_sum": float(step_est[moving].sum() / step_gt[moving].sum()),
+            "forward_ratio_mean": float(np.mean(step_est[moving] / step_gt[moving])),
+            "moving_frames": int(moving.sum())}

@@ -74,3 +74,16 @@ def test_lagged_ground_truth():
     gt = straight(5) @ rot_y(0.0)
     est = lagged_ground_truth(gt)
     np.testing.assert_allclose(est[1:, :3, 3] + [0, 0, 1], gt[1:, :3, 3], atol=1e-12)
+
+
+def test_forward_motion_ratio_sees_an_under_estimate():
+    from dslo_train.metrics import forward_motion_ratio
+    gt = np.tile(np.eye(4), (6, 1, 1))
+    gt[:, 2, 3] = [0.0, 1.0, 2.0, 3.0, 3.05, 4.05]       # one frame nearly stands still
+    est = gt.copy()
+    est[:, 2, 3] = 0.5 * gt[:, 2, 3]
+    r = forward_motion_ratio(est, gt)
+    assert r["moving_frames"] == 4
+    assert abs(r["forward_ratio_sum"] - 0.5) < 1e-12 and abs(r["forward_ratio_mean"] - 0.5) < 1e-12
+    assert forward_motion_ratio(gt, gt)["forward_ratio_mean"] == 1.0
+    assert np.isnan(forward_motion_ratio(np.tile(np.eye(4), (3, 1, 1)), np.tile(np.eye(4), (3, 1, 1)))["forward_ratio_sum"])
