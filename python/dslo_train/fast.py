@@ -117,24 +117,34 @@ class FastMLP(MLP):
     def forward_parts(self, parts: Sequence[Part]) -> torch.Tensor:
         first = self[0]
         w = first.conv.weight                                      # (out, C_total)
-        acc, col = None, 0
+        cols, col = [], 0
         for p in parts:
-            c = p.x.shape[-1]
-            y = F.linear(p.x, w[:, col:col + c])
-            col += c
-            if p.kind == "point":
-                y = y.unsqueeze(2)                                 # broadcast over the k pairs
-            elif p.kind == "gathered":
-                y = _gather_rows(y, p.idx)
-            elif p.kind != "pair":
+            if p.kind not in ("pair", "point", "gathered"):
                 raise ValueError(f"unknown part kind {p.kind!r}")
-            acc = y if acc is None else acc + y
+            cols.append(w[:, col:col + p.x.shape[-1]])
+            col += p.x.shape[-1]
         if col != w.shape[1]:
             raise ValueError(f"parts have {col} channels, the first layer takes {w.shape[1]}")
-        if acc.dim() == 3:                                         # no pair-shaped block
-            acc = acc.unsqueeze(2).expand(acc.shape[0], acc.shape[1], parts_k(parts), acc.shape[2])
+        # Summed with as few passes as autograd allows: the gathered blocks first (a fresh
+        # tensor), the pair blocks added by addmm into it, then the point blocks and the bias in
+        # place (none of these outputs is saved for a backward, so in place is allowed).
+        k = parts_k(parts)
+        acc = None
+        for p, wp in zip(parts, cols):
+            if p.kind == "gathered":
+                y = _gather_rows(F.linear(p.x, wp), p.idx)
+                acc = y if acc is None else acc.add_(y)
+        for p, wp in zip(parts, cols):
+            if p.kind == "pair":
+                x2 = p.x.reshape(-1, p.x.shape[-1])
+                y = torch.mm(x2, wp.t()) if acc is None else torch.addmm(acc.reshape(-1, wp.shape[0]), x2, wp.t())
+                acc = y.reshape(p.x.shape[:-1] + (wp.shape[0],))
+        for p, wp in zip(parts, cols):
+            if p.kind == "point":
+                y = F.linear(p.x, wp).unsqueeze(2)                 # broadcast over the k pairs
+                acc = y.expand(y.shape[0], y.shape[1], k, y.shape[3]).clone() if acc is None else acc.add_(y)
         if first.conv.bias is not None:
-            acc = acc + first.conv.bias
+            acc = acc.add_(first.conv.bias)
         y = _bn_relu(first, acc)
         for layer in list(self)[1:]:
             y = _bn_relu(layer, layer.conv(y))
