@@ -133,7 +133,7 @@ class CostVolume(nn.Module):
         G_ij = geometry_code(p, q_j)                                    # (B, n, k_q, 10)
         # [G_ij, f_i, g_j] (B, n, k_q, 10 + 2C)
         e_ij = self.embed.forward_parts((pair(G_ij), point(f), gathered(g, query_idx)))   # (B, n, k_q, 64)
-        a_ij = self.query_attn(torch.cat((self.query_geo(G_ij), e_ij), dim=-1))
+        a_ij = self.query_attn.forward_parts((pair(self.query_geo(G_ij)), pair(e_ij)))   # [geo, e_ij]
         a_ij = torch.softmax(a_ij, dim=2)                               # over j, per channel
         e_i = (a_ij * e_ij).sum(dim=2)                                  # (B, n, 64)
         # Step 2: aggregate e over the k_s nearest source points (same frame, warped coordinates).
