@@ -11,7 +11,8 @@ namespace dslo::kernels {
 namespace {
 
 void check(int m, int c) {
-  if (m < 1 || c < 1) throw std::invalid_argument("batchnorm_relu: need m >= 1 rows, c >= 1 channels");
+  if (m < 1 || c < 1)
+    throw std::invalid_argument("batchnorm_relu: need m >= 1 rows, c >= 1 channels");
 }
 
 int blocks_of(int m) { return (m + kBatchNormBlockRows - 1) / kBatchNormBlockRows; }
@@ -105,8 +106,8 @@ void batchnorm_relu_forward(float* y, float* mean, float* var, float* invstd, co
 
 void batchnorm_relu_backward(float* dx, float* dweight, float* dbias, const float* dy,
                              const float* x, const float* mean, const float* invstd,
-                             const float* weight, const float* bias, int m, int c,
-                             float* scratch, int num_threads) {
+                             const float* weight, const float* bias, int m, int c, float* scratch,
+                             int num_threads) {
   check(m, c);
   const Scratch w = split(scratch, c);
   const std::ptrdiff_t ld = c;
@@ -156,8 +157,8 @@ void batchnorm_relu_backward(float* dx, float* dweight, float* dbias, const floa
 }
 
 void batchnorm_relu_forward_reference(float* y, float* mean, float* var, float* invstd,
-                                      const float* x, const float* weight, const float* bias,
-                                      int m, int c, float eps) {
+                                      const float* x, const float* weight, const float* bias, int m,
+                                      int c, float eps) {
   check(m, c);
   auto X = [&](int r, int ch) { return static_cast<double>(x[sz(r) * sz(c) + sz(ch)]); };
   for (int ch = 0; ch < c; ++ch) {

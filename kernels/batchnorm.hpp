@@ -34,13 +34,13 @@ void batchnorm_relu_forward(float* y, float* mean, float* var, float* invstd, co
 /// its outputs, weight and bias its parameters (the forward's y is not needed).
 void batchnorm_relu_backward(float* dx, float* dweight, float* dbias, const float* dy,
                              const float* x, const float* mean, const float* invstd,
-                             const float* weight, const float* bias, int m, int c,
-                             float* scratch, int num_threads);
+                             const float* weight, const float* bias, int m, int c, float* scratch,
+                             int num_threads);
 
 /// Plain serial references (two-pass variance, double sums, the mask read from y), for the tests.
 void batchnorm_relu_forward_reference(float* y, float* mean, float* var, float* invstd,
-                                      const float* x, const float* weight, const float* bias,
-                                      int m, int c, float eps);
+                                      const float* x, const float* weight, const float* bias, int m,
+                                      int c, float eps);
 void batchnorm_relu_backward_reference(float* dx, float* dweight, float* dbias, const float* dy,
                                        const float* x, const float* y, const float* mean,
                                        const float* invstd, const float* weight, int m, int c);

@@ -54,8 +54,8 @@ TEST_CASE("batchnorm_relu forward and backward match the double reference", "[ba
                                         x.data(), weight.data(), bias.data(), cs.m, cs.c, 1e-5f);
     double worst = 0.0;
     for (std::size_t ch = 0; ch < c; ++ch) {
-      worst = std::max({worst, rel(mean[ch], rmean[ch]), rel(var[ch], rvar[ch]),
-                        rel(invstd[ch], rinvstd[ch])});
+      worst = std::max(
+          {worst, rel(mean[ch], rmean[ch]), rel(var[ch], rvar[ch]), rel(invstd[ch], rinvstd[ch])});
     }
     for (std::size_t i = 0; i < n; ++i) worst = std::max(worst, rel(y[i], ry[i]));
     INFO("m " << cs.m << " c " << cs.c << " offset " << cs.offset);
@@ -69,15 +69,16 @@ TEST_CASE("batchnorm_relu forward and backward match the double reference", "[ba
                                invstd.data(), weight.data(), bias.data(), cs.m, cs.c,
                                scratch.data(), 1);
     k::batchnorm_relu_backward_reference(rdx.data(), rdw.data(), rdb.data(), dy.data(), x.data(),
-                                         y.data(), mean.data(), invstd.data(), weight.data(),
-                                         cs.m, cs.c);
+                                         y.data(), mean.data(), invstd.data(), weight.data(), cs.m,
+                                         cs.c);
     double worst_dx = 0.0, worst_sum = 0.0;
     for (std::size_t i = 0; i < n; ++i) worst_dx = std::max(worst_dx, rel(dx[i], rdx[i]));
     for (std::size_t ch = 0; ch < c; ++ch) {
-      double abs_g = 0.0;   // the scale of the sums: sum of |dy| over the channel
-      for (int r = 0; r < cs.m; ++r) abs_g += std::abs(static_cast<double>(dy[static_cast<std::size_t>(r) * c + ch]));
-      worst_sum = std::max({worst_sum, rel(db[ch], rdb[ch], 1.0 + abs_g),
-                            rel(dw[ch], rdw[ch], 1.0 + abs_g)});
+      double abs_g = 0.0;  // the scale of the sums: sum of |dy| over the channel
+      for (int r = 0; r < cs.m; ++r)
+        abs_g += std::abs(static_cast<double>(dy[static_cast<std::size_t>(r) * c + ch]));
+      worst_sum = std::max(
+          {worst_sum, rel(db[ch], rdb[ch], 1.0 + abs_g), rel(dw[ch], rdw[ch], 1.0 + abs_g)});
     }
     CHECK(worst_dx < 2e-5);
     CHECK(worst_sum < 1e-5);
@@ -87,7 +88,8 @@ TEST_CASE("batchnorm_relu forward and backward match the double reference", "[ba
     k::batchnorm_relu_forward(y3.data(), m3.data(), v3.data(), i3.data(), x.data(), weight.data(),
                               bias.data(), cs.m, cs.c, 1e-5f, scratch.data(), 3);
     k::batchnorm_relu_backward(dx3.data(), dw3.data(), db3.data(), dy.data(), x.data(), m3.data(),
-                               i3.data(), weight.data(), bias.data(), cs.m, cs.c, scratch.data(), 3);
+                               i3.data(), weight.data(), bias.data(), cs.m, cs.c, scratch.data(),
+                               3);
     CHECK(y3 == y);
     CHECK(m3 == mean);
     CHECK(v3 == var);
@@ -99,10 +101,10 @@ TEST_CASE("batchnorm_relu forward and backward match the double reference", "[ba
 
 TEST_CASE("batchnorm_relu rejects empty shapes", "[batchnorm]") {
   std::vector<float> buf(64);
-  CHECK_THROWS_AS(k::batchnorm_relu_forward(buf.data(), buf.data(), buf.data(), buf.data(),
-                                            buf.data(), buf.data(), buf.data(), 0, 4, 1e-5f,
-                                            buf.data(), 1),
-                  std::invalid_argument);
+  CHECK_THROWS_AS(
+      k::batchnorm_relu_forward(buf.data(), buf.data(), buf.data(), buf.data(), buf.data(),
+                                buf.data(), buf.data(), 0, 4, 1e-5f, buf.data(), 1),
+      std::invalid_argument);
   CHECK_THROWS_AS(k::batchnorm_relu_backward(buf.data(), buf.data(), buf.data(), buf.data(),
                                              buf.data(), buf.data(), buf.data(), buf.data(),
                                              buf.data(), 4, 0, buf.data(), 1),

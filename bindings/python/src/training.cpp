@@ -78,8 +78,8 @@ void backward(const In& dy, const In& x, const In& mean, const In& invstd, const
 }  // namespace
 
 void bind_training(nb::module_& m) {
-  m.def("batchnorm_relu_forward", &forward, "x"_a, "weight"_a, "bias"_a, "eps"_a, "y"_a,
-        "mean"_a, "var"_a, "invstd"_a, nb::kw_only(), "num_threads"_a = 0,
+  m.def("batchnorm_relu_forward", &forward, "x"_a, "weight"_a, "bias"_a, "eps"_a, "y"_a, "mean"_a,
+        "var"_a, "invstd"_a, nb::kw_only(), "num_threads"_a = 0,
         "BatchNorm with batch statistics, then ReLU, over the rows of x (m, c): writes y (m, c) "
         "and the per-channel mean, biased var and invstd (c)");
   m.def("batchnorm_relu_backward", &backward, "dy"_a, "x"_a, "mean"_a, "invstd"_a, "weight"_a,
