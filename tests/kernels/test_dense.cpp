@@ -11,9 +11,11 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "kernels/dense.hpp"
+#include "kernels/parallel.hpp"
 #include "test_util.hpp"
 
 namespace k = dslo::kernels;
@@ -236,6 +238,52 @@ TEST_CASE(
   CHECK_THROWS_AS(
       k::mlp_parallel(y.data(), 129, x.data(), 256, rows, one_layer, Activation::kRelu, nullptr, 2),
       std::invalid_argument);
+}
+
+// parallel_region: a team's shares cover every item once, the same count gives a thread the same
+// items in every step, a barrier orders the steps, and an exception in a step reaches the caller
+// (the first by step, then item) without leaving the team waiting at a later barrier.
+TEST_CASE("parallel_region splits steps statically, barriers order them, errors reach the caller",
+          "[dense][parallel]") {
+  for (const int threads : {1, 2, 3}) {
+    INFO("threads " << threads);
+    const int count = 10;
+    std::vector<int> owner(u(count), -1), again(u(count), -1), sum(u(count), 0);
+    k::parallel_region(threads, [&](k::Team& team) {
+      CHECK(team.size() == threads);
+      team.for_each(count, [&](int i) { owner[u(i)] = team.rank(); });
+      team.for_each(count, [&](int i) { again[u(i)] = owner[u(i)]; });  // same items: no barrier
+      team.barrier();
+      team.for_each(count, [&](int i) {  // reads items other threads wrote
+        for (int j = 0; j < count; ++j) sum[u(i)] += owner[u(j)] >= 0 ? 1 : 0;
+      });
+      team.single(threads - 1, [&] { CHECK(team.rank() == threads - 1); });
+    });
+    for (int i = 0; i < count; ++i) {
+      CHECK(owner[u(i)] >= 0);
+      CHECK(again[u(i)] == owner[u(i)]);
+      CHECK(sum[u(i)] == count);
+      if (i > 0) CHECK(owner[u(i)] >= owner[u(i - 1)]);  // contiguous shares in rank order
+    }
+    int steps_after = 0;
+    try {
+      k::parallel_region(threads, [&](k::Team& team) {
+        team.for_each(count, [&](int i) {
+          if (i == 7 || i == 8) throw std::invalid_argument("item " + std::to_string(i));
+        });
+        team.barrier();
+        team.for_each(count, [&](int) {
+#pragma omp atomic
+          ++steps_after;
+        });
+        team.barrier();
+      });
+      FAIL("no exception");
+    } catch (const std::invalid_argument& e) {
+      CHECK(std::string(e.what()) == "item 7");
+    }
+    CHECK(steps_after == 0);  // past the barrier every thread skips the later steps
+  }
 }
 
 TEST_CASE("dense_parallel matches the reference, is thread-count independent, and accumulates") {
