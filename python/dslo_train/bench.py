@@ -24,7 +24,12 @@ timed ones; its shares, not its seconds, are what it is for.
 
 Peak RSS is the process's ru_maxrss (data preparation included). `--variants` runs several
 step builders (VARIANTS) on the same batches in one process, so a faster trainer is compared to
-today's in the same run; the peak RSS of a later variant is then the process's peak so far.
+today's in the same run: by default interleaved (every variant built, then the timed steps
+alternate between them in a rotating order, each round on the same batch), and the ratio to the
+first variant is the median of the paired per-round ratios, of wall and of process CPU time (on
+a shared machine whose speed drifts, the paired ratio is the figure to trust). `--sequential`
+runs one variant after another instead, so that each one's peak RSS is its own (interleaved, it
+is the process's peak so far).
 """
 from __future__ import annotations
 
@@ -257,43 +262,91 @@ def group_profile(prof, other: dict | None = None) -> dict:
     return totals
 
 
-def run_variant(name: str, cfg: dict, chain: int, batches: list, warmup: int, steps: int,
-                profile_steps: int, device: torch.device, seed: int) -> dict:
-    step = VARIANTS[name](cfg, chain, device, seed)
-    it = iter(range(10**9))
-    nxt = lambda: batches[next(it) % len(batches)]
-    for _ in range(warmup):
-        step(nxt())
-    times, losses = [], []
-    for _ in range(steps):
-        b = nxt()
+def _profile(step, batches_iter, profile_steps: int) -> dict:
+    from torch.profiler import ProfilerActivity, profile
+    with step.label_scopes():
         t0 = time.perf_counter()
-        losses.append(step(b))
-        times.append(time.perf_counter() - t0)
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            for _ in range(profile_steps):
+                step(next(batches_iter))
+        prof_wall = (time.perf_counter() - t0) / profile_steps
+    other = {}
+    totals = group_profile(prof, other)
+    total = sum(totals.values())
+    top = sorted(other.items(), key=lambda kv: -kv[1])[:6]
+    return {"steps": profile_steps, "wall_s_per_step": prof_wall,
+            "self_cpu_s_per_step": total / profile_steps,
+            "ops_per_step": len(prof.events()) / profile_steps,
+            "groups_s_per_step": {g: v / profile_steps for g, v in totals.items()},
+            "shares": {g: (v / total if total else 0.0) for g, v in totals.items()},
+            "other_top_s_per_step": {k: v / profile_steps for k, v in top}}
+
+
+def _cycle(batches, start: int = 0):
+    i = start
+    while True:
+        yield batches[i % len(batches)]
+        i += 1
+
+
+def run_variants(names: list, cfg: dict, chain: int, batches: list, warmup: int, steps: int,
+                 profile_steps: int, device: torch.device, seed: int, interleave: bool = True) -> list:
+    """Time each variant's step. interleave (default): every variant is built first, then the
+    timed steps alternate between them (round r runs the variants in an order rotated by r, all
+    on the same batch), so that a machine whose speed drifts (other jobs, the host) slows every
+    variant alike; each variant's ratio to the first is the median over rounds of the paired
+    ratio. Otherwise one variant after another (its own peak RSS is then the process's so far).
+    Wall and process CPU time are both recorded."""
     bsz = len(batches[0]["points"])
-    med = statistics.median(times)
-    res = {"variant": name, "step_s_median": med, "step_s": [round(t, 4) for t in times],
-           "samples_per_s": bsz / med, "loss_last": losses[-1] if losses else None}
-    if profile_steps:
-        from torch.profiler import ProfilerActivity, profile
-        with step.label_scopes():
-            t0 = time.perf_counter()
-            with profile(activities=[ProfilerActivity.CPU]) as prof:
-                for _ in range(profile_steps):
-                    step(nxt())
-            prof_wall = (time.perf_counter() - t0) / profile_steps
-        other = {}
-        totals = group_profile(prof, other)
-        total = sum(totals.values())
-        top = sorted(other.items(), key=lambda kv: -kv[1])[:6]
-        res["profile"] = {"steps": profile_steps, "wall_s_per_step": prof_wall,
-                          "self_cpu_s_per_step": total / profile_steps,
-                          "ops_per_step": len(prof.events()) / profile_steps,
-                          "groups_s_per_step": {g: v / profile_steps for g, v in totals.items()},
-                          "shares": {g: (v / total if total else 0.0) for g, v in totals.items()},
-                          "other_top_s_per_step": {k: v / profile_steps for k, v in top}}
-    res["peak_rss_mb"] = peak_rss_mb()
-    return res
+    order = list(names)
+    results = {n: {"variant": n, "times": [], "cpu": [], "losses": []} for n in names}
+    built = {}
+
+    def timed(n, b):
+        t0, c0 = time.perf_counter(), time.process_time()
+        loss = built[n](b)
+        results[n]["times"].append(time.perf_counter() - t0)
+        results[n]["cpu"].append(time.process_time() - c0)
+        results[n]["losses"].append(loss)
+
+    def warm(n):
+        built[n] = VARIANTS[n](cfg, chain, device, seed)
+        it = _cycle(batches)
+        for _ in range(warmup):
+            built[n](next(it))
+
+    if interleave:
+        for n in names:
+            warm(n)
+        for r in range(steps):
+            b = batches[(warmup + r) % len(batches)]   # warm-up, timed and profiled steps: distinct batches
+            for n in order[r % len(order):] + order[: r % len(order)]:
+                timed(n, b)
+    out = []
+    for n in names:
+        if not interleave:
+            warm(n)
+            for r in range(steps):
+                timed(n, batches[(warmup + r) % len(batches)])
+        res = results[n]
+        med = statistics.median(res["times"]) if res["times"] else float("nan")
+        first = results[names[0]]
+        row = {"variant": n, "step_s_median": med, "step_s": [round(t, 4) for t in res["times"]],
+               "cpu_s_median": statistics.median(res["cpu"]) if res["cpu"] else float("nan"),
+               "samples_per_s": bsz / med, "loss_last": res["losses"][-1] if res["losses"] else None,
+               "interleaved": interleave}
+        if first["times"] and len(first["times"]) == len(res["times"]):
+            row["speedup_vs_first_paired"] = statistics.median(
+                a / b for a, b in zip(first["times"], res["times"]))
+            row["cpu_speedup_vs_first_paired"] = statistics.median(
+                a / b for a, b in zip(first["cpu"], res["cpu"]))
+        if profile_steps:
+            row["profile"] = _profile(built[n], _cycle(batches, warmup + steps), profile_steps)
+        row["peak_rss_mb"] = peak_rss_mb()
+        if not interleave:
+            del built[n]
+        out.append(row)
+    return out
 
 
 def parse_args(argv=None):
@@ -310,6 +363,8 @@ def parse_args(argv=None):
     ap.add_argument("--distinct", type=int, default=0,
                     help="distinct batches prepared, cycled through (0: one a step)")
     ap.add_argument("--variants", default="baseline", help=f"comma-separated, of {', '.join(VARIANTS)}")
+    ap.add_argument("--sequential", action="store_true",
+                    help="time one variant after another (each one's peak RSS apart) instead of interleaved")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
@@ -338,9 +393,8 @@ def run(argv=None) -> dict:
               "warmup": args.warmup, "steps": args.steps, "device": str(device), "data": source,
               "data_load_s_per_sample": load_s, "peak_rss_mb_after_data": peak_rss_mb(), "cpu_count": os.cpu_count(), "loadavg_start": loadavg,
               "torch": torch.__version__, "python": platform.python_version(), "variants": []}
-    for v in names:
-        result["variants"].append(run_variant(v, cfg, args.chain, batches, args.warmup, args.steps,
-                                              args.profile_steps, device, args.seed))
+    result["variants"] = run_variants(names, cfg, args.chain, batches, args.warmup, args.steps,
+                                      args.profile_steps, device, args.seed, not args.sequential)
     try:
         result["loadavg_end"] = Path("/proc/loadavg").read_text().split()[:3]
     except OSError:
@@ -358,9 +412,12 @@ def format_result(r: dict) -> str:
     base = r["variants"][0]["samples_per_s"] if r["variants"] else None
     for v in r["variants"]:
         lines.append("")
-        lines.append(f"[{v['variant']}] {v['samples_per_s']:.3f} samples/s (median step {v['step_s_median']:.3f} s; "
-                     f"steps {v['step_s']}), x{v['samples_per_s'] / base:.2f} of {r['variants'][0]['variant']}, "
-                     f"peak RSS {v['peak_rss_mb']:.0f} MB")
+        paired = (f", paired x{v['speedup_vs_first_paired']:.2f} wall / x{v['cpu_speedup_vs_first_paired']:.2f} CPU"
+                  if "speedup_vs_first_paired" in v else "")
+        lines.append(f"[{v['variant']}] {v['samples_per_s']:.3f} samples/s (median step {v['step_s_median']:.3f} s, "
+                     f"CPU {v['cpu_s_median']:.3f} s; steps {v['step_s']}), x{v['samples_per_s'] / base:.2f} of "
+                     f"{r['variants'][0]['variant']}{paired}, peak RSS {v['peak_rss_mb']:.0f} MB"
+                     f"{' (process so far)' if v.get('interleaved') else ''}")
         p = v.get("profile")
         if p:
             lines.append(f"  profiled: {p['wall_s_per_step']:.3f} s a step under the profiler, "

@@ -38,3 +38,32 @@ def test_group_of_names():
     assert bench.group_of("aten::cat") == "cat/copy"
     assert bench.group_of("Optimizer.step#Adam.step") == "optimizer"
     assert bench.group_of("aten::mul") == "other"
+
+
+def test_variants_are_timed_interleaved_with_paired_ratios(capsys, monkeypatch):
+    """Every variant's timed steps alternate with the others' in a rotating order; the paired ratio
+    of the first to itself is 1; --sequential times them one after another."""
+    calls = []
+    real = dict(bench.VARIANTS)
+
+    def recording(name):
+        def build(*a, **k):
+            step = real[name](*a, **k)
+
+            def wrapped(batch):
+                calls.append(name)
+                return step(batch)
+            wrapped.label_scopes = step.label_scopes
+            return wrapped
+        return build
+    monkeypatch.setattr(bench, "VARIANTS", {n: recording(n) for n in ("baseline", "fast")})
+    argv = ["--config", "small", "--chain", "2", "--batch", "1", "--warmup", "0", "--steps", "2",
+            "--profile-steps", "0", "--data", "synthetic", "--json", "--variants", "baseline,fast"]
+    assert bench.main(argv) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert calls == ["baseline", "fast", "fast", "baseline"]
+    assert r["variants"][0]["speedup_vs_first_paired"] == 1.0
+    assert r["variants"][1]["cpu_speedup_vs_first_paired"] > 0
+    calls.clear()
+    assert bench.main(argv + ["--sequential"]) == 0
+    assert calls == ["baseline", "baseline", "fast", "fast"]
