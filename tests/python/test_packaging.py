@@ -13,6 +13,11 @@ ROOT = Path(__file__).resolve().parents[2]
 PYPROJECT = tomllib.loads((ROOT / "python" / "pyproject.toml").read_text())["project"]
 # Import name -> distribution name, where they differ.
 DISTRIBUTION = {"kiss_icp": "kiss-icp"}
+# This repository's own modules: the dslo_* packages, and `dslo`, the C++ library's bindings
+# (bindings/python, their own distribution, installed by scripts/install_bindings.sh). The
+# trainer imports `dslo` only when asked to (native selection, fused BatchNorm) and runs without
+# it, so it is no requirement of pyproject.toml.
+FIRST_PARTY = {"dslo"}
 
 
 def _name(requirement: str) -> str:
@@ -42,7 +47,8 @@ def _third_party_imports(package: Path):
                 continue
             for name in names:
                 top = name.split(".")[0]
-                if top not in sys.stdlib_module_names and not top.startswith("dslo_"):
+                first_party = top.startswith("dslo_") or top in FIRST_PARTY
+                if top not in sys.stdlib_module_names and not first_party:
                     found.add(DISTRIBUTION.get(top, top))
     return found
 
