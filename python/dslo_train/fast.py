@@ -93,8 +93,8 @@ def _fused_bn_relu(bn, y2d: torch.Tensor) -> torch.Tensor:
 
 def _gather_rows(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """x (B, m, C), idx (B, n, k) -> (B, n, k, C): gather_points through one index_select on the
-    flattened rows (its backward is one index_add, cheaper than gather's scatter_add over an
-    index expanded to every channel)."""
+    flattened rows (its backward is one index_add over rows, where gather's is a scatter_add over
+    an index expanded to every channel; not timed apart)."""
     B, m, C = x.shape
     offset = (torch.arange(B, device=idx.device) * m).view(B, *([1] * (idx.dim() - 1)))
     rows = (idx + offset).reshape(-1)
