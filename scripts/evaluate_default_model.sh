@@ -16,6 +16,9 @@
 #   THREADS=2 scripts/evaluate_default_model.sh          dslo_run and KISS-ICP at 2 threads (default 1)
 #   DSLO_RUN=build-x/tools/dslo_run ...                  that dslo_run (default: the first built one
 #                                                        that passes the parity gate)
+#   REALISM=kitti scripts/evaluate_default_model.sh      on 07-10 simulated with dslo_sim --realism kitti
+#                                                        (motion distortion, moving cars, ...; seed 0)
+#                                                        in data/sim_kitti, results in data/eval_kitti
 # Needs the build (scripts/build.sh) and ../shared/kitti. Takes ~20 min on 2 quiet cores, most of it
 # KISS-ICP; the simulation takes ~7 min once.
 set -euo pipefail
@@ -24,15 +27,20 @@ cd "$root"
 kitti="$root/../shared/kitti"
 py=.venv/bin/python
 export PYTHONPATH="$root/python" OMP_NUM_THREADS=1 OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
-sim=data/sim_full/sequences
+realism=${REALISM:-none}
+if [[ $realism == none ]]; then
+  sim=data/sim_full/sequences out=data/eval_full
+else
+  sim=data/sim_$realism/sequences out=data/eval_$realism
+fi
 
 for s in 07 08 09 10; do
   n=$(wc -l < "$kitti/poses/$s.txt")
   if [[ ! -f $sim/$s/poses.txt || $(ls "$sim/$s/velodyne" | wc -l) -ne $n ]]; then
-    $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$sim/$s" --seed 0
+    $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$sim/$s" --seed 0 --realism "$realism"
   fi
 done
-out=data/eval_full${DROP:+_$DROP}
+out=$out${DROP:+_$DROP}
 mkdir -p "$out"
 $py -m dslo_train.evaluate --root "$sim" --seqs 07,08,09,10 --out "$out" \
   --methods "${METHODS:-dslo,dslo_no_temporal,kiss_icp,lagged_gt}" --drop "${DROP:-}" \
