@@ -180,8 +180,15 @@ def test_realistic_profiles_are_deterministic_and_vary(calib_path, tmp_path):
     c = make_simulator(poses_path, calib_path, seed=2, realism="random", variant=4)
     np.testing.assert_array_equal(a.scan(150), b.scan(150))
     assert a.sensor != c.sensor or a.world.params != c.world.params
-    kinds = {a.segment_sensor(i).motion_distortion for i in range(0, 260, 100)}
-    assert kinds <= {True, False}
+    # Distortion per 100-frame segment: both kinds over a long drive, ~70 % distorted, and the
+    # same for every frame of a segment.
+    long_path = tmp_path / "long.txt"
+    write_poses(long_path, straight_poses(4000, step_m=1.0))
+    d = make_simulator(long_path, calib_path, seed=2, realism="random", variant=3)
+    kinds = [d.segment_sensor(i).motion_distortion for i in range(0, 4000, 100)]
+    assert 0.45 <= np.mean(kinds) <= 0.9
+    assert all(d.segment_sensor(i).motion_distortion == kinds[1] for i in range(100, 200, 7))
+    assert not make_simulator(long_path, calib_path, seed=2, realism="kitti").vary_distortion
     with pytest.raises(ValueError, match="realism"):
         make_simulator(poses_path, calib_path, realism="photoreal")
 
