@@ -13,6 +13,11 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 # A robot builds the library for the machine it runs on; packagers turn this off.
 option(DSLO_NATIVE "Compile for this machine's CPU (-march=native)" ON)
+# A package for other machines: DSLO_NATIVE=OFF and DSLO_ARCH=x86-64-v3 (AVX2, FMA, BMI, F16C: what
+# robot computers have). Built with AVX2 + FMA (-mavx2 -mfma) the engine ran at 1.07-1.21x native
+# on the development machine; with the compiler's default (SSE2 on x86-64) at 2.0-2.4x
+# (bench/PROFILE.md section 8).
+set(DSLO_ARCH "" CACHE STRING "With DSLO_NATIVE=OFF: the -march= target, e.g. x86-64-v3 (empty: the compiler's default)")
 option(DSLO_BUILD_TESTS "Build the Catch2 tests" ON)
 option(DSLO_BUILD_TOOLS "Build dslo_run, dslo_bench, dslo_eval" ON)
 option(DSLO_BUILD_BENCH "Build the benchmarks (dslo_bench, dslo_kernel_bench)" ON)
@@ -35,6 +40,8 @@ target_compile_options(dslo_warnings INTERFACE
 add_library(dslo_arch INTERFACE)
 if(DSLO_NATIVE)
   target_compile_options(dslo_arch INTERFACE -march=native)
+elseif(DSLO_ARCH)
+  target_compile_options(dslo_arch INTERFACE -march=${DSLO_ARCH})
 endif()
 target_compile_definitions(dslo_arch INTERFACE DSLO_NATIVE_BUILD=$<BOOL:${DSLO_NATIVE}>)
 
