@@ -17,6 +17,15 @@ void check(int m, int c) {
 
 int blocks_of(int m) { return (m + kBatchNormBlockRows - 1) / kBatchNormBlockRows; }
 
+/// row(r) for every row, parallel over the fixed blocks (an element-wise pass).
+template <typename Row>
+void each_row(int m, int num_threads, Row&& row) {
+  parallel_for(blocks_of(m), num_threads, [&](int b, int) {
+    const int end = std::min(m, (b + 1) * kBatchNormBlockRows);
+    for (int r = b * kBatchNormBlockRows; r < end; ++r) row(r);
+  });
+}
+
 /// The caller's scratch: two double totals of c, four float coefficient rows of c, then 2c float
 /// partial sums a block.
 struct Scratch {
@@ -94,13 +103,10 @@ void batchnorm_relu_forward(float* y, float* mean, float* var, float* invstd, co
   }
   // Normalise, scale, shift, ReLU, as y = max(0, x * scale + shift) (what the backward's mask
   // recomputes: this file is compiled without FMA contraction, so both round alike).
-  parallel_for(blocks_of(m), num_threads, [&](int b, int) {
-    const int end = std::min(m, (b + 1) * kBatchNormBlockRows);
-    for (int r = b * kBatchNormBlockRows; r < end; ++r) {
-      const float* __restrict in = x + r * ld;
-      float* __restrict out = y + r * ld;
-      for (int ch = 0; ch < c; ++ch) out[ch] = std::max(0.f, in[ch] * scale[ch] + shift[ch]);
-    }
+  each_row(m, num_threads, [&](int r) {
+    const float* __restrict in = x + r * ld;
+    float* __restrict out = y + r * ld;
+    for (int ch = 0; ch < c; ++ch) out[ch] = std::max(0.f, in[ch] * scale[ch] + shift[ch]);
   });
 }
 
@@ -141,17 +147,14 @@ void batchnorm_relu_backward(float* dx, float* dweight, float* dbias, const floa
     g_mean[ch] = static_cast<float>(w.total_a[ch] / m);
     xhat_coeff[ch] = static_cast<float>(w.total_b[ch] / m);
   }
-  parallel_for(blocks_of(m), num_threads, [&](int b, int) {
-    const int end = std::min(m, (b + 1) * kBatchNormBlockRows);
-    for (int r = b * kBatchNormBlockRows; r < end; ++r) {
-      const float* __restrict g = dy + r * ld;
-      const float* __restrict in = x + r * ld;
-      float* __restrict o = dx + r * ld;
-      for (int ch = 0; ch < c; ++ch) {
-        const float gi = in[ch] * scale[ch] + shift[ch] > 0.f ? g[ch] : 0.f;
-        const float xhat = (in[ch] - mu[ch]) * is[ch];
-        o[ch] = (weight[ch] * is[ch]) * (gi - g_mean[ch] - xhat * xhat_coeff[ch]);
-      }
+  each_row(m, num_threads, [&](int r) {
+    const float* __restrict g = dy + r * ld;
+    const float* __restrict in = x + r * ld;
+    float* __restrict o = dx + r * ld;
+    for (int ch = 0; ch < c; ++ch) {
+      const float gi = in[ch] * scale[ch] + shift[ch] > 0.f ? g[ch] : 0.f;
+      const float xhat = (in[ch] - mu[ch]) * is[ch];
+      o[ch] = (weight[ch] * is[ch]) * (gi - g_mean[ch] - xhat * xhat_coeff[ch]);
     }
   });
 }

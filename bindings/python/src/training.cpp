@@ -20,16 +20,19 @@ namespace {
 using In = nb::ndarray<const float, nb::c_contig, nb::device::cpu>;
 using Out = nb::ndarray<float, nb::c_contig, nb::device::cpu>;
 
-/// (m, c) of a 2-D array, checked against the expected shape of the others.
-void check_rows(const char* name, std::size_t ndim, std::size_t rows, std::size_t cols, int m,
-                int c) {
-  if (ndim != 2 || rows != static_cast<std::size_t>(m) || cols != static_cast<std::size_t>(c))
+/// `a` must be (m, c).
+template <typename Array>
+void check_rows(const char* name, const Array& a, int m, int c) {
+  if (a.ndim() != 2 || a.shape(0) != static_cast<std::size_t>(m) ||
+      a.shape(1) != static_cast<std::size_t>(c))
     value_error(std::string("batchnorm_relu: ") + name + " must be (" + std::to_string(m) + ", " +
                 std::to_string(c) + ")");
 }
 
-void check_vec(const char* name, std::size_t ndim, std::size_t n, int c) {
-  if (ndim != 1 || n != static_cast<std::size_t>(c))
+/// `a` must be (c,).
+template <typename Array>
+void check_vec(const char* name, const Array& a, int c) {
+  if (a.ndim() != 1 || a.shape(0) != static_cast<std::size_t>(c))
     value_error(std::string("batchnorm_relu: ") + name + " must be (" + std::to_string(c) + ",)");
 }
 
@@ -43,12 +46,12 @@ std::pair<int, int> rows_of(const In& x) {
 void forward(const In& x, const In& weight, const In& bias, float eps, Out y, Out mean, Out var,
              Out invstd, int num_threads) {
   const auto [m, c] = rows_of(x);
-  check_vec("weight", weight.ndim(), weight.shape(0), c);
-  check_vec("bias", bias.ndim(), bias.shape(0), c);
-  check_rows("y", y.ndim(), y.shape(0), y.ndim() > 1 ? y.shape(1) : 0, m, c);
-  check_vec("mean", mean.ndim(), mean.shape(0), c);
-  check_vec("var", var.ndim(), var.shape(0), c);
-  check_vec("invstd", invstd.ndim(), invstd.shape(0), c);
+  check_vec("weight", weight, c);
+  check_vec("bias", bias, c);
+  check_rows("y", y, m, c);
+  check_vec("mean", mean, c);
+  check_vec("var", var, c);
+  check_vec("invstd", invstd, c);
   if (!(eps > 0.f)) value_error("batchnorm_relu: eps must be > 0");
   std::vector<float> scratch(kernels::batchnorm_scratch_floats(m, c));
   nb::gil_scoped_release release;
@@ -60,14 +63,14 @@ void forward(const In& x, const In& weight, const In& bias, float eps, Out y, Ou
 void backward(const In& dy, const In& x, const In& mean, const In& invstd, const In& weight,
               const In& bias, Out dx, Out dweight, Out dbias, int num_threads) {
   const auto [m, c] = rows_of(x);
-  check_rows("dy", dy.ndim(), dy.shape(0), dy.ndim() > 1 ? dy.shape(1) : 0, m, c);
-  check_vec("bias", bias.ndim(), bias.shape(0), c);
-  check_rows("dx", dx.ndim(), dx.shape(0), dx.ndim() > 1 ? dx.shape(1) : 0, m, c);
-  check_vec("mean", mean.ndim(), mean.shape(0), c);
-  check_vec("invstd", invstd.ndim(), invstd.shape(0), c);
-  check_vec("weight", weight.ndim(), weight.shape(0), c);
-  check_vec("dweight", dweight.ndim(), dweight.shape(0), c);
-  check_vec("dbias", dbias.ndim(), dbias.shape(0), c);
+  check_rows("dy", dy, m, c);
+  check_vec("bias", bias, c);
+  check_rows("dx", dx, m, c);
+  check_vec("mean", mean, c);
+  check_vec("invstd", invstd, c);
+  check_vec("weight", weight, c);
+  check_vec("dweight", dweight, c);
+  check_vec("dbias", dbias, c);
   std::vector<float> scratch(kernels::batchnorm_scratch_floats(m, c));
   nb::gil_scoped_release release;
   kernels::batchnorm_relu_backward(dx.data(), dweight.data(), dbias.data(), dy.data(), x.data(),
