@@ -237,3 +237,15 @@ def test_warm_start_reproduces_the_folded_model(tmp_path):
         torch.testing.assert_close(q, q0, rtol=1e-4, atol=1e-5)
     with pytest.raises(ValueError, match="config"):
         unfold_into(DSLO(dict(TINY_CONFIG, relay_k=3)), str(path), lambda: None)
+
+
+@needs_bindings
+def test_fused_batchnorm_kernels_name_a_bad_shape():
+    import dslo
+    x, c = torch.randn(5, 3), torch.empty(3)
+    with pytest.raises(ValueError, match="weight must be"):
+        dslo.batchnorm_relu_forward(x, torch.tensor(1.0), c, 1e-5, torch.empty(5, 3), c, c, c)
+    with pytest.raises(ValueError, match="y must be"):
+        dslo.batchnorm_relu_forward(x, c, c, 1e-5, torch.empty(5, 2), c, c, c)
+    with pytest.raises(ValueError, match="dx must be"):
+        dslo.batchnorm_relu_backward(x, x, c, c, c, c, torch.empty(4, 3), c, c)
