@@ -27,6 +27,41 @@ if(DSLO_BUILD_TOOLS)
   install(TARGETS dslo_bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()
 
+# Small-matrix GEMM libraries against Eigen at the frame's product shapes (issue 15, PROFILE.md
+# section 9): dslo_gemm_libs, a comparison built only where oneDNN (Debian's libdnnl-dev) or
+# libxsmm (libxsmm-dev) is found; nothing is required, and the library never links either.
+if(DSLO_BUILD_TOOLS)
+  find_path(DSLO_DNNL_INCLUDE oneapi/dnnl/dnnl.hpp)
+  find_library(DSLO_DNNL_LIB dnnl)
+  find_path(DSLO_XSMM_INCLUDE libxsmm.h)
+  find_library(DSLO_XSMM_LIB NAMES libxsmm.a xsmm)
+  find_library(DSLO_XSMM_NOBLAS_LIB NAMES libxsmmnoblas.a xsmmnoblas)
+  set(gemm_libs_defs)
+  set(gemm_libs_links)
+  if(DSLO_DNNL_INCLUDE AND DSLO_DNNL_LIB)
+    list(APPEND gemm_libs_defs DSLO_HAVE_DNNL=1)
+    list(APPEND gemm_libs_links ${DSLO_DNNL_LIB})
+  endif()
+  if(DSLO_XSMM_INCLUDE AND DSLO_XSMM_LIB AND DSLO_XSMM_NOBLAS_LIB)
+    list(APPEND gemm_libs_defs DSLO_HAVE_XSMM=1)
+    list(APPEND gemm_libs_links ${DSLO_XSMM_LIB} ${DSLO_XSMM_NOBLAS_LIB} ${CMAKE_DL_LIBS} m)
+  endif()
+  if(gemm_libs_defs)
+    find_package(Threads REQUIRED)
+    # The allocation counter of the tests (malloc and operator new interposed for the process).
+    add_executable(dslo_gemm_libs gemm_libs.cpp ${PROJECT_SOURCE_DIR}/tests/alloc_counter.cpp)
+    target_include_directories(dslo_gemm_libs PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+    target_include_directories(dslo_gemm_libs SYSTEM PRIVATE ${DSLO_DNNL_INCLUDE}
+                                                             ${DSLO_XSMM_INCLUDE})
+    target_compile_definitions(dslo_gemm_libs PRIVATE ${gemm_libs_defs}
+      DSLO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+    target_link_libraries(dslo_gemm_libs PRIVATE dslo dslo_bench_gemms dslo_kernels
+                                                 OpenMP::OpenMP_CXX ${gemm_libs_links}
+                                                 Threads::Threads dslo_arch dslo_warnings)
+    target_compile_options(dslo_gemm_libs PRIVATE -O3)
+  endif()
+endif()
+
 # The refinement's voxel hash against PCL's search, voxel grid and GICP (docs/refinement.md,
 # "Map search"): a comparison, built only where PCL's libraries are found; the library never
 # needs PCL. (Found by hand: PCLConfig with these components pulls in VTK's targets a second
