@@ -14,15 +14,17 @@ add_library(dslo_kernels STATIC
 # PyTorch reference: no FMA contraction (docs/layer_graph.md "Numeric conventions").
 set_source_files_properties(fps.cpp knn.cpp ball_query.cpp gather.cpp quaternion.cpp
   PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
-# The softmax loops call exp_nonpositive(), whose float -> int conversion GCC keeps scalar while
-# FP traps are honoured; values are unchanged by this flag, only trap semantics.
+# The softmax loops call exp_nonpositive(), the activations sigmoid_fast() / tanh_fast()
+# (fast_exp.hpp), whose float -> int conversion GCC keeps scalar while FP traps are honoured;
+# values are unchanged by this flag, only trap semantics.
 set_source_files_properties(reduce.cpp PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
 # The trainer's BatchNorm + ReLU recomputes the forward's ReLU mask in its backward: both must
 # round x * scale + shift alike.
 set_source_files_properties(batchnorm.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 # GCC 12 reports -Wmaybe-uninitialized inside its own avx512fintrin.h when Eigen's packet code is
 # inlined here (a known false positive); keep the rest of the warnings.
-set_source_files_properties(dense.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
+set_source_files_properties(dense.cpp PROPERTIES COMPILE_OPTIONS
+  "-Wno-maybe-uninitialized;-fno-trapping-math")
 
 # Eigen never threads by itself: the kernels parallelise over fixed row blocks (results
 # independent of the thread count). PUBLIC, so that every translation unit of a program

@@ -7,6 +7,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "kernels/fast_exp.hpp"
 #include "kernels/parallel.hpp"
 
 namespace dslo::kernels {
@@ -17,16 +18,14 @@ using Stride = Eigen::OuterStride<>;
 using MapY = Eigen::Map<RowMajor, Eigen::Unaligned, Stride>;
 using MapX = Eigen::Map<const RowMajor, Eigen::Unaligned, Stride>;
 
-inline float sigmoid(float v) { return 1.f / (1.f + std::exp(-v)); }
-
 inline float activated(float v, Activation act) {
   switch (act) {
     case Activation::kRelu:
       return std::max(v, 0.f);
     case Activation::kSigmoid:
-      return sigmoid(v);
+      return sigmoid_fast(v);
     case Activation::kTanh:
-      return std::tanh(v);
+      return tanh_fast(v);
     case Activation::kNone:
       break;
   }
@@ -86,10 +85,10 @@ void activate(float* y, int ld_y, int rows, int cols, Activation act) {
         for (int c = 0; c < cols; ++c) row[c] = std::max(row[c], 0.f);
         break;
       case Activation::kSigmoid:
-        for (int c = 0; c < cols; ++c) row[c] = sigmoid(row[c]);
+        for (int c = 0; c < cols; ++c) row[c] = sigmoid_fast(row[c]);
         break;
       case Activation::kTanh:
-        for (int c = 0; c < cols; ++c) row[c] = std::tanh(row[c]);
+        for (int c = 0; c < cols; ++c) row[c] = tanh_fast(row[c]);
         break;
       case Activation::kNone:
         break;
@@ -170,9 +169,8 @@ void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const 
 
 void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m,
                   Activation act, float* scratch, int num_threads) {
-  parallel_region(rows > kRowBlock ? num_threads : 1, [&](Team& team) {
-    mlp_parallel(y, ld_y, x, ld_x, rows, m, act, scratch, team);
-  });
+  parallel_region(rows > kRowBlock ? num_threads : 1,
+                  [&](Team& team) { mlp_parallel(y, ld_y, x, ld_x, rows, m, act, scratch, team); });
 }
 
 void dense_reference(float* y, const float* x, int ld_x, int rows, const Dense& w, Activation act) {

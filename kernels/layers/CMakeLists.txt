@@ -8,3 +8,5 @@ add_library(dslo_layers STATIC
   pose_head.cpp)
 target_link_libraries(dslo_layers PUBLIC dslo_kernels PRIVATE dslo_warnings)
 target_compile_options(dslo_layers PRIVATE -O3)
+# The LSTM's tanh_fast() loop (kernels/fast_exp.hpp) vectorises only without FP trap semantics.
+set_source_files_properties(recurrent.cpp PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "kernels/fast_exp.hpp"
 #include "kernels/gather.hpp"
 #include "kernels/parallel.hpp"
 #include "kernels/reduce.hpp"
@@ -43,7 +44,7 @@ void lstm(float* cell, float* hidden, const float* cell_prev, const float* hidde
     }
   kernels::dense_parallel(o, kWidth, cat, cat_w, n, w.output, Activation::kSigmoid, false,
                           num_threads);
-  for (std::size_t e = 0; e < sz(n) * kWidth; ++e) hidden[e] = o[e] * std::tanh(cell[e]);
+  for (std::size_t e = 0; e < sz(n) * kWidth; ++e) hidden[e] = o[e] * kernels::tanh_fast(cell[e]);
 }
 
 std::size_t gru_workspace_floats(int n, int x_width) {
@@ -80,8 +81,8 @@ void gru(float* out, const float* ce, const float* x, int x_width, int n, const 
   kernels::parallel_region(blocks > 1 ? num_threads : 1, [&](kernels::Team& team) {
     team.for_each(blocks, [&](int b) {
       const int r0 = b * kRowBlock, rows = std::min(kRowBlock, n - r0);
-      gru_rows(out + sz(r0) * kWidth, ce + sz(r0) * kWidth, x + sz(r0) * sz(x_width), x_width,
-               rows, w, workspace + gru_workspace_floats(r0, x_width));
+      gru_rows(out + sz(r0) * kWidth, ce + sz(r0) * kWidth, x + sz(r0) * sz(x_width), x_width, rows,
+               w, workspace + gru_workspace_floats(r0, x_width));
     });
   });
 }

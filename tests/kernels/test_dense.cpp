@@ -10,11 +10,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "kernels/dense.hpp"
+#include "kernels/fast_exp.hpp"
 #include "kernels/parallel.hpp"
 #include "test_util.hpp"
 
@@ -146,6 +148,49 @@ TEST_CASE("activate applies ReLU, sigmoid and tanh in place on a strided block")
     CHECK(worst <= 1e-6);
     CHECK(outside_changed == 0);
   }
+}
+
+TEST_CASE("sigmoid_fast, tanh_fast and expm1_nonpositive match their formulas in double") {
+  // The gates' activations (kernels/fast_exp.hpp): relative error < 1e-6 on a dense sweep of
+  // [-87, 87] (sigmoid's e^-|x| is clamped below -87, where it is < 2e-38 anyway) and on tiny
+  // |x|, where tanh(x) ~ x and e^x - 1 ~ x must keep their relative precision.
+  double worst_sigmoid = 0, worst_tanh = 0, worst_expm1 = 0;
+  auto check = [&](float x) {
+    const double xd = x;
+    auto d = [](float v) { return static_cast<double>(v); };
+    const double s = 1.0 / (1.0 + std::exp(-xd)), t = std::tanh(xd);
+    worst_sigmoid = std::max(worst_sigmoid, std::fabs(d(k::sigmoid_fast(x)) - s) / s);
+    if (t != 0.0)
+      worst_tanh = std::max(worst_tanh, std::fabs(d(k::tanh_fast(x)) - t) / std::fabs(t));
+    if (x < 0.f) {
+      const double m = std::expm1(xd);
+      worst_expm1 = std::max(worst_expm1, std::fabs(d(k::expm1_nonpositive(x)) - m) / std::fabs(m));
+    }
+  };
+  for (int i = -870000; i <= 870000; ++i) check(static_cast<float>(i) * 1e-4f);
+  for (float x = 1e-30f; x < 1.f; x *= 1.01f) {
+    check(x);
+    check(-x);
+  }
+  INFO("worst relative errors: sigmoid " << worst_sigmoid << ", tanh " << worst_tanh << ", expm1 "
+                                         << worst_expm1);
+  CHECK(worst_sigmoid < 1e-6);
+  CHECK(worst_tanh < 1e-6);
+  CHECK(worst_expm1 < 1e-6);
+  const float inf = std::numeric_limits<float>::infinity();
+  CHECK(k::sigmoid_fast(inf) == 1.f);
+  CHECK(k::sigmoid_fast(-inf) <= 2e-38f);
+  CHECK(k::sigmoid_fast(0.f) == 0.5f);
+  CHECK(k::tanh_fast(inf) == 1.f);
+  CHECK(k::tanh_fast(-inf) == -1.f);
+  CHECK(k::tanh_fast(0.f) == 0.f);
+  CHECK(std::signbit(k::tanh_fast(-0.f)));
+  CHECK(k::expm1_nonpositive(0.f) == 0.f);
+  CHECK(k::expm1_nonpositive(-1000.f) == -1.f);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  CHECK(std::isnan(k::sigmoid_fast(nan)));
+  CHECK(std::isnan(k::tanh_fast(nan)));
+  CHECK(std::isnan(k::expm1_nonpositive(nan)));
 }
 
 TEST_CASE("dense matches dense_reference for every activation, strided input, output and weight") {
