@@ -14,12 +14,14 @@
 #   INIT=FILE                                      a new run starts from this weights file
 #                                                  (default models/dslo_default.safetensors;
 #                                                  INIT= for random weights)
-#   LR=3e-4 CHAIN=6 NPROC=2                        learning rate, pairs a sample (the state relayed
+#   LR=1e-4 CHAIN=6 NPROC=2                        learning rate, pairs a sample (the state relayed
 #                                                  through them), processes (torchrun, one thread
 #                                                  and a batch of 4 each)
+#   MIRROR=0.5                                     probability a sample is mirrored left-right
+#                                                  (dslo_train.data.Augmentation.mirror)
 #   EPOCH_SAMPLES=4000 LR_DECAY_EPOCHS=8           an "epoch" of this many samples; lr x0.7 every
 #                                                  LR_DECAY_EPOCHS of them
-#   RUN=data/run_r1 CACHE=data/cache_random        run and cache folders
+#   RUN=data/run_m1 CACHE=data/cache_random        run and cache folders
 #   MAX_RSS_MB=8000                                stop cleanly above this (a process)
 #   EXPORT=1                                       export $RUN/best.pt to models/dslo_default.safetensors
 set -euo pipefail
@@ -30,7 +32,7 @@ py=.venv/bin/python
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 export PYTHONPATH="$root/python"
 cache=${CACHE:-data/cache_random}
-run=${RUN:-data/run_r1}
+run=${RUN:-data/run_m1}
 
 [[ -f $cache/02.npy ]] ||
   $py -m dslo_train.cache "$cache" --seqs 04,03,01,06,05,00,02 --seed 0 --realism random --kitti "$kitti"
@@ -47,7 +49,7 @@ init=()
 [[ -n ${INIT-models/dslo_default.safetensors} ]] && init=(--init-weights "${INIT-models/dslo_default.safetensors}")
 "${launch[@]}" --cache "$cache" --train-seqs 00,01,02,03,04,05,06 \
   --val-seqs 07,08,09,10 --out "$run" --config sim2048 --batch-size 4 --threads 1 \
-  --ckpt-every 900 --val-batches 8 --skip-missing --resume --lr "${LR:-3e-4}" --time-budget "${BUDGET:-5400}" \
+  --ckpt-every 900 --val-batches 8 --skip-missing --resume --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
   --chain "${CHAIN:-6}" --epoch-samples "${EPOCH_SAMPLES:-4000}" --lr-decay-epochs "${LR_DECAY_EPOCHS:-8}" \
   --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" "${init[@]}"
 if [[ ${EXPORT:-0} == 1 ]]; then

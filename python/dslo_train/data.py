@@ -135,10 +135,19 @@ class LiveSequence:
 class Augmentation:
     """Small random rigid motions in the manner of PWCLO-Net's training: a yaw about the vertical
     (camera y) axis and small roll/pitch [rad], a translation mostly along x [m]. Standard
-    deviations, each draw clipped at twice its deviation."""
+    deviations, each draw clipped at twice its deviation.
+
+    ``mirror``: the probability that a whole sample is mirrored left-right (camera x -> -x: every
+    frame, and every ground truth T -> M T M, M = diag(-1, 1, 1)). The task is symmetric under
+    that reflection; the simulated worlds (traffic on one side, the sensor's spin) are not, and
+    the shipped model's drift on simulated 07-10 is mostly a bias of one sign on every sequence,
+    in yaw and roll among others: the two rotations the reflection flips, so a model trained on
+    both worlds cannot keep such a bias. 0 (the default) draws exactly what the trainer drew
+    before (models/MODEL_CARD.md's recipe)."""
     yaw_sigma: float = 0.05
     tilt_sigma: float = 0.01
     trans_sigma: tuple = (0.5, 0.1, 0.05)
+    mirror: float = 0.0
 
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         def clipped(sigma):
@@ -199,6 +208,7 @@ class ChainDataset(torch.utils.data.Dataset):
     points p' = A p, and every ground truth becomes ``A_ref T_ref_src A_src^-1`` (A_t = I).
     A frame that is the source of one pair and the reference of the next carries the same
     motion in both, as the network's relayed state requires.
+    A mirrored sample (``Augmentation.mirror``) is then reflected as a whole, its first frame too.
     """
 
     def __init__(self, sequences: list, num_points: int, augment: Augmentation | None = None, seed: int = 0,
@@ -234,6 +244,11 @@ class ChainDataset(torch.utils.data.Dataset):
             rng = np.random.default_rng([self.seed, self.epoch, s, k])
             A[1:] = [self.augment.sample(rng) for _ in range(frames - 1)]
             pts = [transform(p, a) if j else p for j, (p, a) in enumerate(zip(pts, A))]
+            if self.augment.mirror > 0 and rng.random() < self.augment.mirror:
+                # Points M A p, so every A becomes M A; the ground truth then is M T M (M = M^-1).
+                M = np.diag([-1.0, 1.0, 1.0, 1.0])
+                A = [M @ a for a in A]
+                pts = [p * np.array([-1.0, 1.0, 1.0], dtype=np.float32) for p in pts]
         q_gt, t_gt = [], []
         for r, c in self.pairs:
             T = A[r] @ np.linalg.inv(poses[r]) @ poses[c] @ np.linalg.inv(A[c])

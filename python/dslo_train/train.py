@@ -190,6 +190,20 @@ def pose_errors(pose, q_gt: torch.Tensor, t_gt: torch.Tensor):
     return t_err, r_err
 
 
+def rotation_error_vector(q: torch.Tensor, q_gt: torch.Tensor) -> torch.Tensor:
+    """Axis-angle [deg] of R_gt^-1 R, (B, 3) in the camera axes (x pitch, y yaw, z roll), from
+    unit quaternions (w, x, y, z). Its mean over many pairs is the estimator's bias, which is what
+    accumulates into drift (a mean error of 0.01 deg a pair is ~1.5 deg per 100 m at KITTI's speed),
+    while the mean of r_err is dominated by the noise."""
+    aw, av, bw, bv = q_gt[..., :1], q_gt[..., 1:], q[..., :1], q[..., 1:]
+    w = aw * bw + (av * bv).sum(-1, keepdim=True)
+    v = aw * bv - bw * av - torch.cross(av, bv, dim=-1)
+    v = torch.where(w < 0, -v, v)  # q and -q are the same rotation
+    norm = v.norm(dim=-1, keepdim=True)
+    angle = 2.0 * torch.atan2(norm, w.abs())
+    return torch.rad2deg(torch.where(norm > 0, v * (angle / norm.clamp(min=1e-30)), 2.0 * v))
+
+
 # ---- distributed set-up --------------------------------------------------------------------------
 def setup_distributed(backend: str | None):
     """-> (rank, world size, device). torchrun sets WORLD_SIZE/RANK/LOCAL_RANK; gloo on the CPU,
@@ -235,9 +249,10 @@ def load_sequences(args, names: list, cfg: dict, log) -> list:
 @torch.no_grad()
 def validate(net: ChainForward, loader, device, max_batches: int):
     """Mean level-0 translation [m] / rotation [deg] error of the consecutive pairs (not the skip
-    pair), and the mean loss, over the first max_batches of the validation loader (eval mode)."""
+    pair), their mean error vectors (the bias: rotation_error_vector, t - t_gt), and the mean loss,
+    over the first max_batches of the validation loader (eval mode)."""
     net.eval()
-    t_errs, r_errs, losses = [], [], []
+    t_errs, r_errs, losses, r_vecs, t_vecs = [], [], [], [], []
     for b, batch in enumerate(loader):
         if b >= max_batches:
             break
@@ -248,11 +263,15 @@ def validate(net: ChainForward, loader, device, max_batches: int):
             te, re = pose_errors(poses[j], q_gt[:, j], t_gt[:, j])
             t_errs.append(te.cpu())
             r_errs.append(re.cpu())
+            r_vecs.append(rotation_error_vector(poses[j][0], q_gt[:, j]).detach().cpu())
+            t_vecs.append((poses[j][1] - t_gt[:, j]).detach().cpu())
     net.train()
     if not losses:
         return {}
     return {"val_loss": float(np.mean(losses)), "val_t_err_m": float(torch.cat(t_errs).mean()),
-            "val_r_err_deg": float(torch.cat(r_errs).mean())}
+            "val_r_err_deg": float(torch.cat(r_errs).mean()),
+            "val_r_bias_deg": [round(float(x), 5) for x in torch.cat(r_vecs).mean(0)],
+            "val_t_bias_m": [round(float(x), 5) for x in torch.cat(t_vecs).mean(0)]}
 
 
 def parse_args(argv=None):
@@ -282,6 +301,8 @@ def parse_args(argv=None):
     ap.add_argument("--ckpt-every", type=float, default=600.0, help="seconds between checkpoints")
     ap.add_argument("--val-batches", type=int, default=8)
     ap.add_argument("--no-augment", action="store_true")
+    ap.add_argument("--mirror", type=float, default=0.0,
+                    help="probability that a training sample is mirrored left-right (data.Augmentation.mirror)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads a process")
     ap.add_argument("--workers", type=int, default=0, help="DataLoader workers")
@@ -357,7 +378,8 @@ def main(argv=None) -> int:
     resumed = args.resume and (out / "last.pt").exists()
 
     train_set = ChainDataset(load_sequences(args, args.train_seqs.split(","), cfg, log), cfg["num_points"],
-                             None if args.no_augment else Augmentation(), seed=args.seed, chain=args.chain)
+                             None if args.no_augment else Augmentation(mirror=args.mirror), seed=args.seed,
+                             chain=args.chain)
     val_names = [n for n in args.val_seqs.split(",") if n]
     val_set = ChainDataset(load_sequences(args, val_names, cfg, log), cfg["num_points"], None,
                            chain=args.chain) if val_names else None

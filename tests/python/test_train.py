@@ -18,8 +18,8 @@ sys.path.insert(0, str(ROOT / "python"))
 
 from dslo_train.data import (Augmentation, CachedSequence, ChainDataset, build_cache, chain_pairs,  # noqa: E402
                              matrix_to_quat_wxyz)
-from dslo_train.train import lr_at_epoch, named_config, resume_batch  # noqa: E402
-from dslo_ref.geometry import quat_to_matrix  # noqa: E402
+from dslo_train.train import lr_at_epoch, named_config, resume_batch, rotation_error_vector  # noqa: E402
+from dslo_ref.geometry import quat_mul, quat_to_matrix  # noqa: E402
 
 TINY_CONFIG = {
     "num_points": 128, "sample_seed": 0,
@@ -68,7 +68,7 @@ class RigidSequence:
         return k + span < len(self)
 
 
-@pytest.mark.parametrize("augment", [None, Augmentation()])
+@pytest.mark.parametrize("augment", [None, Augmentation(), Augmentation(mirror=1.0)])
 @pytest.mark.parametrize("chain", [2, 4])
 def test_chain_ground_truth_maps_source_onto_reference(augment, chain):
     ds = ChainDataset([RigidSequence()], 64, augment, seed=5, chain=chain)
@@ -90,6 +90,43 @@ def test_augmentation_moves_the_sources_only():
     torch.testing.assert_close(aug["points"][0], plain["points"][0])
     for j in (1, 2, 3):
         assert (aug["points"][j] - plain["points"][j]).abs().max() > 1e-3
+
+
+def test_mirror_reflects_whole_samples_and_leaves_the_others_as_drawn_before():
+    """mirror = 0.5: a sample is either exactly the unmirrored draw, or that draw with x -> -x in
+    every frame (the first too); both occur; the ground truth follows (the test above)."""
+    plain = ChainDataset([RigidSequence(n_frames=12)], 64, Augmentation(), seed=4, chain=3)
+    mirrored = ChainDataset([RigidSequence(n_frames=12)], 64, Augmentation(mirror=0.5), seed=4, chain=3)
+    flip = torch.tensor([-1.0, 1.0, 1.0])
+    kinds = set()
+    for item in range(len(plain)):
+        a, b = plain[item], mirrored[item]
+        if torch.equal(a["points"], b["points"]):
+            torch.testing.assert_close(a["t_gt"], b["t_gt"])
+            kinds.add("plain")
+        else:
+            torch.testing.assert_close(b["points"], a["points"] * flip, atol=1e-5, rtol=0)
+            torch.testing.assert_close(b["t_gt"], a["t_gt"] * flip, atol=1e-5, rtol=0)
+            # R -> M R M: the quaternion's x stays, its y and z (yaw and roll) change sign.
+            torch.testing.assert_close(b["q_gt"], a["q_gt"] * torch.tensor([1.0, 1.0, -1.0, -1.0]),
+                                       atol=1e-5, rtol=0)
+            kinds.add("mirrored")
+    assert kinds == {"plain", "mirrored"}
+
+
+def test_rotation_error_vector_is_the_axis_angle_of_the_error_rotation():
+    """q = q_gt * q_E with E a known rotation (axis n, angle theta): the error vector is theta n,
+    the same for -q, and zero for q = q_gt."""
+    g = torch.Generator().manual_seed(0)
+    q_gt = torch.nn.functional.normalize(torch.randn(64, 4, generator=g, dtype=torch.float64), dim=-1)
+    axis = torch.nn.functional.normalize(torch.randn(64, 3, generator=g, dtype=torch.float64), dim=-1)
+    theta = torch.linspace(1e-6, 3.0, 64, dtype=torch.float64).unsqueeze(-1)
+    q_e = torch.cat([torch.cos(theta / 2), torch.sin(theta / 2) * axis], dim=-1)
+    q = quat_mul(q_gt, q_e)
+    want = torch.rad2deg(theta * axis)
+    torch.testing.assert_close(rotation_error_vector(q, q_gt), want, atol=1e-9, rtol=1e-9)
+    torch.testing.assert_close(rotation_error_vector(-q, q_gt), want, atol=1e-9, rtol=1e-9)
+    assert rotation_error_vector(q_gt, q_gt).abs().max() < 1e-12
 
 
 def test_chain_pairs_are_the_notes_triplet_at_two_and_reject_shorter():
