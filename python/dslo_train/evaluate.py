@@ -24,7 +24,9 @@ Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
 with their own poses.txt and times.txt), so that every method runs the same frames.
 Metrics: dslo_eval EST GT --json when built, else dslo_train.metrics (the same devkit metric);
 "forward ratio" is dslo_train.metrics.forward_motion_ratio's mean per-frame ratio of estimated to
-true forward motion (below 1: motion under-estimated).
+true forward motion (below 1: motion under-estimated); "rotation bias" is
+dslo_train.metrics.rotation_bias: the mean frame-to-frame rotation error, pitch / yaw / roll in
+camera 0's axes [deg a frame], the part of the error that accumulates into drift.
 ms/frame is the median time of one frame in the method's own loop at --threads (dslo_run: the
 per-frame latency it reports, model load and file reading excluded; KISS-ICP: register_frame), on
 whatever else the machine runs at the time.
@@ -45,7 +47,7 @@ import numpy as np
 from dslo_sim.kitti_io import read_poses, write_poses
 
 from .data import KittiSequence
-from .metrics import forward_motion_ratio, kitti_metrics, lagged_ground_truth
+from .metrics import forward_motion_ratio, kitti_metrics, lagged_ground_truth, rotation_bias
 
 REPO = Path(__file__).resolve().parents[2]   # python/dslo_train/evaluate.py -> the checkout
 
@@ -319,7 +321,8 @@ def main(argv=None) -> int:
             if method not in reuse:
                 sidecar.write_text(json.dumps({"engine": engine, "ms_per_frame": ms, "frames": len(seq),
                                                "threads": args.threads}))
-            m = {**score(est_path, gt_path, est, gt, dslo_eval), **forward_motion_ratio(est, gt)}
+            m = {**score(est_path, gt_path, est, gt, dslo_eval), **forward_motion_ratio(est, gt),
+                 **rotation_bias(est, gt)}
             row = {"seq": name, "method": method, "engine": engine, "frames": len(seq), "path_m": path_m,
                    "ms_per_frame": ms, **m}
             rows.append(row)
@@ -330,19 +333,26 @@ def main(argv=None) -> int:
     return 0
 
 
+def _bias(v) -> str:
+    return " / ".join(f"{x:+.4f}" for x in v)
+
+
 def print_table(rows: list) -> None:
-    print("| seq | method | engine | frames | path [m] | RTE [%] | RRE [deg/100 m] | forward ratio | ms/frame | metric |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| seq | method | engine | frames | path [m] | RTE [%] | RRE [deg/100 m] | forward ratio | "
+          "rotation bias [deg a frame] (pitch / yaw / roll) | ms/frame | metric |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['seq']} | {r['method']} | {r['engine']} | {r['frames']} | {r['path_m']:.0f} | "
               f"{r['rte_pct']:.3f} | {r['rre_deg_per_100m']:.3f} | {r['forward_ratio_mean']:.3f} | "
-              f"{r['ms_per_frame']:.0f} | {r['metric']} |")
+              f"{_bias(r['rotation_bias_deg'])} | {r['ms_per_frame']:.0f} | {r['metric']} |")
     methods = list(dict.fromkeys(r["method"] for r in rows))
     for m in methods:
         sel = [r for r in rows if r["method"] == m]
         print(f"| mean | {m} | | {sum(r['frames'] for r in sel)} | {sum(r['path_m'] for r in sel):.0f} | "
               f"{np.mean([r['rte_pct'] for r in sel]):.3f} | {np.mean([r['rre_deg_per_100m'] for r in sel]):.3f} | "
-              f"{np.mean([r['forward_ratio_mean'] for r in sel]):.3f} | {np.mean([r['ms_per_frame'] for r in sel]):.0f} | |")
+              f"{np.mean([r['forward_ratio_mean'] for r in sel]):.3f} | "
+              f"{_bias(np.mean([r['rotation_bias_deg'] for r in sel], axis=0))} | "
+              f"{np.mean([r['ms_per_frame'] for r in sel]):.0f} | |")
 
 
 if __name__ == "__main__":

@@ -81,3 +81,30 @@ def forward_motion_ratio(est: np.ndarray, gt: np.ndarray, min_step_m: float = 0.
     return {"forward_ratio_sum": float(step_est[moving].sum() / step_gt[moving].sum()),
             "forward_ratio_mean": float(np.mean(step_est[moving] / step_gt[moving])),
             "moving_frames": int(moving.sum())}
+
+
+def _rotation_vectors(R: np.ndarray) -> np.ndarray:
+    """Axis-angle [rad] of rotation matrices (n, 3, 3) -> (n, 3) (angles below pi)."""
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos)
+    axis = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    sin2 = 2.0 * np.sin(angle)
+    # angle / (2 sin angle) -> 1/2 as angle -> 0 (the rotation's skew part is then the vector).
+    scale = np.where(sin2 > 1e-12, angle / np.where(sin2 > 1e-12, sin2, 1.0), 0.5)
+    return axis * scale[:, None]
+
+
+def rotation_bias(est: np.ndarray, gt: np.ndarray) -> dict:
+    """The mean frame-to-frame rotation error, as a vector in camera 0's axes (x pitch, y yaw,
+    z roll) [deg a frame], and its spread: the error of frame t is the axis-angle of
+    inv(G_t-1,t) E_t-1,t. A mean that stays the same sign over a sequence accumulates into drift
+    (0.01 deg a frame is ~1.5 deg per 100 m at KITTI's ~0.65-1 m a frame), the spread only as a
+    random walk, so this separates what biases a model from what makes it noisy."""
+    if est.shape != gt.shape:
+        raise ValueError(f"estimate has {len(est)} poses, ground truth {len(gt)}")
+    rel_est = np.einsum("nij,njk->nik", np.linalg.inv(est[:-1]), est[1:])
+    rel_gt = np.einsum("nij,njk->nik", np.linalg.inv(gt[:-1]), gt[1:])
+    err = np.einsum("nji,njk->nik", rel_gt[:, :3, :3], rel_est[:, :3, :3])  # R_gt^T R_est
+    v = np.degrees(_rotation_vectors(err))
+    return {"rotation_bias_deg": [float(x) for x in v.mean(axis=0)],
+            "rotation_spread_deg": [float(x) for x in v.std(axis=0)]}

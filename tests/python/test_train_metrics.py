@@ -87,3 +87,80 @@ def test_forward_motion_ratio_sees_an_under_estimate():
     assert abs(r["forward_ratio_sum"] - 0.5) < 1e-12 and abs(r["forward_ratio_mean"] - 0.5) < 1e-12
     assert forward_motion_ratio(gt, gt)["forward_ratio_mean"] == 1.0
     assert np.isnan(forward_motion_ratio(np.tile(np.eye(4), (3, 1, 1)), np.tile(np.eye(4), (3, 1, 1)))["forward_ratio_sum"])
+
+
+def _turning(n: int) -> np.ndarray:
+    """A trajectory that drives forward 1 m a frame while yawing and rolling a little."""
+    from scipy.spatial.transform import Rotation
+    step = np.eye(4)
+    step[:3, :3] = Rotation.from_rotvec(np.radians([0.05, 0.8, 0.1])).as_matrix()
+    step[2, 3] = 1.0
+    p = [np.eye(4)]
+    for _ in range(n - 1):
+        p.append(p[-1] @ step)
+    return np.array(p)
+
+
+def _with_bias(gt: np.ndarray, bias_deg) -> np.ndarray:
+    """gt's motions, each followed by the same small rotation (a constant bias a frame)."""
+    from scipy.spatial.transform import Rotation
+    from dslo_train.symmetry import compose, relative
+    b = np.eye(4)
+    b[:3, :3] = Rotation.from_rotvec(np.radians(bias_deg)).as_matrix()
+    return compose(relative(gt) @ b)
+
+
+def test_rotation_bias_is_the_constant_error_a_frame():
+    from dslo_train.metrics import rotation_bias
+    gt = _turning(200)
+    m = rotation_bias(_with_bias(gt, [0.01, -0.02, 0.03]), gt)
+    np.testing.assert_allclose(m["rotation_bias_deg"], [0.01, -0.02, 0.03], atol=1e-9)
+    np.testing.assert_allclose(m["rotation_spread_deg"], 0.0, atol=1e-9)
+    assert rotation_bias(gt, gt)["rotation_bias_deg"] == pytest.approx([0, 0, 0], abs=1e-12)
+
+
+def test_mirror_average_cancels_a_left_right_bias_and_keeps_pitch():
+    """A network with its own constant bias b (in its frame) errs by b on the sequence and by b
+    on the mirrored one; reflected back, the second is M b M: yaw and roll change sign, pitch
+    does not, so the average keeps only the pitch."""
+    from dslo_train.metrics import rotation_bias
+    from dslo_train.symmetry import MIRROR, compare, mirror_average
+    gt = _turning(300)
+    gt_mirrored = np.einsum("ij,njk,kl->nil", MIRROR, gt, MIRROR)
+    bias = [0.01, -0.02, 0.03]
+    est, est_mirrored = _with_bias(gt, bias), _with_bias(gt_mirrored, bias)
+    m = rotation_bias(mirror_average(est, est_mirrored), gt)
+    np.testing.assert_allclose(m["rotation_bias_deg"], [0.01, 0.0, 0.0], atol=2e-6)
+    rows = compare(gt, est, est_mirrored)
+    assert [r["name"] for r in rows] == ["estimate", "mirrored, reflected back", "average"]
+    np.testing.assert_allclose(rows[1]["rotation_bias_deg"], [0.01, 0.02, -0.03], atol=1e-9)
+    assert rows[2]["rre_deg_per_100m"] < rows[0]["rre_deg_per_100m"]
+
+
+def test_mirror_sequence_reflects_scans_and_poses_and_is_its_own_inverse(tmp_path):
+    from dslo_sim.kitti_io import read_poses, read_velodyne_bin, write_poses, write_velodyne_bin
+    from dslo_train.symmetry import MIRROR, mirror_sequence
+    src = tmp_path / "src"
+    (src / "velodyne").mkdir(parents=True)
+    Tr = np.array([[0, -1, 0, 0.1], [0, 0, -1, -0.05], [1, 0, 0, -0.3], [0, 0, 0, 1.0]])
+    (src / "calib.txt").write_text("Tr: " + " ".join(f"{v:.9e}" for v in Tr[:3].ravel()) + "\n")
+    (src / "times.txt").write_text("0.0\n0.1\n")
+    poses = _turning(2)
+    write_poses(src / "poses.txt", poses)
+    rng = np.random.default_rng(0)
+    scans = [rng.uniform(-20, 20, (50, 4)).astype(np.float32) for _ in range(2)]
+    for i, s in enumerate(scans):
+        write_velodyne_bin(src / "velodyne" / f"{i:06d}.bin", s)
+    assert mirror_sequence(src, tmp_path / "m") == 2
+    assert (tmp_path / "m" / "times.txt").read_text() == "0.0\n0.1\n"
+    np.testing.assert_allclose(read_poses(tmp_path / "m" / "poses.txt"),
+                               np.einsum("ij,njk,kl->nil", MIRROR, poses, MIRROR), atol=1e-8)
+    mirrored = read_velodyne_bin(tmp_path / "m" / "velodyne" / "000000.bin")
+    cam = scans[0][:, :3] @ Tr[:3, :3].T + Tr[:3, 3]
+    cam_m = mirrored[:, :3] @ Tr[:3, :3].T + Tr[:3, 3]
+    np.testing.assert_allclose(cam_m, cam * [-1, 1, 1], atol=1e-4)
+    np.testing.assert_array_equal(mirrored[:, 3], scans[0][:, 3])   # intensity kept
+    mirror_sequence(tmp_path / "m", tmp_path / "mm")
+    np.testing.assert_allclose(read_velodyne_bin(tmp_path / "mm" / "velodyne" / "000001.bin"), scans[1], atol=1e-4)
+    with pytest.raises(FileNotFoundError, match="no .bin scans"):
+        mirror_sequence(tmp_path / "empty", tmp_path / "x")
