@@ -300,6 +300,12 @@ def parse_args(argv=None):
     ap.add_argument("--time-budget", type=float, default=0.0, help="seconds; stop with a checkpoint (0: none)")
     ap.add_argument("--ckpt-every", type=float, default=600.0, help="seconds between checkpoints")
     ap.add_argument("--val-batches", type=int, default=8)
+    ap.add_argument("--val-stream", default=None,
+                    help="folder of scan sequences (NN/velodyne, calib.txt, poses.txt) for the --val-seqs: at every "
+                         "checkpoint the model also runs through the C++ stream over them (dslo_train.stream_val: "
+                         "drift against the floor; needs the bindings)")
+    ap.add_argument("--best-by", choices=("loss", "drift"), default="loss",
+                    help="best.pt: the lowest validation loss, or the lowest stream drift (--val-stream)")
     ap.add_argument("--no-augment", action="store_true")
     ap.add_argument("--mirror", type=float, default=0.0,
                     help="probability that a training sample is mirrored left-right (data.Augmentation.mirror)")
@@ -405,6 +411,14 @@ def main(argv=None) -> int:
         net.train()
         log({"event": "init_weights", "file": args.init_weights, "batchnorm_layers_calibrated": done["layers"],
              "calibration_samples": len(pts)})
+    val_stream_dirs = []
+    if args.val_stream:
+        val_stream_dirs = [Path(args.val_stream) / n for n in val_names]
+        missing = [str(d) for d in val_stream_dirs if not (d / "velodyne").is_dir()]
+        if missing:
+            raise SystemExit(f"--val-stream: no scans in {', '.join(missing)}")
+    if args.best_by == "drift" and not val_stream_dirs:
+        raise SystemExit("--best-by drift needs --val-stream")
     if is_distributed():
         net = nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
     net.train()
@@ -426,14 +440,26 @@ def main(argv=None) -> int:
         if rank == 0:
             desc = description + f", {state['step']} steps, {state['samples']} samples"
             save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc)
+            if val_stream_dirs:
+                from dslo_ref.export import export_checkpoint
+                from .stream_val import validate_stream
+                export_checkpoint(str(out / "last.pt"), str(out / "val_stream.safetensors"))
+                val.update(validate_stream(out / "val_stream.safetensors", val_stream_dirs))
             # "Best" is the lowest validation loss (the training objective of docs/network.md, which
-            # weighs rotation and translation): a translation-only criterion preferred early
-            # checkpoints with several times the rotation error.
-            if val and val["val_loss"] < state.get("best_val_loss", math.inf):
-                state["best_val_loss"] = val["val_loss"]
+            # weighs rotation and translation: a translation-only criterion preferred early
+            # checkpoints with several times the rotation error), or with --best-by drift the
+            # lowest drift over whole sequences, which is what the table scores.
+            if args.best_by == "drift":
+                better = "val_drift" in val and val["val_drift"] < state.get("best_val_drift", math.inf)
+            else:
+                better = bool(val) and val["val_loss"] < state.get("best_val_loss", math.inf)
+            if better:
+                state["best_val_drift" if args.best_by == "drift" else "best_val_loss"] = \
+                    val["val_drift" if args.best_by == "drift" else "val_loss"]
+                drift = f", drift {val['val_drift']:.3f} x the floor" if "val_drift" in val else ""
                 save_checkpoint(out / "best.pt", model, loss_fn, opt, state,
                                 desc + f", val loss {val['val_loss']:.3f}, t err {val['val_t_err_m']:.4f} m, "
-                                f"r err {val['val_r_err_deg']:.3f} deg")
+                                f"r err {val['val_r_err_deg']:.3f} deg" + drift)
                 save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc)
             log({"event": "checkpoint", "final": final, **state, **val})
         last_ckpt = time.perf_counter()

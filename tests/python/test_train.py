@@ -384,3 +384,60 @@ def test_a_run_starts_from_a_weights_file(tmp_path):
     start = [r for r in recs if r["event"] == "start"][0]
     assert start["layers"] == "fast" and start["selection"] in ("native", "torch")
     assert torch.load(run / "last.pt", weights_only=False)["trainer"]["step"] == 2
+
+
+def _corridor_sequence(root: Path, frames: int = 130) -> Path:
+    """A KITTI-layout scan sequence (Tr = identity: scans in camera 0's frame) that drives 1 m a
+    frame along z through a corridor of random points, long enough for the devkit's 100 m segments."""
+    from dslo_sim.kitti_io import write_poses, write_velodyne_bin
+    d = root / "07"
+    (d / "velodyne").mkdir(parents=True)
+    (d / "calib.txt").write_text("Tr: 1 0 0 0 0 1 0 0 0 0 1 0\n")
+    (d / "times.txt").write_text("".join(f"{0.1 * i:.6f}\n" for i in range(frames)))
+    rng = np.random.default_rng(3)
+    world = np.stack([rng.uniform(-20, 20, 40000), rng.uniform(-4, 1, 40000), rng.uniform(-30, frames + 30, 40000)], 1)
+    # 1 m a frame along z, with a small lateral sway (so that the lagged floor errs too).
+    poses = np.tile(np.eye(4), (frames, 1, 1))
+    poses[:, 2, 3] = np.arange(frames, dtype=float)
+    poses[:, 0, 3] = 0.5 * np.sin(np.arange(frames) / 7.0)
+    write_poses(d / "poses.txt", poses)
+    for k in range(frames):
+        local = world - poses[k, :3, 3]
+        local = local[np.abs(local[:, 2]) < 30]
+        write_velodyne_bin(d / "velodyne" / f"{k:06d}.bin",
+                           np.concatenate([local, np.zeros((len(local), 1))], 1).astype(np.float32))
+    return root
+
+
+def test_validation_by_stream_drift_chooses_best_by_drift(tmp_path):
+    """--val-stream runs each checkpoint through the C++ stream on whole sequences and logs the
+    drift against the floor; --best-by drift keeps the lowest; without --val-stream it is refused."""
+    if os.environ.get("DSLO_REQUIRE_BINDINGS") != "1":
+        pytest.importorskip("dslo", reason="the bindings are not installed (scripts/install_bindings.sh)")
+    from dslo_ref import selection
+    from dslo_train import fast
+    from dslo_train.train import main
+    cache, run = tmp_path / "cache", tmp_path / "run"
+    _tiny_cache(cache)
+    streams = _corridor_sequence(tmp_path / "streams")
+    (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
+    args = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
+            "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--device", "cpu",
+            "--val-batches", "1", "--max-steps", "1"]
+    try:
+        with pytest.raises(SystemExit, match="needs --val-stream"):
+            main(args + ["--best-by", "drift"])
+        with pytest.raises(SystemExit, match="no scans"):
+            main(args + ["--val-stream", str(tmp_path / "nowhere")])
+        assert main(args + ["--val-stream", str(streams), "--best-by", "drift"]) == 0
+    finally:
+        selection.use_native_selection(False)
+        fast.use_fused_batchnorm(False)
+    recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    final = [r for r in recs if r["event"] == "checkpoint"][-1]
+    assert np.isfinite(final["val_drift"]) and final["val_drift"] > 0
+    assert set(final["val_stream"]) == {"07"}
+    seq = final["val_stream"]["07"]
+    assert seq["floor_rte_pct"] >= 0 and len(seq["rotation_bias_deg"]) == 3
+    assert final["best_val_drift"] == final["val_drift"]
+    assert "drift" in torch.load(run / "best.pt", weights_only=False)["description"]
