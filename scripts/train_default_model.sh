@@ -7,7 +7,10 @@
 # distortion on ~70 % of 100-frame segments, lasers that differ, porous foliage, rough ground,
 # moving cars; sensor height, noise and dropout drawn per sequence), preprocessed once into
 # $CACHE. Validation (checkpoint choice): 07-10 frames 0-399 simulated with another seed (1), so
-# that no frame of the evaluation table (seed 0) chooses a checkpoint.
+# that no frame of the evaluation table (seed 0) chooses a checkpoint: preprocessed into $CACHE
+# for the per-pair validation, and as scans in $VAL_STREAM for the validation by drift
+# (dslo_train.stream_val: the checkpoint through the C++ stream, RTE / RRE against the floor),
+# which chooses best.pt (--best-by drift).
 #
 #   scripts/train_default_model.sh                 simulate + cache (once), train
 #   BUDGET=3600 scripts/train_default_model.sh     training time budget [s] (default 5400)
@@ -22,6 +25,9 @@
 #   EPOCH_SAMPLES=4000 LR_DECAY_EPOCHS=8           an "epoch" of this many samples; lr x0.7 every
 #                                                  LR_DECAY_EPOCHS of them
 #   RUN=data/run_m1 CACHE=data/cache_random        run and cache folders
+#   VAL_STREAM=data/sim_val/sequences              the validation scans (simulated once)
+#   CKPT_EVERY=1200                                seconds between checkpoints (each validates:
+#                                                  ~1-3 min for the stream over 1 600 frames)
 #   MAX_RSS_MB=8000                                stop cleanly above this (a process)
 #   EXPORT=1                                       export $RUN/best.pt to models/dslo_default.safetensors
 set -euo pipefail
@@ -38,6 +44,12 @@ run=${RUN:-data/run_m1}
   $py -m dslo_train.cache "$cache" --seqs 04,03,01,06,05,00,02 --seed 0 --realism random --kitti "$kitti"
 [[ -f $cache/10.npy ]] ||
   $py -m dslo_train.cache "$cache" --seqs 07,08,09,10 --seed 1 --realism random --frames 0:400 --kitti "$kitti"
+val_stream=${VAL_STREAM:-data/sim_val/sequences}
+for s in 07 08 09 10; do   # the same scans as the cache's validation frames (seed 1, variant = sequence)
+  [[ $(ls "$val_stream/$s/velodyne" 2>/dev/null | wc -l) -eq 400 ]] ||
+    $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$val_stream/$s" \
+      --frames 0:400 --seed 1 --realism random --variant $((10#$s))
+done
 
 nproc=${NPROC:-2}
 if (( nproc > 1 )); then
@@ -49,7 +61,8 @@ init=()
 [[ -n ${INIT-models/dslo_default.safetensors} ]] && init=(--init-weights "${INIT-models/dslo_default.safetensors}")
 "${launch[@]}" --cache "$cache" --train-seqs 00,01,02,03,04,05,06 \
   --val-seqs 07,08,09,10 --out "$run" --config sim2048 --batch-size 4 --threads 1 \
-  --ckpt-every 900 --val-batches 8 --skip-missing --resume --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
+  --ckpt-every "${CKPT_EVERY:-1200}" --val-batches 8 --val-stream "$val_stream" --best-by drift \
+  --skip-missing --resume --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
   --chain "${CHAIN:-6}" --epoch-samples "${EPOCH_SAMPLES:-4000}" --lr-decay-epochs "${LR_DECAY_EPOCHS:-8}" \
   --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" "${init[@]}"
 if [[ ${EXPORT:-0} == 1 ]]; then
