@@ -30,6 +30,32 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(nlohmann_json 3 REQUIRED)
 
+# The dense layers' matrix product (kernels/dense.cpp): libxsmm's JIT small-matrix kernels where
+# libxsmm is found (Debian's libxsmm-dev: static, PIC archives, linked into libdslo.so with their
+# symbols hidden, so no consumer needs it), else Eigen's product. libxsmm generates its code at
+# run time for the CPU it runs on, whatever DSLO_NATIVE / DSLO_ARCH (bench/PROFILE.md section 10).
+find_path(DSLO_XSMM_INCLUDE libxsmm.h)
+find_library(DSLO_XSMM_LIB NAMES libxsmm.a xsmm)
+find_library(DSLO_XSMM_NOBLAS_LIB NAMES libxsmmnoblas.a xsmmnoblas)
+set(dslo_xsmm_found OFF)
+if(DSLO_XSMM_INCLUDE AND DSLO_XSMM_LIB AND DSLO_XSMM_NOBLAS_LIB)
+  set(dslo_xsmm_found ON)
+endif()
+option(DSLO_WITH_LIBXSMM "Run the dense layers' products with libxsmm (default: ON when found)"
+       ${dslo_xsmm_found})
+set(DSLO_PRODUCT eigen)
+if(DSLO_WITH_LIBXSMM AND dslo_xsmm_found)
+  set(DSLO_PRODUCT libxsmm)
+  find_package(Threads REQUIRED)
+  message(STATUS "dslo: matrix product: libxsmm (${DSLO_XSMM_LIB}), Eigen for the rest")
+elseif(DSLO_WITH_LIBXSMM)
+  message(WARNING "dslo: DSLO_WITH_LIBXSMM is ON but libxsmm (libxsmm.h, libxsmm.a, "
+                  "libxsmmnoblas.a) was not found: the matrix product is Eigen's")
+  message(STATUS "dslo: matrix product: Eigen")
+else()
+  message(STATUS "dslo: matrix product: Eigen (DSLO_WITH_LIBXSMM=OFF)")
+endif()
+
 # Strict warnings on our own targets only; third-party headers are included as system headers.
 add_library(dslo_warnings INTERFACE)
 target_compile_options(dslo_warnings INTERFACE

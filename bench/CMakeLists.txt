@@ -29,7 +29,8 @@ endif()
 
 # Small-matrix GEMM libraries against Eigen at the frame's product shapes (issue 15, PROFILE.md
 # section 9): dslo_gemm_libs, a comparison built only where oneDNN (Debian's libdnnl-dev) or
-# libxsmm (libxsmm-dev) is found; nothing is required, and the library never links either.
+# libxsmm (libxsmm-dev) is found; nothing is required. The library itself links libxsmm where
+# found (DSLO_WITH_LIBXSMM, PROFILE.md section 10), never oneDNN.
 if(DSLO_BUILD_TOOLS)
   find_path(DSLO_DNNL_INCLUDE oneapi/dnnl/dnnl.hpp)
   find_library(DSLO_DNNL_LIB dnnl)

@@ -26,6 +26,7 @@
 #include "dslo/version.hpp"
 #include "frame_gemms.hpp"
 #include "gemm_rate.hpp"
+#include "kernels/dense.hpp"
 #include "synth/synth.hpp"
 
 namespace {
@@ -70,10 +71,10 @@ per point): 2 x rows x in x out a product, from the network's layer table and th
 sizes; bias, activations, gate arithmetic, softmax, max, gathers, kNN and FPS are not counted.
 "nominal" is the unsplit count of the layer graph (every layer over its concatenated input).
 GFLOP/s divides the executed FLOPs by the median latency. The GEMM bound: every product shape
-of the frame run through the engine's own product (kernels::linear, Eigen) with the engine's
-blocking at the same thread count, 2 warm-up + R timed runs, the median a shape, summed over
-the frame's products ("GEMM ms"); the rate is FLOPs / GEMM ms, and p50/bound is the frame's
-median latency over it (issue 15: <= 1.25).
+of the frame run through the engine's own product (kernels::linear: libxsmm's or Eigen's, the
+"matrix product" of the build line) with the engine's blocking at the same thread count, 2
+warm-up + R timed runs, the median a shape, summed over the frame's products ("GEMM ms"); the
+rate is FLOPs / GEMM ms, and p50/bound is the frame's median latency over it (issue 15: <= 1.25).
 exit codes: 0 ok, 1 runtime error, 2 usage error
 )";
 
@@ -401,6 +402,7 @@ int bench_main(int argc, char** argv) {
                         {"native_build", static_cast<bool>(DSLO_NATIVE_BUILD)},
                         {"dslo_version", DSLO_VERSION_STRING},
                         {"compiler", __VERSION__},
+                        {"product", dslo::kernels::product_library()},
                         {"model", model->path()},
                         {"model_description", model->description()},
                         {"model_num_points", model->config().num_points},
@@ -413,8 +415,8 @@ int bench_main(int argc, char** argv) {
     std::printf("dslo_bench %s\n", DSLO_VERSION_STRING);
     std::printf("cpu              %s (%u hardware threads)\n", cpu_model().c_str(),
                 std::thread::hardware_concurrency());
-    std::printf("build            -march=native %s, %s\n", DSLO_NATIVE_BUILD ? "on" : "off",
-                __VERSION__);
+    std::printf("build            -march=native %s, %s, matrix product %s\n",
+                DSLO_NATIVE_BUILD ? "on" : "off", __VERSION__, dslo::kernels::product_library());
     std::printf("model            %s\n", model->path().c_str());
     std::printf("description      %s\n",
                 model->description().empty() ? "(none)" : model->description().c_str());
@@ -544,10 +546,10 @@ int bench_main(int argc, char** argv) {
   }
   if (!no_gemm) {
     std::printf(
-        "\nGEMM bound: the frame's products at their own shapes through kernels::linear (Eigen),\n"
+        "\nGEMM bound: the frame's products at their own shapes through kernels::linear (%s),\n"
         "the engine's blocking, same threads; 2 warm-up + %d timed runs a shape, medians summed\n"
         "(timing took %.1f s in all)\n",
-        gemm_reps, gemm_spent_ms / 1e3);
+        dslo::kernels::product_library(), gemm_reps, gemm_spent_ms / 1e3);
     for (const auto& r : results) {
       if (!r.has_bound()) continue;
       std::printf(

@@ -2,7 +2,7 @@
 // The matrix products one DSLO frame executes, shape by shape, as the engine runs them
 // (issue 15: the FLOP count and the GEMM bound of dslo_bench).
 //
-// What is listed: every Eigen product the engine issues through kernels::linear / dense /
+// What is listed: every matrix product the engine issues through kernels::linear / dense /
 // dense_parallel / mlp / mlp_parallel (kernels/dense.cpp) for one push of the stream, with the
 // first layers split as kernels/layers/ splits them:
 //   cost volume embed.0 [G_ij, f_i, g_j]:   G per query pair (10 -> H), f per source point,

@@ -1,6 +1,7 @@
 // dslo_gemm_libs: oneDNN and libxsmm against Eigen at the frame's own product shapes (issue 15:
 // "measure them against Eigen at the network's shapes before choosing"; bench/PROFILE.md
-// section 9). A comparison only: the library links neither.
+// section 9). A comparison: its eigen columns are Eigen's product in any build (their Dense has
+// no weight_t); the library runs libxsmm where built with it (PROFILE.md section 10).
 //
 // Every distinct shape of frame_gemms() (one steady-state frame, first layers split) is run the
 // way the engine runs it: the rows cut into the shape's block_rows, one product call a block,

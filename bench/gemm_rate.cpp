@@ -39,8 +39,16 @@ double GemmTimer::shape_ms(const Gemm& g) {
   std::vector<float> y(rows * static_cast<std::size_t>(g.out), 0.f);
   fill(x, 0.1f);
   fill(w, 0.7f);
+  // W^T (layer_in, out), as the network binds it: the engine's product (libxsmm's, in a libxsmm
+  // build) runs, not Eigen's.
+  std::vector<float> wt(w.size());
+  const auto out = static_cast<std::size_t>(g.out), layer_in = static_cast<std::size_t>(g.layer_in);
+  for (std::size_t o = 0; o < out; ++o)
+    for (std::size_t i = 0; i < layer_in; ++i) wt[i * out + o] = w[o * layer_in + i];
   // Columns [col0, col0 + in) of the layer's (out, layer_in) weight, as Dense::columns() gives.
-  const kernels::Dense weight{w.data() + g.col0, nullptr, g.out, g.in, g.layer_in};
+  const kernels::Dense weight =
+      kernels::Dense{w.data(), nullptr, g.out, g.layer_in, g.layer_in, wt.data()}.columns(g.col0,
+                                                                                          g.in);
   const int block = std::max(1, g.block_rows);
   const int blocks = static_cast<int>((g.rows + block - 1) / block);
   auto body = [&](int b, int /*thread*/) {

@@ -3,7 +3,8 @@
 //
 // Every distinct shape of frame_gemms() (rows, in, out, rows per product, serial or parallel,
 // = or +=) is run the way the engine runs it: the rows cut into the same blocks, each block one
-// kernels::linear() call (the engine's Eigen product, kernels/dense.cpp; no bias, no activation),
+// kernels::linear() call (the engine's product, kernels/dense.cpp: libxsmm's in a libxsmm build,
+// with the weight's W^T bound as the network binds it, else Eigen's; no bias, no activation),
 // the blocks in a kernels::parallel_for() of the same thread count when the engine runs them in
 // parallel. The weight is a column slice of a (out, layer_in) matrix where the engine slices a
 // split first layer. `warmup` untimed runs, then `reps` timed ones; a shape's time is the median.

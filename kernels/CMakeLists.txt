@@ -37,6 +37,15 @@ target_link_libraries(dslo_kernels
   PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX dslo_arch
   PRIVATE dslo_warnings)
 target_compile_options(dslo_kernels PRIVATE -O3)
+# libxsmm (root CMakeLists.txt: DSLO_PRODUCT): only dense.cpp's product() calls it. Linked
+# PRIVATE: a static library passes the archives on to whatever links it (libdslo.so, the tests,
+# the Python extension), never to the installed package.
+if(DSLO_PRODUCT STREQUAL "libxsmm")
+  target_compile_definitions(dslo_kernels PRIVATE DSLO_HAVE_LIBXSMM=1)
+  target_include_directories(dslo_kernels SYSTEM PRIVATE ${DSLO_XSMM_INCLUDE})
+  target_link_libraries(dslo_kernels PRIVATE ${DSLO_XSMM_LIB} ${DSLO_XSMM_NOBLAS_LIB}
+                                             Threads::Threads ${CMAKE_DL_LIBS} m)
+endif()
 
 # Composite layers: arrays and weights in, arrays out, built from the kernels above.
 add_subdirectory(layers)

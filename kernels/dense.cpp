@@ -10,6 +10,10 @@
 #include "kernels/fast_exp.hpp"
 #include "kernels/parallel.hpp"
 
+#if defined(DSLO_HAVE_LIBXSMM)
+#include <libxsmm.h>
+#endif
+
 namespace dslo::kernels {
 namespace {
 
@@ -33,8 +37,8 @@ inline float activated(float v, Activation act) {
 }
 
 // The Eigen product of one chunk of rows: rows * in and out * in within kMaxProductFloats.
-void product(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
-             bool accumulate) {
+void eigen_product(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
+                   bool accumulate) {
   MapY Y(y, rows, w.out, Stride(ld_y));
   const MapX X(x, rows, w.in, Stride(ld_x));
   const MapX W(w.weight, w.out, w.in, Stride(w.stride()));
@@ -44,18 +48,60 @@ void product(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense
     Y.noalias() = X * W.transpose();
 }
 
-// Applies `step(row0, count)` to consecutive chunks of rows that keep each product operand
-// within kMaxProductFloats (see dense.hpp).
-template <typename Step>
-void by_chunks(int rows, const Dense& w, Step step) {
+#if defined(DSLO_HAVE_LIBXSMM)
+// libxsmm's registry and code cache, set up once when the library is loaded (never in a frame).
+struct XsmmInit {
+  XsmmInit() { libxsmm_init(); }
+};
+const XsmmInit g_xsmm_init;
+
+// Row-major y (rows, out) [+]= x (rows, in) W^T is, column-major, Y^T (out x rows, ld_y) [+]=
+// A (out x in, lda out) X^T (in x rows, ld_x), where A column-major is W^T row-major: weight_t.
+// libxsmm 1.17 has no JIT kernel for a transposed A, hence the bound copy. The kernel for the
+// call's (m, n, k, lda, ldb, ldc, beta) is generated on its first use (code pages mmap'd, no
+// heap) and found in libxsmm's thread-safe registry afterwards, without allocating. Returns
+// false where libxsmm declines the shape (then the caller runs Eigen's product).
+bool xsmm_product(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
+                  bool accumulate) {
+  const libxsmm_blasint lda = w.out, ldb = ld_x, ldc = ld_y;
+  const float alpha = 1.f, beta = accumulate ? 1.f : 0.f;
+  const int flags = LIBXSMM_GEMM_FLAG_NONE;
+  const libxsmm_smmfunction kernel =
+      libxsmm_smmdispatch(w.out, rows, w.in, &lda, &ldb, &ldc, &alpha, &beta, &flags, nullptr);
+  if (kernel == nullptr) return false;
+  kernel(w.weight_t, x, y);
+  return true;
+}
+#endif
+
+// The one matrix product of the library: y (rows, ld_y) [+]= x (rows, ld_x) W^T. libxsmm for a
+// Dense with weight_t in a libxsmm build (all rows in one call), else Eigen's product over
+// chunks of rows that keep each operand within kMaxProductFloats (see dense.hpp).
+void product(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
+             bool accumulate) {
   if (static_cast<long long>(w.out) * w.in > kMaxProductFloats)
     throw std::invalid_argument("dslo::kernels::linear: a " + std::to_string(w.out) + " x " +
                                 std::to_string(w.in) + " weight exceeds kMaxProductFloats");
+#if defined(DSLO_HAVE_LIBXSMM)
+  if (w.weight_t != nullptr && xsmm_product(y, ld_y, x, ld_x, rows, w, accumulate)) return;
+#endif
   const int chunk = std::max(1, kMaxProductFloats / std::max(1, w.in));
-  for (int r0 = 0; r0 < rows; r0 += chunk) step(r0, std::min(chunk, rows - r0));
+  for (int r0 = 0; r0 < rows; r0 += chunk)
+    eigen_product(y + sz(r0) * sz(ld_y), ld_y, x + sz(r0) * sz(ld_x), ld_x,
+                  std::min(chunk, rows - r0), w, accumulate);
 }
 
 }  // namespace
+
+const char* product_library() { return product_uses_weight_t() ? "libxsmm" : "eigen"; }
+
+bool product_uses_weight_t() {
+#if defined(DSLO_HAVE_LIBXSMM)
+  return true;
+#else
+  return false;
+#endif
+}
 
 int Mlp::max_width() const {
   int w = 0;
@@ -66,9 +112,7 @@ int Mlp::max_width() const {
 void linear(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& w,
             bool accumulate) {
   if (rows <= 0) return;
-  by_chunks(rows, w, [&](int r0, int n) {
-    product(y + sz(r0) * sz(ld_y), ld_y, x + sz(r0) * sz(ld_x), ld_x, n, w, accumulate);
-  });
+  product(y, ld_y, x, ld_x, rows, w, accumulate);
   if (w.bias != nullptr)
     for (int r = 0; r < rows; ++r) {
       float* row = y + sz(r) * sz(ld_y);
@@ -104,9 +148,7 @@ void dense(float* y, int ld_y, const float* x, int ld_x, int rows, const Dense& 
   }
   // The common case (an MLP layer): one pass over the output for bias and ReLU together.
   if (rows <= 0) return;
-  by_chunks(rows, w, [&](int r0, int n) {
-    product(y + sz(r0) * sz(ld_y), ld_y, x + sz(r0) * sz(ld_x), ld_x, n, w, false);
-  });
+  product(y, ld_y, x, ld_x, rows, w, false);
   for (int r = 0; r < rows; ++r) {
     float* row = y + sz(r) * sz(ld_y);
     for (int c = 0; c < w.out; ++c) row[c] = std::max(row[c] + w.bias[c], 0.f);

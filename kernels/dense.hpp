@@ -15,6 +15,15 @@
 // so linear() cuts the rows into chunks of at most kMaxProductFloats / in rows and refuses a
 // weight larger than kMaxProductFloats: then no block can reach the limit, whatever the caches.
 // (A 480 MiB L3 made Eigen choose 129 KiB blocks for 512 pair rows, and the frame allocated.)
+//
+// Which product runs: built with libxsmm (CMake DSLO_WITH_LIBXSMM, on where libxsmm is found),
+// a Dense that carries its transposed weight (weight_t: the network binds one for every layer)
+// is multiplied by a libxsmm JIT kernel, dispatched by shape on first use and looked up in
+// libxsmm's registry afterwards (no allocation), because it ran the frame's products in ~0.7x
+// Eigen's time and a whole frame in 0.72-0.84x at 1 thread (bench/PROFILE.md sections 9, 10);
+// otherwise (no weight_t, no libxsmm, or a shape libxsmm declines) Eigen's. Either is
+// deterministic per call, so the fixed row blocks keep results bit-identical for any thread
+// count; the two differ from each other by rounding only (<= ~1e-6 relative).
 #include <cstddef>
 
 namespace dslo::kernels {
@@ -27,13 +36,30 @@ struct Dense {
   const float* bias = nullptr;    ///< (out) or nullptr
   int out = 0, in = 0;
   int ld = 0;  ///< row stride of `weight` [floats]; 0 means `in`
+  /// W^T, (in, out) row-major (rows [0, in) used), the same values as `weight`, or nullptr: the
+  /// libxsmm product's operand (see the header comment); without it the product is Eigen's.
+  const float* weight_t = nullptr;
 
   [[nodiscard]] int stride() const { return ld > 0 ? ld : in; }
-  /// Columns [first, first + count) of W, without the bias.
+  /// Columns [first, first + count) of W, without the bias (rows of W^T).
   [[nodiscard]] Dense columns(int first, int count) const {
-    return Dense{weight + first, nullptr, out, count, stride()};
+    return Dense{
+        weight + first,
+        nullptr,
+        out,
+        count,
+        stride(),
+        weight_t != nullptr ? weight_t + static_cast<std::ptrdiff_t>(first) * out : nullptr};
   }
 };
+
+/// The product linear() runs for a Dense with weight_t: "libxsmm" in a libxsmm build, else
+/// "eigen" (a Dense without weight_t always gets Eigen's).
+const char* product_library();
+
+/// Whether linear() reads Dense::weight_t (a libxsmm build): weight binding makes the transposed
+/// copies only then.
+bool product_uses_weight_t();
 
 enum class Activation { kNone, kRelu, kSigmoid, kTanh };
 

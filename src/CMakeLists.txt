@@ -30,6 +30,13 @@ target_link_libraries(dslo
   PRIVATE dslo_refine dslo_layers dslo_kernels nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX
           dslo_warnings dslo_arch)
 target_compile_options(dslo PRIVATE -O3)
+# libxsmm's archives (dslo_kernels' product) stay inside libdslo.so: their symbols are not
+# exported, so they are not part of its ABI and never interpose on another copy in a program.
+if(DSLO_PRODUCT STREQUAL "libxsmm")
+  get_filename_component(xsmm_a ${DSLO_XSMM_LIB} NAME)
+  get_filename_component(xsmm_noblas_a ${DSLO_XSMM_NOBLAS_LIB} NAME)
+  target_link_options(dslo PRIVATE "LINKER:--exclude-libs,${xsmm_a}:${xsmm_noblas_a}")
+endif()
 
 # Internal headers (src/, kernels/) for the engine tests and the benchmark, never installed.
 add_library(dslo_internal INTERFACE)

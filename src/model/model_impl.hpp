@@ -1,6 +1,8 @@
 #pragma once
 // dslo::ModelImpl: the loaded weights file and the network weights bound to it. Immutable after
 // construction, so one instance serves any number of streams and threads.
+#include <vector>
+
 #include "network/weights.hpp"
 #include "weights/weights_file.hpp"
 
@@ -9,7 +11,7 @@ namespace dslo {
 class ModelImpl {
  public:
   explicit ModelImpl(weights::WeightsFile file)
-      : file_(checked(std::move(file))), weights_(network::bind_weights(file_)) {}
+      : file_(checked(std::move(file))), weights_(network::bind_weights(file_, &transposed_)) {}
   ModelImpl(const ModelImpl&) = delete;
   ModelImpl& operator=(const ModelImpl&) = delete;
 
@@ -23,6 +25,7 @@ class ModelImpl {
     return file;
   }
   weights::WeightsFile file_;        // owns the float data ...
+  std::vector<float> transposed_;    // ... and the product's W^T copies (libxsmm build) ...
   network::NetworkWeights weights_;  // ... these views point into (so the class is not movable)
 };
 

@@ -5,6 +5,8 @@
 #include <vector>
 
 #include "dslo/error.hpp"
+#include "kernels/dense.hpp"
+#include "kernels/types.hpp"
 
 namespace dslo::network {
 
@@ -37,12 +39,27 @@ void check_network_file(const weights::WeightsFile& file) {
   }
 }
 
-NetworkWeights bind_weights(const weights::WeightsFile& file) {
+NetworkWeights bind_weights(const weights::WeightsFile& file, std::vector<float>* transposed) {
   NetworkWeights w;
+  std::vector<kernels::Dense*> layers;
+  std::size_t floats = 0;
   for_each_layer(w, [&](kernels::Dense& d, const LayerSpec& s) {
     d.weight = file.get(s.name + ".weight", {s.out, s.in});
     d.bias = file.get(s.name + ".bias", {s.out});
+    layers.push_back(&d);
+    floats += kernels::sz(s.out) * kernels::sz(s.in);
   });
+  if (transposed == nullptr || !kernels::product_uses_weight_t()) return w;
+  // W (out, in) row-major -> W^T (in, out) row-major, one block a layer, in the walk's order.
+  transposed->assign(floats, 0.f);
+  float* at = transposed->data();
+  for (kernels::Dense* d : layers) {
+    const std::size_t out = kernels::sz(d->out), in = kernels::sz(d->in);
+    for (std::size_t o = 0; o < out; ++o)
+      for (std::size_t i = 0; i < in; ++i) at[i * out + o] = d->weight[o * in + i];
+    d->weight_t = at;
+    at += out * in;
+  }
   return w;
 }
 

@@ -30,15 +30,23 @@ std::size_t u(int v) { return static_cast<std::size_t>(v); }
 constexpr double kTol = 1e-5;
 constexpr float kUntouched = -12345.f;
 
-// Owns the weights of one random layer (out, in), optionally stored with a row stride ld > in.
+// Owns the weights of one random layer (out, in), optionally stored with a row stride ld > in,
+// and W^T as the network binds it (weight_t: the libxsmm product's operand, in a libxsmm build).
 struct Layer {
-  std::vector<float> w, b;
+  std::vector<float> w, b, wt;
   k::Dense view;
   Layer(int out, int in, std::uint32_t seed, bool bias = true, int ld = 0)
       : w(k::test::random_values(u(out) * u(ld > 0 ? ld : in), seed,
                                  1.f / std::sqrt(static_cast<float>(in)))),
-        b(bias ? k::test::random_values(u(out), seed + 1000u, 0.1f) : std::vector<float>()) {
-    view = {w.data(), bias ? b.data() : nullptr, out, in, ld};
+        b(bias ? k::test::random_values(u(out), seed + 1000u, 0.1f) : std::vector<float>()),
+        wt(k::test::transposed(w, out, in, ld)) {
+    view = {w.data(), bias ? b.data() : nullptr, out, in, ld, wt.data()};
+  }
+  /// The same layer without weight_t: Eigen's product in any build.
+  [[nodiscard]] k::Dense eigen() const {
+    k::Dense d = view;
+    d.weight_t = nullptr;
+    return d;
   }
 };
 
@@ -121,6 +129,41 @@ TEST_CASE("linear matches dense_reference, with and without bias, and accumulate
     k::linear(acc.data(), out, x.data(), in, rows, layer.view, true);
     for (std::size_t e = 0; e < acc.size(); ++e) want_acc[e] = y0[e] + want[e];
     check_close(acc, want_acc);
+  }
+}
+
+// Every Layer above carries weight_t, so in a libxsmm build the tests run libxsmm's product; this
+// one also runs Eigen's (the same Dense without weight_t) beside it: both match the reference,
+// with strided x and y, column slices (rows of W^T) and both beta (= and +=), and agree closely.
+TEST_CASE("the libxsmm product (weight_t) and Eigen's both match, strided and sliced") {
+  INFO("product " << k::product_library());
+  CHECK(std::string(k::product_library()) == (k::product_uses_weight_t() ? "libxsmm" : "eigen"));
+  const auto [rows, out, in, first] = GENERATE(table<int, int, int, int>(
+      {{1, 3, 7, 0}, {128, 64, 144, 0}, {512, 128, 10, 0}, {510, 64, 128, 3}, {77, 16, 6, 2}}));
+  const int full_in = in + first + 5, ld_x = in + 3, ld_y = out + 7;
+  const Layer layer(out, full_in, 23u);
+  const k::Dense xs = layer.view.columns(first, in), eig = layer.eigen().columns(first, in);
+  CHECK(xs.weight_t == layer.wt.data() + u(first) * u(out));
+  CHECK(eig.weight_t == nullptr);
+  const auto x = k::test::random_values(u(rows) * u(ld_x), 24u);
+  const auto y0 = k::test::random_values(u(rows) * u(ld_y), 25u);
+  const auto want = reference(x, ld_x, rows, xs, Activation::kNone);
+  INFO("rows " << rows << ", " << out << " x " << in << " of " << full_in << " from " << first);
+  for (const bool accumulate : {false, true}) {
+    std::vector<float> want_y = y0;
+    for (int r = 0; r < rows; ++r)
+      for (int c = 0; c < out; ++c)
+        want_y[u(r) * u(ld_y) + u(c)] =
+            (accumulate ? y0[u(r) * u(ld_y) + u(c)] : 0.f) + want[u(r) * u(out) + u(c)];
+    std::vector<float> a = y0, b = y0, again = y0;
+    k::linear(a.data(), ld_y, x.data(), ld_x, rows, xs, accumulate);
+    k::linear(b.data(), ld_y, x.data(), ld_x, rows, eig, accumulate);
+    k::linear(again.data(), ld_y, x.data(), ld_x, rows, xs, accumulate);
+    INFO("accumulate " << accumulate);
+    check_close(a, want_y);  // the padding columns [out, ld_y) are y0 in both
+    check_close(b, want_y);
+    check_close(a, b, 2e-6);
+    CHECK(again == a);
   }
 }
 

@@ -87,8 +87,9 @@ namespace {
 std::size_t u(int v) { return static_cast<std::size_t>(v); }
 
 // Random weights of an MLP (in, w0, w1, ...), owned.
+// With W^T as weight_t, as the network binds it: a libxsmm build runs libxsmm's product here.
 struct Weights {
-  std::vector<std::vector<float>> w, b;
+  std::vector<std::vector<float>> w, b, wt;
   k::Mlp mlp;
   Weights(const std::vector<int>& widths, std::uint32_t seed) {
     for (std::size_t l = 1; l < widths.size(); ++l) {
@@ -96,10 +97,11 @@ struct Weights {
                                          seed + static_cast<std::uint32_t>(l), 0.1f));
       b.push_back(
           k::test::random_values(u(widths[l]), seed + 100u + static_cast<std::uint32_t>(l), 0.1f));
+      wt.push_back(k::test::transposed(w.back(), widths[l], widths[l - 1]));
     }
     mlp.depth = static_cast<int>(w.size());
     for (std::size_t l = 0; l < w.size(); ++l)
-      mlp.layer[l] = {w[l].data(), b[l].data(), widths[l + 1], widths[l], 0};
+      mlp.layer[l] = {w[l].data(), b[l].data(), widths[l + 1], widths[l], 0, wt[l].data()};
   }
 };
 
@@ -174,9 +176,12 @@ TEST_CASE("kernels allocate nothing in steady state, at 1 and 2 threads") {
                                       k::mlp_parallel_scratch_floats(mask.mlp, 2),
                                       k::mlp_scratch_floats(pyramid.mlp, m * kk)}));
   std::vector<float> mask_out(u(m) * 64), pooled(64);
-  // A 128 x 256 layer over 2048 rows: several kMaxProductFloats chunks per row block.
+  // A 128 x 256 layer over 2048 rows: several kMaxProductFloats chunks per row block (Eigen's
+  // product: no weight_t), and the same with weight_t (libxsmm's, in a libxsmm build).
   const auto wide_w = k::test::random_values(128u * 256u, 50u, 0.05f);
+  const auto wide_wt = k::test::transposed(wide_w, 128, 256);
   const k::Dense wide{wide_w.data(), nullptr, 128, 256, 0};
+  const k::Dense wide_t{wide_w.data(), nullptr, 128, 256, 0, wide_wt.data()};
   k::Pose pose;
   pose.q = k::quat_normalize({0.9f, 0.1f, -0.2f, 0.05f});
   pose.t[0] = 0.3f;
@@ -236,6 +241,11 @@ TEST_CASE("kernels allocate nothing in steady state, at 1 and 2 threads") {
       {"dense_parallel (128 x 256)",
        [&] {
          k::dense_parallel(big_out.data(), 128, big_in.data(), 256, m, wide, k::Activation::kRelu,
+                           false, threads);
+       }},
+      {"dense_parallel (128 x 256, weight_t)",
+       [&] {
+         k::dense_parallel(big_out.data(), 128, big_in.data(), 256, m, wide_t, k::Activation::kRelu,
                            false, threads);
        }},
       {"mlp_parallel (mask)",

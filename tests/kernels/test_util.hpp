@@ -85,6 +85,17 @@ inline std::vector<Index> random_indices(std::size_t count, int n, std::uint32_t
 }
 
 /// max_i |a_i - b_i| / (1 + |b_i|): the error measure of the float-vs-reference checks.
+/// W^T (in, out) row-major of W (out, ld) row-major, columns [0, in): what the network binds as
+/// Dense::weight_t, the libxsmm product's operand (a Eigen build ignores it).
+inline std::vector<float> transposed(const std::vector<float>& w, int out, int in, int ld = 0) {
+  const auto o_n = static_cast<std::size_t>(out), i_n = static_cast<std::size_t>(in);
+  const auto stride = static_cast<std::size_t>(ld > 0 ? ld : in);
+  std::vector<float> t(o_n * i_n);
+  for (std::size_t o = 0; o < o_n; ++o)
+    for (std::size_t i = 0; i < i_n; ++i) t[i * o_n + o] = w[o * stride + i];
+  return t;
+}
+
 inline double max_rel_error(const std::vector<float>& a, const std::vector<float>& b) {
   double worst = a.size() == b.size() ? 0.0 : std::numeric_limits<double>::infinity();
   for (std::size_t i = 0; i < std::min(a.size(), b.size()); ++i) {

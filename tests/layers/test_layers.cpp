@@ -70,13 +70,17 @@ std::vector<k::Index> knn(const std::vector<float>& queries, const std::vector<f
 
 // A random dense layer (out, in) with bias, weights ~ N(0, 1/in), owned. Not copyable (the view
 // points into the vectors).
+// W^T is bound as weight_t, as the network does: a libxsmm build runs libxsmm's product.
 struct RandomDense {
-  std::vector<float> w, b;
+  std::vector<float> w, b, wt;
   k::Dense view;
   RandomDense(int out, int in, std::mt19937& rng)
       : w(random_values(u(out) * u(in), rng, 1.f / std::sqrt(static_cast<float>(in)))),
-        b(random_values(u(out), rng, 0.1f)) {
-    view = {w.data(), b.data(), out, in, in};
+        b(random_values(u(out), rng, 0.1f)),
+        wt(u(out) * u(in)) {
+    for (std::size_t o = 0; o < u(out); ++o)
+      for (std::size_t i = 0; i < u(in); ++i) wt[i * u(out) + o] = w[o * u(in) + i];
+    view = {w.data(), b.data(), out, in, in, wt.data()};
   }
   RandomDense(const RandomDense&) = delete;
   RandomDense& operator=(const RandomDense&) = delete;
