@@ -94,6 +94,11 @@ def _rotation_vectors(R: np.ndarray) -> np.ndarray:
     return axis * scale[:, None]
 
 
+def relative_motions(poses: np.ndarray) -> np.ndarray:
+    """Frame-to-frame motions inv(P_t-1) P_t of a trajectory (n, 4, 4) -> (n-1, 4, 4)."""
+    return np.einsum("nij,njk->nik", np.linalg.inv(poses[:-1]), poses[1:])
+
+
 def rotation_bias(est: np.ndarray, gt: np.ndarray) -> dict:
     """The mean frame-to-frame rotation error, as a vector in camera 0's axes (x pitch, y yaw,
     z roll) [deg a frame], and its spread: the error of frame t is the axis-angle of
@@ -102,8 +107,7 @@ def rotation_bias(est: np.ndarray, gt: np.ndarray) -> dict:
     random walk, so this separates what biases a model from what makes it noisy."""
     if est.shape != gt.shape:
         raise ValueError(f"estimate has {len(est)} poses, ground truth {len(gt)}")
-    rel_est = np.einsum("nij,njk->nik", np.linalg.inv(est[:-1]), est[1:])
-    rel_gt = np.einsum("nij,njk->nik", np.linalg.inv(gt[:-1]), gt[1:])
+    rel_est, rel_gt = relative_motions(est), relative_motions(gt)
     err = np.einsum("nji,njk->nik", rel_gt[:, :3, :3], rel_est[:, :3, :3])  # R_gt^T R_est
     v = np.degrees(_rotation_vectors(err))
     return {"rotation_bias_deg": [float(x) for x in v.mean(axis=0)],

@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from dslo_sim.kitti_io import read_calib_tr, read_poses, read_velodyne_bin, write_poses, write_velodyne_bin
 
-from .metrics import kitti_metrics, rotation_bias
+from .metrics import kitti_metrics, relative_motions, rotation_bias
 
 MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])  # camera 0's x -> -x; its own inverse
 
@@ -60,11 +60,6 @@ def mirror_sequence(src: str | Path, dst: str | Path) -> int:
     return len(scans)
 
 
-def relative(poses: np.ndarray) -> np.ndarray:
-    """Frame-to-frame motions inv(P_t-1) P_t, (n-1, 4, 4)."""
-    return np.einsum("nij,njk->nik", np.linalg.inv(poses[:-1]), poses[1:])
-
-
 def compose(motions: np.ndarray) -> np.ndarray:
     """The trajectory (n+1, 4, 4) from the identity through the motions."""
     out = [np.eye(4)]
@@ -78,8 +73,8 @@ def mirror_average(est: np.ndarray, est_mirrored: np.ndarray) -> np.ndarray:
     reflected back: rotations at the geodesic midpoint, translations the mean. -> trajectory."""
     if est.shape != est_mirrored.shape:
         raise ValueError(f"{len(est)} poses against {len(est_mirrored)} mirrored")
-    a = relative(est)
-    b = np.einsum("ij,njk,kl->nil", MIRROR, relative(est_mirrored), MIRROR)
+    a = relative_motions(est)
+    b = np.einsum("ij,njk,kl->nil", MIRROR, relative_motions(est_mirrored), MIRROR)
     ra, rb = Rotation.from_matrix(a[:, :3, :3]), Rotation.from_matrix(b[:, :3, :3])
     mid = ra * Rotation.from_rotvec(0.5 * (ra.inv() * rb).as_rotvec())
     avg = np.tile(np.eye(4), (len(a), 1, 1))

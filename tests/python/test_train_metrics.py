@@ -104,10 +104,11 @@ def _turning(n: int) -> np.ndarray:
 def _with_bias(gt: np.ndarray, bias_deg) -> np.ndarray:
     """gt's motions, each followed by the same small rotation (a constant bias a frame)."""
     from scipy.spatial.transform import Rotation
-    from dslo_train.symmetry import compose, relative
+    from dslo_train.metrics import relative_motions
+    from dslo_train.symmetry import compose
     b = np.eye(4)
     b[:3, :3] = Rotation.from_rotvec(np.radians(bias_deg)).as_matrix()
-    return compose(relative(gt) @ b)
+    return compose(relative_motions(gt) @ b)
 
 
 def test_rotation_bias_is_the_constant_error_a_frame():
