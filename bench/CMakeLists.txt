@@ -39,21 +39,23 @@ if(DSLO_BUILD_TOOLS)
   find_library(DSLO_XSMM_NOBLAS_LIB NAMES libxsmmnoblas.a xsmmnoblas)
   set(gemm_libs_defs)
   set(gemm_libs_links)
+  set(gemm_libs_includes)  # only the found ones: a NOTFOUND include directory fails the generate step
   if(DSLO_DNNL_INCLUDE AND DSLO_DNNL_LIB)
     list(APPEND gemm_libs_defs DSLO_HAVE_DNNL=1)
     list(APPEND gemm_libs_links ${DSLO_DNNL_LIB})
+    list(APPEND gemm_libs_includes ${DSLO_DNNL_INCLUDE})
   endif()
   if(DSLO_XSMM_INCLUDE AND DSLO_XSMM_LIB AND DSLO_XSMM_NOBLAS_LIB)
     list(APPEND gemm_libs_defs DSLO_HAVE_XSMM=1)
     list(APPEND gemm_libs_links ${DSLO_XSMM_LIB} ${DSLO_XSMM_NOBLAS_LIB} ${CMAKE_DL_LIBS} m)
+    list(APPEND gemm_libs_includes ${DSLO_XSMM_INCLUDE})
   endif()
   if(gemm_libs_defs)
     find_package(Threads REQUIRED)
     # The allocation counter of the tests (malloc and operator new interposed for the process).
     add_executable(dslo_gemm_libs gemm_libs.cpp ${PROJECT_SOURCE_DIR}/tests/alloc_counter.cpp)
     target_include_directories(dslo_gemm_libs PRIVATE ${PROJECT_SOURCE_DIR}/tests)
-    target_include_directories(dslo_gemm_libs SYSTEM PRIVATE ${DSLO_DNNL_INCLUDE}
-                                                             ${DSLO_XSMM_INCLUDE})
+    target_include_directories(dslo_gemm_libs SYSTEM PRIVATE ${gemm_libs_includes})
     target_compile_definitions(dslo_gemm_libs PRIVATE ${gemm_libs_defs}
       DSLO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
     target_link_libraries(dslo_gemm_libs PRIVATE dslo dslo_bench_gemms dslo_kernels
