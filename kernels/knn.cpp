@@ -17,6 +17,14 @@ namespace {
 constexpr double kPointsPerCell = 6;  // target occupancy of an occupied cell
 constexpr int kSizingPasses = 3;
 
+// Lower bound on the distance from coordinate qa to cell `index` of an axis (origin, cell edge),
+// less the binning margin of search_one's stopping rule (1e-4 m): 0 inside or near the cell.
+inline double cell_gap(double qa, double origin, double cell, int index) {
+  const double below = origin + index * cell - qa;
+  const double above = qa - (origin + (index + 1) * cell);
+  return std::max(0.0, std::max(below, above) - 1e-4);
+}
+
 }  // namespace
 
 void GridKnn::reserve(int max_n) {
@@ -118,7 +126,7 @@ void GridKnn::set_points(const float* xyz, int n) {
   cell_start_[0] = 0;
 }
 
-void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k, float* d2) const {
+void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k) const {
   if (!std::isfinite(q[0]) || !std::isfinite(q[1]) || !std::isfinite(q[2])) {
     // A non-finite query (warped by a non-finite pose) has no nearest points, and the shell
     // search below would stop early with part of the row unwritten: the first points in index
@@ -127,27 +135,39 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k, float* d2
     return;
   }
   const int kk = std::min(k, n_);
+  float d2[kMaxK];
   int count = 0;
-  // Insert (d, i) into the sorted buffer of the kk best by (d2, index).
-  auto insert = [&](float d, std::int32_t i) {
-    if (count == kk && !(d < d2[kk - 1] || (d == d2[kk - 1] && i < out_idx[kk - 1]))) return;
-    int p = count < kk ? count++ : kk - 1;
-    while (p > 0 && (d < d2[p - 1] || (d == d2[p - 1] && i < out_idx[p - 1]))) {
-      d2[p] = d2[p - 1];
-      out_idx[p] = out_idx[p - 1];
-      --p;
+  // Insert (d, i) into the sorted list of the kk best by (d2, index).
+  auto scan = [&](std::int32_t s0, std::int32_t s1) {
+    const float* p = sorted_xyz_.data();
+    for (std::int32_t s = s0; s < s1; ++s) {
+      const float d = kernels::squared_distance(q, p + 3 * static_cast<std::size_t>(s));
+      const std::int32_t i = sorted_idx_[static_cast<std::size_t>(s)];
+      if (count == kk && !(d < d2[kk - 1] || (d == d2[kk - 1] && i < out_idx[kk - 1]))) continue;
+      int at = count < kk ? count++ : kk - 1;
+      while (at > 0 && (d < d2[at - 1] || (d == d2[at - 1] && i < out_idx[at - 1]))) {
+        d2[at] = d2[at - 1];
+        out_idx[at] = out_idx[at - 1];
+        --at;
+      }
+      d2[at] = d;
+      out_idx[at] = i;
     }
-    d2[p] = d;
-    out_idx[p] = i;
   };
-  auto scan_cell = [&](int x, int y, int z) {
-    const auto c = (static_cast<std::size_t>(z) * static_cast<std::size_t>(g_[1]) +
-                    static_cast<std::size_t>(y)) *
-                       static_cast<std::size_t>(g_[0]) +
-                   static_cast<std::size_t>(x);
-    for (std::int32_t s = cell_start_[c]; s < cell_start_[c + 1]; ++s)
-      insert(kernels::squared_distance(q, sorted_xyz_.data() + 3 * static_cast<std::size_t>(s)),
-             sorted_idx_[static_cast<std::size_t>(s)]);
+  const auto gx = static_cast<std::size_t>(g_[0]), gy = static_cast<std::size_t>(g_[1]);
+  auto cell_index = [&](int x, int y, int z) {
+    return (static_cast<std::size_t>(z) * gy + static_cast<std::size_t>(y)) * gx +
+           static_cast<std::size_t>(x);
+  };
+  // A row (y, z) of cells wholly farther than the kk-th best is not read (its nearest face is
+  // beyond it). The gaps carry the binning margin (cell_gap) and d2 a relative one, so no tie can
+  // hide in a skipped row. (Cutting the rows' x ranges the same way was measured: slower, a
+  // square root per row for the few cells it drops.)
+  auto row_beyond = [&](int y, int z) {
+    if (count < kk) return false;
+    const double gap_y = cell_gap(q[1], min_[1], cell_, y);
+    const double gap_z = cell_gap(q[2], min_[2], cell_, z);
+    return (gap_y * gap_y + gap_z * gap_z) * (1.0 - 1e-5) > static_cast<double>(d2[kk - 1]);
   };
   const int c[3] = {bin(q, 0), bin(q, 1), bin(q, 2)};
   const double inf = std::numeric_limits<double>::infinity();
@@ -161,12 +181,19 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k, float* d2
     for (int z = lo[2]; z <= hi[2]; ++z) {
       const bool z_face = z == c[2] - r || z == c[2] + r;
       for (int y = lo[1]; y <= hi[1]; ++y) {
+        if (row_beyond(y, z)) continue;
         const bool yz_face = z_face || y == c[1] - r || y == c[1] + r;
-        if (yz_face) {
-          for (int x = lo[0]; x <= hi[0]; ++x) scan_cell(x, y, z);
+        if (yz_face) {  // the whole row lies on the shell: one contiguous range of points
+          scan(cell_start_[cell_index(lo[0], y, z)], cell_start_[cell_index(hi[0], y, z) + 1]);
         } else {  // interior row: only its two ends lie on the shell
-          if (c[0] - r >= 0) scan_cell(c[0] - r, y, z);
-          if (r > 0 && c[0] + r < g_[0]) scan_cell(c[0] + r, y, z);
+          if (c[0] - r >= 0) {
+            const auto e = cell_index(c[0] - r, y, z);
+            scan(cell_start_[e], cell_start_[e + 1]);
+          }
+          if (r > 0 && c[0] + r < g_[0]) {
+            const auto e = cell_index(c[0] + r, y, z);
+            scan(cell_start_[e], cell_start_[e + 1]);
+          }
         }
       }
     }
@@ -198,8 +225,7 @@ void GridKnn::search(std::int32_t* out_idx, const float* queries, int m, int k,
   // Small searches stay on the calling thread: a parallel region costs more than they do.
   const int threads = m * k >= 2048 ? num_threads : 1;
   parallel_for(m, threads, [&](int i, int /*thread*/) {
-    float d2[kMaxK];
-    search_one(out_idx + sz(i) * sz(k), queries + 3 * sz(i), k, d2);
+    search_one(out_idx + sz(i) * sz(k), queries + 3 * sz(i), k);
   });
 }
 

@@ -2,8 +2,10 @@
 // Exact k-nearest neighbours over a uniform 3-D voxel grid. LiDAR points lie on surfaces (ground,
 // facades, cars), so the cell size is chosen from the *occupied* cells: a few passes shrink or grow
 // it until an occupied cell holds about kPointsPerCell points. A query then visits a few shells of
-// cells around its own instead of the whole set. Results are identical to knn_reference() (same
-// d2 formula, compiled without FMA; ties by lower index), which tests/kernels/test_knn.cpp checks.
+// cells around its own instead of the whole set, and skips the rows of cells of a shell that lie
+// wholly beyond its k-th best so far (a row of cells is one contiguous run of sorted points).
+// Results are identical to knn_reference() (same d2 formula, compiled without FMA; ties by lower
+// index), which tests/kernels/test_knn.cpp checks.
 //
 // Tie rule (docs/layer_graph.md decision 3): neighbours are ordered by the exact float32 squared
 // distance d2 = (dx*dx + dy*dy) + dz*dz (kernels/distance.hpp), then by lower index. When k > n
@@ -59,7 +61,7 @@ class GridKnn {
   int bin(const float* p, int axis) const;
   void layout(float cell, const float* max);  // sets cell_ and g_ for this cell edge
   int occupied_cells(const float* xyz);       // bins every point, returns the occupied count
-  void search_one(std::int32_t* out_idx, const float* q, int k, float* d2_buf) const;
+  void search_one(std::int32_t* out_idx, const float* q, int k) const;
 };
 
 /// Plain serial reference of GridKnn::search: full distance list, std::sort by (d2, index).
