@@ -43,9 +43,16 @@ void softmax_weighted_sum(float* out, int ld_out, const float* logits, int ld_lo
   for (int i = 0; i < m; ++i) {
     const float* a = logits + sz(i) * sz(k) * sz(ld_logits);
     std::copy(a, a + c, max_a);
-    for (int j = 1; j < k; ++j)
-      for (int ch = 0; ch < c; ++ch)
-        max_a[ch] = std::max(max_a[ch], a[sz(j) * sz(ld_logits) + sz(ch)]);
+    // std::max's value spelled out (m < v ? v : m, the same result, NaN included) on a row
+    // pointer: through std::max's references GCC 12 kept this loop scalar, with a branch per
+    // element (~45 % of the kernel's time).
+    for (int j = 1; j < k; ++j) {
+      const float* aj = a + sz(j) * sz(ld_logits);
+      for (int ch = 0; ch < c; ++ch) {
+        const float best = max_a[ch], v = aj[ch];
+        max_a[ch] = best < v ? v : best;
+      }
+    }
     std::fill(sum_e, sum_e + c, 0.f);
     std::fill(acc, acc + c, 0.f);
     for (int j = 0; j < k; ++j) {
@@ -68,8 +75,13 @@ void softmax_points_weighted_sum(float* out, const float* logits, const float* v
   check(n, c, "softmax_points_weighted_sum");
   float max_m[kReduceMaxChannels], sum_e[kReduceMaxChannels];
   std::copy(logits, logits + c, max_m);
-  for (int i = 1; i < n; ++i)
-    for (int ch = 0; ch < c; ++ch) max_m[ch] = std::max(max_m[ch], logits[sz(i) * sz(c) + sz(ch)]);
+  for (int i = 1; i < n; ++i) {  // spelled out as in softmax_weighted_sum, to vectorise
+    const float* row = logits + sz(i) * sz(c);
+    for (int ch = 0; ch < c; ++ch) {
+      const float best = max_m[ch], v = row[ch];
+      max_m[ch] = best < v ? v : best;
+    }
+  }
   std::fill(sum_e, sum_e + c, 0.f);
   std::fill(out, out + c, 0.f);
   for (int i = 0; i < n; ++i)
