@@ -20,6 +20,7 @@ import copy
 import json
 import math
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -300,6 +301,9 @@ def parse_args(argv=None):
     ap.add_argument("--time-budget", type=float, default=0.0, help="seconds; stop with a checkpoint (0: none)")
     ap.add_argument("--ckpt-every", type=float, default=600.0, help="seconds between checkpoints")
     ap.add_argument("--val-batches", type=int, default=8)
+    ap.add_argument("--keep-checkpoints", action="store_true",
+                    help="also keep every checkpoint as OUT/step_NNNNNN.pt (for dslo_train.average: a "
+                         "checkpoint's bias is one draw; averaging several averages the draws)")
     ap.add_argument("--val-stream", default=None,
                     help="folder of scan sequences (NN/velodyne, calib.txt, poses.txt) for the --val-seqs: at every "
                          "checkpoint the model also runs through the C++ stream over them (dslo_train.stream_val: "
@@ -440,6 +444,8 @@ def main(argv=None) -> int:
         if rank == 0:
             desc = description + f", {state['step']} steps, {state['samples']} samples"
             save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc)
+            if args.keep_checkpoints:
+                shutil.copyfile(out / "last.pt", out / f"step_{state['step']:06d}.pt")
             if val_stream_dirs:
                 from dslo_ref.export import export_checkpoint
                 from .stream_val import validate_stream

@@ -374,10 +374,13 @@ def test_a_run_starts_from_a_weights_file(tmp_path):
             "--val-batches", "1", "--init-weights", str(weights)]
     try:
         assert main(args + ["--max-steps", "1"]) == 0
-        assert main(args + ["--max-steps", "2", "--resume"]) == 0
+        assert main(args + ["--max-steps", "2", "--resume", "--keep-checkpoints"]) == 0
     finally:
         selection.use_native_selection(False)
         fast.use_fused_batchnorm(False)
+    # --keep-checkpoints kept the second run's checkpoint beside last.pt (the first run did not)
+    assert sorted(p.name for p in run.glob("step_*.pt")) == ["step_000002.pt"]
+    assert torch.load(run / "step_000002.pt", weights_only=False)["trainer"]["step"] == 2
     recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     inits = [r for r in recs if r["event"] == "init_weights"]
     assert len(inits) == 1 and inits[0]["batchnorm_layers_calibrated"] == 90
