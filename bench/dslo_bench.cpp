@@ -75,6 +75,9 @@ of the frame run through the engine's own product (kernels::linear: libxsmm's or
 "matrix product" of the build line) with the engine's blocking at the same thread count, 2
 warm-up + R timed runs, the median a shape, summed over the frame's products ("GEMM ms"); the
 rate is FLOPs / GEMM ms, and p50/bound is the frame's median latency over it (issue 15: <= 1.25).
+A second bound runs all the frame's products in one parallel region (the blocks of each split
+over the threads, no barrier between products, the median of R runs): at more than one thread
+the first pays a fork and join per product, which the frame does not.
 exit codes: 0 ok, 1 runtime error, 2 usage error
 )";
 
@@ -181,6 +184,7 @@ struct CaseResult {
   dslo::bench::GemmFlops flops;          ///< their FLOPs (executed, first layers split)
   double flops_nominal = 0;              ///< the layer graph's unsplit count
   double gemm_ms = -1;                   ///< the products' summed median times; < 0: not measured
+  double gemm_region_ms = -1;            ///< all products in one region (GemmTimer::region_ms)
   [[nodiscard]] double gflop_per_s() const { return flops.total() / (wall_ms.p50 * 1e6); }
   [[nodiscard]] double spread() const { return wall_ms.p50 > 0 ? wall_ms.p99 / wall_ms.p50 : 0; }
   [[nodiscard]] bool has_bound() const { return gemm_ms > 0 && flops.total() > 0; }
@@ -439,7 +443,10 @@ int bench_main(int argc, char** argv) {
         results.push_back(run_case(m, T_cam_lidar, scans, warmup, schedule, threads, !no_deskew));
         auto& r = results.back();
         // The bound right after the frames, at the same thread count (the machine is noisy).
-        if (!no_gemm && !r.gemms.empty()) r.gemm_ms = timer.frame_ms(r.gemms);
+        if (!no_gemm && !r.gemms.empty()) {
+          r.gemm_ms = timer.frame_ms(r.gemms);
+          r.gemm_region_ms = timer.region_ms(r.gemms);
+        }
         if (!json) {
           const std::string bound = r.has_bound() ? "  bound " + fixed(r.gemm_ms, 1) +
                                                         " ms, p50/bound " + fixed(r.over_bound(), 2)
@@ -482,7 +489,9 @@ int bench_main(int argc, char** argv) {
         gemm = {{"gemm_ms", r.gemm_ms},
                 {"gemm_gflop_per_s", r.gemm_rate()},
                 {"bound_ms", r.gemm_ms},
-                {"p50_over_bound", r.over_bound()}};
+                {"p50_over_bound", r.over_bound()},
+                {"one_region_ms", r.gemm_region_ms},
+                {"p50_over_one_region", r.wall_ms.p50 / r.gemm_region_ms}};
       cases.push_back(
           {{"schedule", r.schedule},
            {"threads", r.threads},
@@ -557,6 +566,18 @@ int bench_main(int argc, char** argv) {
           "p50 %7.1f ms  p50/bound %.2f\n",
           r.points, r.threads, r.schedule.c_str(), r.flops.total() / 1e9, r.gemm_ms, r.gemm_rate(),
           r.wall_ms.p50, r.over_bound());
+    }
+    std::printf(
+        "the same products in one parallel region (as the frame's stages run them: no fork and\n"
+        "join a product; the blocks split over the team, no barrier between products), median\n");
+    for (const auto& r : results) {
+      if (!r.has_bound() || r.gemm_region_ms <= 0) continue;
+      std::printf(
+          "  N %5d  threads %d  %-13s %7.3f GFLOP  GEMM %7.2f ms = %6.1f GFLOP/s  "
+          "p50 %7.1f ms  p50/bound %.2f\n",
+          r.points, r.threads, r.schedule.c_str(), r.flops.total() / 1e9, r.gemm_region_ms,
+          r.flops.total() / (r.gemm_region_ms * 1e6), r.wall_ms.p50,
+          r.wall_ms.p50 / r.gemm_region_ms);
     }
   }
   std::printf("\nlatency spread (issue 15: p99 <= 1.5 x p50)\n");

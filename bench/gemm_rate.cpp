@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
+#include <tuple>
 
 #include "common/stats.hpp"
 #include "kernels/dense.hpp"
@@ -78,6 +80,78 @@ double GemmTimer::shape_ms(const Gemm& g) {
   median_ms_[key] = median;
   spent_ms_ += ms_since(t_start);
   return median;
+}
+
+double GemmTimer::region_ms(const std::vector<Gemm>& gemms) {
+  const auto t_start = Clock::now();
+  // The weights of each distinct (out, layer_in, col0, in), as shape_ms() makes them; std::map
+  // keeps the Dense views' pointers valid.
+  struct Weights {
+    std::vector<float> w, wt;
+    kernels::Dense view;
+  };
+  std::map<std::tuple<int, int, int, int>, Weights> weights;
+  std::size_t x_floats = 1, y_floats = 1;
+  for (const Gemm& g : gemms) {
+    const auto block = static_cast<std::size_t>(std::max(1, g.block_rows));
+    x_floats = std::max(x_floats, block * static_cast<std::size_t>(g.in));
+    y_floats = std::max(y_floats, block * static_cast<std::size_t>(g.out));
+    auto [it, added] = weights.try_emplace({g.out, g.layer_in, g.col0, g.in});
+    if (!added) continue;
+    Weights& wt = it->second;
+    const auto out = static_cast<std::size_t>(g.out),
+               layer_in = static_cast<std::size_t>(g.layer_in);
+    wt.w.resize(out * layer_in);
+    fill(wt.w, 0.7f);
+    wt.wt.resize(wt.w.size());
+    for (std::size_t o = 0; o < out; ++o)
+      for (std::size_t i = 0; i < layer_in; ++i) wt.wt[i * out + o] = wt.w[o * layer_in + i];
+    wt.view =
+        kernels::Dense{wt.w.data(), nullptr, g.out, g.layer_in, g.layer_in, wt.wt.data()}.columns(
+            g.col0, g.in);
+  }
+  const int team_size = kernels::resolve_threads(threads_);
+  std::vector<std::vector<float>> xs(static_cast<std::size_t>(team_size)),
+      ys(static_cast<std::size_t>(team_size));
+  for (int t = 0; t < team_size; ++t) {
+    xs[static_cast<std::size_t>(t)].resize(x_floats);
+    fill(xs[static_cast<std::size_t>(t)], 0.1f + 0.01f * static_cast<float>(t));
+    ys[static_cast<std::size_t>(t)].assign(y_floats, 0.f);
+  }
+  auto run = [&] {
+    kernels::parallel_region(threads_, [&](kernels::Team& team) {
+      const auto rank = static_cast<std::size_t>(team.rank());
+      float* x = xs[rank].data();
+      float* y = ys[rank].data();
+      for (const Gemm& g : gemms) {
+        const kernels::Dense& w = weights.at({g.out, g.layer_in, g.col0, g.in}).view;
+        const int block = std::max(1, g.block_rows);
+        const int blocks = static_cast<int>((g.rows + block - 1) / block);
+        auto body = [&](int b) {
+          const int n =
+              static_cast<int>(std::min<std::int64_t>(block, g.rows - std::int64_t{b} * block));
+          kernels::linear(y, g.out, x, g.in, n, w, g.accumulate);
+        };
+        if (g.parallel)
+          team.for_each(blocks, body);
+        else
+          team.single(0, [&] {
+            for (int b = 0; b < blocks; ++b) body(b);
+          });
+      }
+    });
+  };
+  for (int i = 0; i < warmup_; ++i) run();
+  std::vector<double> times;
+  times.reserve(static_cast<std::size_t>(reps_));
+  for (int i = 0; i < reps_; ++i) {
+    for (auto& y : ys) std::fill(y.begin(), y.end(), 0.f);  // keep the sums bounded
+    const auto t0 = Clock::now();
+    run();
+    times.push_back(ms_since(t0));
+  }
+  spent_ms_ += ms_since(t_start);
+  return tools::quantile(times, 0.5);
 }
 
 double GemmTimer::frame_ms(const std::vector<Gemm>& gemms) {

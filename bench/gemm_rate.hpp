@@ -28,6 +28,12 @@ class GemmTimer {
 
   /// The summed median times [ms] of `gemms`' products, timing each shape not timed before.
   double frame_ms(const std::vector<Gemm>& gemms);
+  /// The median time [ms] of all of `gemms`' products run in one parallel region, as the frame
+  /// runs its stages (3 regions a frame, not one a product): each product's blocks split over
+  /// the team (a serial product on one thread), operands in per-thread block buffers, no
+  /// barrier between products. At 2 threads frame_ms() pays a fork and join a product (a
+  /// passive-wait wake-up each); this does not, and is the bound at more than one thread.
+  double region_ms(const std::vector<Gemm>& gemms);
   /// Distinct shapes timed so far, and the wall time spent timing them [ms].
   [[nodiscard]] std::size_t shapes() const { return median_ms_.size(); }
   [[nodiscard]] double spent_ms() const { return spent_ms_; }
