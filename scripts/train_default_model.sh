@@ -27,7 +27,10 @@
 #   RUN=data/run_m1 CACHE=data/cache_random        run and cache folders
 #   VAL_STREAM=data/sim_val/sequences              the validation scans (simulated once)
 #   CKPT_EVERY=1200                                seconds between checkpoints (each validates:
-#                                                  ~1-3 min for the stream over 1 600 frames)
+#                                                  ~1-3 min for the stream over 1 600 frames);
+#                                                  every checkpoint is also kept as
+#                                                  $RUN/step_NNNNNN.pt (--keep-checkpoints), for
+#                                                  python -m dslo_train.average
 #   MAX_RSS_MB=8000                                stop cleanly above this (a process)
 #   EXPORT=1                                       export $RUN/best.pt to models/dslo_default.safetensors
 set -euo pipefail
@@ -62,7 +65,7 @@ init=()
 "${launch[@]}" --cache "$cache" --train-seqs 00,01,02,03,04,05,06 \
   --val-seqs 07,08,09,10 --out "$run" --config sim2048 --batch-size 4 --threads 1 \
   --ckpt-every "${CKPT_EVERY:-1200}" --val-batches 8 --val-stream "$val_stream" --best-by drift \
-  --skip-missing --resume --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
+  --skip-missing --resume --keep-checkpoints --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
   --chain "${CHAIN:-6}" --epoch-samples "${EPOCH_SAMPLES:-4000}" --lr-decay-epochs "${LR_DECAY_EPOCHS:-8}" \
   --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" "${init[@]}"
 if [[ ${EXPORT:-0} == 1 ]]; then
