@@ -559,26 +559,21 @@ int bench_main(int argc, char** argv) {
         "the engine's blocking, same threads; 2 warm-up + %d timed runs a shape, medians summed\n"
         "(timing took %.1f s in all)\n",
         dslo::kernels::product_library(), gemm_reps, gemm_spent_ms / 1e3);
-    for (const auto& r : results) {
-      if (!r.has_bound()) continue;
+    // One line a case: the frame's FLOPs over the bound's time, and the frame's p50 over it.
+    auto print_bound = [](const CaseResult& r, double bound_ms) {
       std::printf(
           "  N %5d  threads %d  %-13s %7.3f GFLOP  GEMM %7.2f ms = %6.1f GFLOP/s  "
           "p50 %7.1f ms  p50/bound %.2f\n",
-          r.points, r.threads, r.schedule.c_str(), r.flops.total() / 1e9, r.gemm_ms, r.gemm_rate(),
-          r.wall_ms.p50, r.over_bound());
-    }
+          r.points, r.threads, r.schedule.c_str(), r.flops.total() / 1e9, bound_ms,
+          r.flops.total() / (bound_ms * 1e6), r.wall_ms.p50, r.wall_ms.p50 / bound_ms);
+    };
+    for (const auto& r : results)
+      if (r.has_bound()) print_bound(r, r.gemm_ms);
     std::printf(
         "the same products in one parallel region (as the frame's stages run them: no fork and\n"
         "join a product; the blocks split over the team, no barrier between products), median\n");
-    for (const auto& r : results) {
-      if (!r.has_bound() || r.gemm_region_ms <= 0) continue;
-      std::printf(
-          "  N %5d  threads %d  %-13s %7.3f GFLOP  GEMM %7.2f ms = %6.1f GFLOP/s  "
-          "p50 %7.1f ms  p50/bound %.2f\n",
-          r.points, r.threads, r.schedule.c_str(), r.flops.total() / 1e9, r.gemm_region_ms,
-          r.flops.total() / (r.gemm_region_ms * 1e6), r.wall_ms.p50,
-          r.wall_ms.p50 / r.gemm_region_ms);
-    }
+    for (const auto& r : results)
+      if (r.has_bound() && r.gemm_region_ms > 0) print_bound(r, r.gemm_region_ms);
   }
   std::printf("\nlatency spread (issue 15: p99 <= 1.5 x p50)\n");
   for (const auto& r : results)

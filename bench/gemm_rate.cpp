@@ -26,6 +26,27 @@ void fill(std::vector<float>& v, float phase) {
     v[i] = 0.5f + 0.25f * std::sin(phase + 0.37f * static_cast<float>(i % 1024));
 }
 
+// A product's weight as the engine binds it: the layer's (out, layer_in) W and its W^T (the
+// engine's product reads W^T: libxsmm's, in a libxsmm build, not Eigen's), viewed as columns
+// [col0, col0 + in), as Dense::columns() gives a split first layer. Built in place (the view
+// points into the vectors), so neither copied nor moved.
+struct LayerWeights {
+  std::vector<float> w, wt;
+  kernels::Dense view;
+  explicit LayerWeights(const Gemm& g)
+      : w(static_cast<std::size_t>(g.out) * static_cast<std::size_t>(g.layer_in)), wt(w.size()) {
+    fill(w, 0.7f);
+    const auto out = static_cast<std::size_t>(g.out),
+               layer_in = static_cast<std::size_t>(g.layer_in);
+    for (std::size_t o = 0; o < out; ++o)
+      for (std::size_t i = 0; i < layer_in; ++i) wt[i * out + o] = w[o * layer_in + i];
+    view = kernels::Dense{w.data(), nullptr, g.out, g.layer_in, g.layer_in, wt.data()}.columns(
+        g.col0, g.in);
+  }
+  LayerWeights(const LayerWeights&) = delete;
+  LayerWeights& operator=(const LayerWeights&) = delete;
+};
+
 }  // namespace
 
 GemmTimer::GemmTimer(int num_threads, int warmup, int reps)
@@ -37,20 +58,10 @@ double GemmTimer::shape_ms(const Gemm& g) {
   const auto t_start = Clock::now();
   const auto rows = static_cast<std::size_t>(g.rows);
   std::vector<float> x(rows * static_cast<std::size_t>(g.in));
-  std::vector<float> w(static_cast<std::size_t>(g.out) * static_cast<std::size_t>(g.layer_in));
   std::vector<float> y(rows * static_cast<std::size_t>(g.out), 0.f);
   fill(x, 0.1f);
-  fill(w, 0.7f);
-  // W^T (layer_in, out), as the network binds it: the engine's product (libxsmm's, in a libxsmm
-  // build) runs, not Eigen's.
-  std::vector<float> wt(w.size());
-  const auto out = static_cast<std::size_t>(g.out), layer_in = static_cast<std::size_t>(g.layer_in);
-  for (std::size_t o = 0; o < out; ++o)
-    for (std::size_t i = 0; i < layer_in; ++i) wt[i * out + o] = w[o * layer_in + i];
-  // Columns [col0, col0 + in) of the layer's (out, layer_in) weight, as Dense::columns() gives.
-  const kernels::Dense weight =
-      kernels::Dense{w.data(), nullptr, g.out, g.layer_in, g.layer_in, wt.data()}.columns(g.col0,
-                                                                                          g.in);
+  const LayerWeights layer(g);
+  const kernels::Dense& weight = layer.view;
   const int block = std::max(1, g.block_rows);
   const int blocks = static_cast<int>((g.rows + block - 1) / block);
   auto body = [&](int b, int /*thread*/) {
@@ -84,31 +95,18 @@ double GemmTimer::shape_ms(const Gemm& g) {
 
 double GemmTimer::region_ms(const std::vector<Gemm>& gemms) {
   const auto t_start = Clock::now();
-  // The weights of each distinct (out, layer_in, col0, in), as shape_ms() makes them; std::map
-  // keeps the Dense views' pointers valid.
-  struct Weights {
-    std::vector<float> w, wt;
-    kernels::Dense view;
-  };
-  std::map<std::tuple<int, int, int, int>, Weights> weights;
+  // One weight per distinct (out, layer_in, col0, in), made once (std::map keeps the views
+  // valid); each product's view looked up here, outside the timed runs.
+  std::map<std::tuple<int, int, int, int>, LayerWeights> weights;
+  std::vector<const kernels::Dense*> views;
+  views.reserve(gemms.size());
   std::size_t x_floats = 1, y_floats = 1;
   for (const Gemm& g : gemms) {
     const auto block = static_cast<std::size_t>(std::max(1, g.block_rows));
     x_floats = std::max(x_floats, block * static_cast<std::size_t>(g.in));
     y_floats = std::max(y_floats, block * static_cast<std::size_t>(g.out));
-    auto [it, added] = weights.try_emplace({g.out, g.layer_in, g.col0, g.in});
-    if (!added) continue;
-    Weights& wt = it->second;
-    const auto out = static_cast<std::size_t>(g.out),
-               layer_in = static_cast<std::size_t>(g.layer_in);
-    wt.w.resize(out * layer_in);
-    fill(wt.w, 0.7f);
-    wt.wt.resize(wt.w.size());
-    for (std::size_t o = 0; o < out; ++o)
-      for (std::size_t i = 0; i < layer_in; ++i) wt.wt[i * out + o] = wt.w[o * layer_in + i];
-    wt.view =
-        kernels::Dense{wt.w.data(), nullptr, g.out, g.layer_in, g.layer_in, wt.wt.data()}.columns(
-            g.col0, g.in);
+    views.push_back(&weights.try_emplace(std::make_tuple(g.out, g.layer_in, g.col0, g.in), g)
+                         .first->second.view);
   }
   const int team_size = kernels::resolve_threads(threads_);
   std::vector<std::vector<float>> xs(static_cast<std::size_t>(team_size)),
@@ -123,8 +121,9 @@ double GemmTimer::region_ms(const std::vector<Gemm>& gemms) {
       const auto rank = static_cast<std::size_t>(team.rank());
       float* x = xs[rank].data();
       float* y = ys[rank].data();
-      for (const Gemm& g : gemms) {
-        const kernels::Dense& w = weights.at({g.out, g.layer_in, g.col0, g.in}).view;
+      for (std::size_t p = 0; p < gemms.size(); ++p) {
+        const Gemm& g = gemms[p];
+        const kernels::Dense& w = *views[p];
         const int block = std::max(1, g.block_rows);
         const int blocks = static_cast<int>((g.rows + block - 1) / block);
         auto body = [&](int b) {

@@ -21,6 +21,16 @@ void check(int k, int c, const char* what) {
         ": need k >= 1 and 0 <= c <= " + std::to_string(kReduceMaxChannels));
 }
 
+// best[ch] = max(best[ch], row[ch]) for ch < c, std::max's result (NaN included) spelled out:
+// through std::max's references GCC 12 kept the softmaxes' max loops scalar, with a branch per
+// element (~45 % of softmax_weighted_sum's time); as values on a row pointer they vectorise.
+inline void max_into(float* best, const float* row, int c) {
+  for (int ch = 0; ch < c; ++ch) {
+    const float b = best[ch], v = row[ch];
+    best[ch] = b < v ? v : b;
+  }
+}
+
 }  // namespace
 
 void max_over_neighbours(float* out, int ld_out, const float* in, int ld_in, int m, int k, int c) {
@@ -43,16 +53,7 @@ void softmax_weighted_sum(float* out, int ld_out, const float* logits, int ld_lo
   for (int i = 0; i < m; ++i) {
     const float* a = logits + sz(i) * sz(k) * sz(ld_logits);
     std::copy(a, a + c, max_a);
-    // std::max's value spelled out (m < v ? v : m, the same result, NaN included) on a row
-    // pointer: through std::max's references GCC 12 kept this loop scalar, with a branch per
-    // element (~45 % of the kernel's time).
-    for (int j = 1; j < k; ++j) {
-      const float* aj = a + sz(j) * sz(ld_logits);
-      for (int ch = 0; ch < c; ++ch) {
-        const float best = max_a[ch], v = aj[ch];
-        max_a[ch] = best < v ? v : best;
-      }
-    }
+    for (int j = 1; j < k; ++j) max_into(max_a, a + sz(j) * sz(ld_logits), c);
     std::fill(sum_e, sum_e + c, 0.f);
     std::fill(acc, acc + c, 0.f);
     for (int j = 0; j < k; ++j) {
@@ -75,13 +76,7 @@ void softmax_points_weighted_sum(float* out, const float* logits, const float* v
   check(n, c, "softmax_points_weighted_sum");
   float max_m[kReduceMaxChannels], sum_e[kReduceMaxChannels];
   std::copy(logits, logits + c, max_m);
-  for (int i = 1; i < n; ++i) {  // spelled out as in softmax_weighted_sum, to vectorise
-    const float* row = logits + sz(i) * sz(c);
-    for (int ch = 0; ch < c; ++ch) {
-      const float best = max_m[ch], v = row[ch];
-      max_m[ch] = best < v ? v : best;
-    }
-  }
+  for (int i = 1; i < n; ++i) max_into(max_m, logits + sz(i) * sz(c), c);
   std::fill(sum_e, sum_e + c, 0.f);
   std::fill(out, out + c, 0.f);
   for (int i = 0; i < n; ++i)
