@@ -40,6 +40,7 @@ struct RefineReport {
   int scan_points = 0;    ///< after downsampling at scan_voxel
   int source_points = 0;  ///< registered
   int matched = 0;        ///< source points matched to a map plane at the last iteration
+  int inliers = 0;        ///< of them within 5 cm of their plane at the result
   int iterations = 0;     ///< Gauss-Newton steps over every attempt
   double condition = 0;   ///< of the normal equations (see min_condition)
   double threshold = 0;   ///< [m] the correspondence threshold used

@@ -239,6 +239,7 @@ void OdometryImpl::refine(FrameResult& result, const float* points, std::size_t 
   report.scan_points = r.scan_points;
   report.source_points = r.source_points;
   report.matched = r.matched;
+  report.inliers = r.inliers;
   report.iterations = r.iterations;
   report.condition = r.condition;
   report.threshold = r.threshold;

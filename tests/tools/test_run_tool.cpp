@@ -173,6 +173,14 @@ TEST_CASE("dslo_run --results: a folder a run with both pose formats, settings, 
   CHECK(frames.rfind("frame,timestamp_s,status,", 0) == 0);
   CHECK(std::count(frames.begin(), frames.end(), '\n') == 5);
   CHECK(frames.find("\n1,0.100000,first_frame,") != std::string::npos);
+  {  // every row has the header's columns
+    std::istringstream rows(frames);
+    std::string header, row;
+    std::getline(rows, header);
+    const auto columns = std::count(header.begin(), header.end(), ',');
+    CHECK(header.find(",refine_inliers,") != std::string::npos);
+    while (std::getline(rows, row)) CHECK(std::count(row.begin(), row.end(), ',') == columns);
+  }
   CHECK(read_all(first_run + "/summary.txt").find("frames         4 (3 ok, 1 first") !=
         std::string::npos);
 }

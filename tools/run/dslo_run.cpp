@@ -236,9 +236,13 @@ RunReport run_frames(const dslo::tools::ScanSequence& seq, dslo::Odometry& odome
       std::fflush(out);
     }
     if (sinks.frames_csv != nullptr) {
-      std::fprintf(sinks.frames_csv, "%zu,%.6f,%s,%zu,%zu,%.3f,%s,%.3f\n", i, timestamp,
+      const dslo::RefineReport& rr = result.refine;
+      std::fprintf(sinks.frames_csv,
+                   "%zu,%.6f,%s,%zu,%zu,%.3f,%s,%.3f,%d,%d,%d,%.3f,%.4f,%.6f,%d\n", i, timestamp,
                    dslo::to_string(result.status), result.points_in, result.points_kept, ms,
-                   dslo::to_string(result.refine.status), result.timings.refine);
+                   dslo::to_string(rr.status), result.timings.refine, rr.source_points, rr.matched,
+                   rr.inliers, rr.threshold, rr.correction, rr.correction_angle,
+                   rr.constant_velocity ? 1 : 0);
       std::fflush(sinks.frames_csv);
     }
     progress.update(i - first + 1, std::chrono::duration<double>(Clock::now() - start).count(), ms);
@@ -426,7 +430,9 @@ int run_main(int argc, char** argv) {
     sinks.frames_csv = files.back().first.get();
     std::fprintf(sinks.frames_csv,
                  "frame,timestamp_s,status,points_in,points_kept,latency_ms,refine_status,"
-                 "refine_ms\n");
+                 "refine_ms,refine_source_points,refine_matched,refine_inliers,"
+                 "refine_threshold_m,refine_correction_m,refine_correction_rad,"
+                 "refine_constant_velocity\n");
     nlohmann::json settings;
     settings["dslo_version"] = DSLO_VERSION_STRING;
     settings["command"] = std::vector<std::string>(argv, argv + argc);

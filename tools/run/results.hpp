@@ -4,7 +4,8 @@
 //     settings.json     what ran: sequence, calibration, model, options (before the first frame)
 //     poses_kitti.txt   T_world_cur of camera 0, 3x4 row-major, one a frame (frame by frame)
 //     poses_tum.txt     timestamp tx ty tz qx qy qz qw, the same poses (frame by frame)
-//     frames.csv        frame, timestamp, status, points, latency, refinement (frame by frame)
+//     frames.csv        frame, timestamp, status, points, latency, the refinement's status,
+//                       time, points, matches, inliers, threshold and correction (frame by frame)
 //     latency.json      latency statistics of push() and of the refinement (at the end)
 //     metrics.json      RTE/RRE, ATE, RPE against the ground truth (at the end, when there is one)
 //     summary.txt       the summary dslo_run printed
