@@ -22,6 +22,8 @@ enum class RefineStatus {
   kDegenerate,       ///< fallback: ill-conditioned normal equations (tunnel, empty highway)
   kNotConverged,     ///< fallback: the iteration limit was reached with the update still large
   kLargeCorrection,  ///< fallback: the registration moved the prior further than allowed
+  kFewInliers,       ///< fallback: far fewer points on their planes than in the recent frames
+                     ///< (a wrong minimum that passes the other checks)
   kNonFinite,        ///< fallback: a non-finite prior or solution
 };
 const char* to_string(RefineStatus s) noexcept;
@@ -50,6 +52,8 @@ struct RefineReport {
   int map_voxels = 0;  ///< after the frame
   /// The scan was de-skewed (RefineOptions::deskew, and deskew_auto's choice once made).
   bool deskewed = false;
+  /// Applied from a start the yaw search turned (RefineOptions::yaw_search_steps).
+  bool yaw_searched = false;
 };
 
 /// The refinement's settings. Lengths in metres, angles in radians, in the sensor frame.
@@ -115,7 +119,26 @@ struct RefineOptions {
   double min_condition = 2.5e-3;
   double max_correction = 2.0;        ///< [m] correction translation, else kLargeCorrection
   double max_correction_angle = 0.1;  ///< [rad] correction rotation (5.7 deg), else too
-  int max_fallbacks = 3;              ///< in a row, then kMapRestarted
+  /// Points within 5 cm of their plane over the registered points, at least this fraction of
+  /// its mean over the recent applied frames (exponential over threshold_window frames, after
+  /// min_inlier_history of them since the map started), else kFewInliers. A start that slid into
+  /// a wrong minimum still matches most points within the gate, but fewer lie on their planes
+  /// (docs/refinement.md: 0.21-0.49 of the recent mean in the wrong registrations measured, at
+  /// least 0.52 in the right ones). 0: off.
+  double min_inlier_ratio = 0.5;
+  int min_inlier_history = 3;
+  /// When every start fails for a reason a start explains (too few matches or inliers, not
+  /// converged, too large a correction), the first start turned about the sensor's z axis by
+  /// +-1 .. yaw_search_steps times yaw_search_step [rad] is registered at the widest threshold
+  /// and the best that passes every check taken (RefineReport::yaw_searched). 0 steps: off; at
+  /// most 8.
+  /// The search also runs when a registration passed with fewer inliers than this fraction of
+  /// the recent mean (a wrong minimum may keep most of them on the ground); a turned start then
+  /// replaces it only with more than prefer_inliers times its inliers.
+  int yaw_search_steps = 3;
+  double yaw_search_step = 0.026;  ///< 1.5 deg
+  double search_inlier_ratio = 0.85;
+  int max_fallbacks = 3;  ///< in a row, then kMapRestarted
   /// When the prior and constant velocity differ by more than the threshold and both register,
   /// the one whose correction stayed within the threshold is taken; when both or neither did,
   /// the second start (constant velocity; the prior, when it was implausible and went second)

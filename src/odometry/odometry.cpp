@@ -247,6 +247,7 @@ void OdometryImpl::refine(FrameResult& result, const float* points, std::size_t 
   report.correction_angle = refine::rotation_angle(r.correction);
   report.map_voxels = r.map_voxels;
   report.deskewed = r.deskewed;
+  report.yaw_searched = r.yaw_searched;
   result.timings.refine = ms_since(start);
 }
 

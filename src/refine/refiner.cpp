@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <utility>
 
 #include "dslo/error.hpp"
 #include "refine/lie.hpp"
@@ -30,6 +31,8 @@ const char* to_string(RefineStatus s) noexcept {
       return "not_converged";
     case RefineStatus::kLargeCorrection:
       return "large_correction";
+    case RefineStatus::kFewInliers:
+      return "few_inliers";
     case RefineStatus::kNonFinite:
       return "non_finite";
   }
@@ -39,8 +42,16 @@ const char* to_string(RefineStatus s) noexcept {
 namespace refine {
 namespace {
 
+// The starts one frame may register: the prior, constant velocity, the prior at the widest
+// threshold, then the yaw search's turned starts (RefineOptions::yaw_search_steps a side).
+constexpr int kMaxAttempts = 3 + 2 * 8;
+
 // Most points of a downsampled scan (a 0.5 m grid of a 120 000-point scan has ~30 000).
 constexpr int kMaxScanPoints = 1 << 17;
+
+double inlier_fraction(int inliers, int points) {
+  return points > 0 ? static_cast<double>(inliers) / points : 0.0;
+}
 
 double ms_since(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - since)
@@ -80,11 +91,17 @@ void check(const RefineOptions& o) {
   if (o.min_points < 1 || !(o.min_match_ratio >= 0 && o.min_match_ratio <= 1) ||
       !(o.min_condition >= 0 && o.min_condition < 1) || !positive(o.max_correction) ||
       !positive(o.max_correction_angle) || o.max_fallbacks < 1 || !positive(o.max_acceleration) ||
-      !positive(o.max_angular_acceleration))
+      !positive(o.max_angular_acceleration) || !(o.prefer_inliers >= 1) ||
+      !(o.min_inlier_ratio >= 0 && o.min_inlier_ratio < 1) || o.min_inlier_history < 1 ||
+      o.yaw_search_steps < 0 || o.yaw_search_steps > 8 || !positive(o.yaw_search_step) ||
+      !(o.yaw_search_step * o.yaw_search_steps < 3.1) ||
+      !(o.search_inlier_ratio >= o.min_inlier_ratio && o.search_inlier_ratio <= 1))
     throw Error(
         "RefineOptions: need min_points >= 1, min_match_ratio and min_condition in [0, 1), "
         "max_correction, max_correction_angle and the accelerations > 0, max_fallbacks >= 1, "
-        "prefer_inliers >= 1");
+        "prefer_inliers >= 1, min_inlier_ratio in [0, 1), min_inlier_history >= 1, "
+        "yaw_search_steps in [0, 8], yaw_search_step > 0 (their product < 3.1 rad), "
+        "min_inlier_ratio <= search_inlier_ratio <= 1");
 }
 
 }  // namespace
@@ -120,7 +137,13 @@ void Refiner::reset() {
   error2_ = sigma * sigma;
   fallbacks_ = 0;
   first_points_ = 0;
+  forget_inliers();
   pruned_at_.setZero();
+}
+
+void Refiner::forget_inliers() noexcept {
+  inlier_mean_ = 0;
+  inlier_frames_ = 0;
 }
 
 double Refiner::threshold() const noexcept {
@@ -237,6 +260,7 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
       // The map has not matched for a while (or its matches were not trusted): restart it here.
       clock = std::chrono::steady_clock::now();
       map_.clear();
+      forget_inliers();  // a new map: its scans' fractions are not comparable with the old one's
       add_to_map(pose, m);
       r.timings.map = ms_since(clock);
       r.status = RefineStatus::kMapRestarted;
@@ -258,10 +282,11 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
     Eigen::Isometry3d motion;
     double threshold;
     bool constant_velocity;
+    Eigen::Isometry3d origin;  // the start the correction is measured from (motion, unturned)
   };
-  Attempt attempts[3];
+  Attempt attempts[kMaxAttempts];
   int count_attempts = 0;
-  attempts[count_attempts++] = {motion, r.threshold, given_is_cv};
+  attempts[count_attempts++] = {motion, r.threshold, given_is_cv, motion};
   // How far constant velocity starts from the prior, as a displacement at reference_range.
   const double cv_distance =
       !given_is_cv && have_motion_ ? displacement_at(cv_vs_prior, options_.reference_range) : 0.0;
@@ -271,16 +296,17 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
   // minimum at the widest threshold, where constant velocity starts close to the truth).
   const bool cv_differs = cv_distance > r.threshold;
   const bool cv_retry = cv_distance > options_.min_threshold;
-  if (cv_retry) attempts[count_attempts++] = {cv, options_.max_threshold, true};
+  if (cv_retry) attempts[count_attempts++] = {cv, options_.max_threshold, true, cv};
   if (implausible && cv_retry) std::swap(attempts[0], attempts[1]);
   if (r.threshold < options_.max_threshold)
-    attempts[count_attempts++] = {motion, options_.max_threshold, given_is_cv};
+    attempts[count_attempts++] = {motion, options_.max_threshold, given_is_cv, motion};
 
   struct Outcome {
     RegistrationResult reg;
     RefineStatus status = RefineStatus::kOff;
     Eigen::Isometry3d correction = Eigen::Isometry3d::Identity();
     double angle = 0;
+    int source_points = 0;
   };
   int prepared = -1;  // the attempt scan_ is de-skewed for
   auto prepare = [&](int a) {
@@ -320,7 +346,7 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
     r.timings.registration += ms_since(t0);
     r.iterations += o.reg.iterations;
     r.attempts += 1;
-    o.correction = start_pose.inverse() * o.reg.T;
+    o.correction = (T_world_last_ * attempt.origin).inverse() * o.reg.T;
     o.angle = rotation_angle(o.correction);
     const RegistrationResult& reg = o.reg;
     o.status = RefineStatus::kApplied;
@@ -336,15 +362,79 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
     else if (o.correction.translation().norm() > options_.max_correction ||
              o.angle > options_.max_correction_angle)
       o.status = RefineStatus::kLargeCorrection;
+    else if (inlier_frames_ >= options_.min_inlier_history &&
+             inlier_fraction(reg.inliers, n) < options_.min_inlier_ratio * inlier_mean_)
+      o.status = RefineStatus::kFewInliers;
+    o.source_points = n;
     return o;
   };
 
+  // Applied: the start's error feeds the threshold, the scan joins the map at the refined pose.
+  auto apply = [&](const Outcome& o, int chosen) {
+    prepare(chosen);
+    r.matched = o.reg.matched;
+    r.inliers = o.reg.inliers;
+    r.condition = o.reg.condition;
+    const double error = displacement_at(o.correction, options_.reference_range);
+    error2_ += (error * error - error2_) / options_.threshold_window;
+    // The inliers' mean: a plain mean over the map's first frames, then exponential.
+    ++inlier_frames_;
+    inlier_mean_ += (inlier_fraction(o.reg.inliers, o.source_points) - inlier_mean_) /
+                    std::min(static_cast<double>(inlier_frames_), options_.threshold_window);
+    fallbacks_ = 0;
+    r.correction = o.correction;
+    r.constant_velocity = attempts[chosen].constant_velocity;
+    r.status = RefineStatus::kApplied;
+    clock = std::chrono::steady_clock::now();
+    add_to_map(o.reg.T, m);
+    r.timings.map = ms_since(clock);
+    return finish(o.reg.T);
+  };
+
+  // The yaw search: the first start turned about the sensor's z axis (vertical for a spinning
+  // sensor mounted upright) by +-1 .. yaw_search_steps times yaw_search_step, each registered at
+  // the widest threshold; the one with the most inliers that passes every check, or -1. A prior a
+  // few degrees off in yaw (a turn across dropped frames) starts outside the basin of the right
+  // minimum; the correction, measured from the unturned start, stays bounded by
+  // max_correction_angle.
+  auto yaw_search = [&]() {
+    const Attempt first = attempts[0];
+    int best = -1;
+    Outcome best_outcome;
+    for (int k = 0; k < 2 * options_.yaw_search_steps && count_attempts < kMaxAttempts; ++k) {
+      const double yaw = (k / 2 + 1) * options_.yaw_search_step * (k % 2 == 0 ? 1.0 : -1.0);
+      attempts[count_attempts] = {first.origin * Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()),
+                                  options_.max_threshold, first.constant_velocity, first.origin};
+      Outcome o = run(count_attempts);
+      if (o.status == RefineStatus::kApplied &&
+          (best < 0 || o.reg.inliers > best_outcome.reg.inliers)) {
+        best = count_attempts;
+        best_outcome = o;
+      }
+      ++count_attempts;
+    }
+    if (best >= 0) r.yaw_searched = true;
+    return std::pair<int, Outcome>(best, best_outcome);
+  };
+  // A registration that passed with fewer inliers than search_inlier_ratio of the recent mean
+  // may sit in a wrong minimum: the yaw search runs, and a turned start with clearly more
+  // inliers (prefer_inliers) replaces it.
+  auto suspicious = [&](const Outcome& o) {
+    return options_.yaw_search_steps > 0 && inlier_frames_ >= options_.min_inlier_history &&
+           inlier_fraction(o.reg.inliers, o.source_points) <
+               options_.search_inlier_ratio * inlier_mean_;
+  };
+
   RefineStatus first_status = RefineStatus::kOff;
+  bool retryable = true;  // every failure so far one the start could explain
   for (int a = 0; a < count_attempts; ++a) {
     Outcome o = run(a);
     if (o.status != RefineStatus::kApplied) {
       if (a == 0) first_status = o.status;
-      if (o.status == RefineStatus::kDegenerate || o.status == RefineStatus::kNonFinite) break;
+      if (o.status == RefineStatus::kDegenerate || o.status == RefineStatus::kNonFinite) {
+        retryable = false;
+        break;
+      }
       continue;
     }
     int chosen = a;
@@ -364,21 +454,20 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
         chosen = 1;
       }
     }
-    // Applied: the start's error feeds the threshold, the scan joins the map at the refined pose.
-    prepare(chosen);
-    r.matched = o.reg.matched;
-    r.inliers = o.reg.inliers;
-    r.condition = o.reg.condition;
-    const double error = displacement_at(o.correction, options_.reference_range);
-    error2_ += (error * error - error2_) / options_.threshold_window;
-    fallbacks_ = 0;
-    r.correction = o.correction;
-    r.constant_velocity = attempts[chosen].constant_velocity;
-    r.status = RefineStatus::kApplied;
-    clock = std::chrono::steady_clock::now();
-    add_to_map(o.reg.T, m);
-    r.timings.map = ms_since(clock);
-    return finish(o.reg.T);
+    if (suspicious(o)) {
+      const auto [turned, turned_outcome] = yaw_search();
+      if (turned >= 0 && turned_outcome.reg.inliers > options_.prefer_inliers * o.reg.inliers) {
+        o = turned_outcome;
+        chosen = turned;
+      } else {
+        r.yaw_searched = false;  // searched, but the registration stays
+      }
+    }
+    return apply(o, chosen);
+  }
+  if (retryable && options_.yaw_search_steps > 0) {
+    const auto [best, best_outcome] = yaw_search();
+    if (best >= 0) return apply(best_outcome, best);
   }
   // Every attempt failed: the prior's pose, the first attempt's verdict; the map is unchanged
   // (the scan, de-skewed by the prior, restarts it after max_fallbacks such frames).

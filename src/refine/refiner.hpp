@@ -36,6 +36,7 @@ struct RefineResult {
   int matched = 0;                  ///< source points matched at the last iteration
   int inliers = 0;                  ///< of them within 5 cm of their plane
   bool deskewed = false;            ///< the scan was de-skewed (Stage sets it)
+  bool yaw_searched = false;        ///< applied from a start the yaw search turned
   int iterations = 0;               ///< over every attempt
   int attempts = 0;  ///< registrations run (1, or up to 3 when the prior looked wrong)
   /// The pose started from constant velocity (the prior chosen, or a retry that passed where
@@ -92,9 +93,14 @@ class Refiner {
   bool have_motion_ = false;
   double error2_ = 0;  ///< exponential mean of the squared corrections [m^2]
   int fallbacks_ = 0;  ///< in a row
+  /// The inlier fraction's mean over the applied frames since the map started, and their count
+  /// (RefineOptions::min_inlier_ratio).
+  double inlier_mean_ = 0;
+  int inlier_frames_ = 0;
   Eigen::Vector3d pruned_at_ = Eigen::Vector3d::Zero();
 
   void add_to_map(const Eigen::Isometry3d& T, int points);
+  void forget_inliers() noexcept;
 };
 
 }  // namespace dslo::refine

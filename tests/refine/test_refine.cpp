@@ -7,6 +7,7 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <string>
 #include <tuple>
 #include <vector>
 
@@ -622,4 +623,66 @@ TEST_CASE("a tunnel falls back to the prior with kDegenerate", "[refine][stage]"
     CHECK(r.condition < o.min_condition);
     CHECK(r.T_world_cur.translation().x() == Approx(k));  // the prior's pose
   }
+}
+
+TEST_CASE(
+    "a start degrees off in yaw: the wrong minimum is caught by its inliers, the yaw "
+    "search finds the right one",
+    "[refine][stage]") {
+  // A prior a few degrees off in yaw (a turn across dropped frames, constant velocity through
+  // it) converges into a wrong minimum that passes every other check: the ground keeps most of
+  // its inliers. 22 frames first, so that the inliers' recent mean is settled.
+  const Drive d = drive(24, false);
+  const int k = 22;
+  auto refine_off_by = [&](double deg, const RefineOptions& o) {
+    dslo::refine::Refiner refiner(o, 1);
+    for (int j = 0; j < k; ++j)
+      refiner.process(d.scans[j].data(), d.scans[j].size() / 4, 4, d.prior[j], 1.0);
+    const Eigen::Isometry3d prior = d.truth[k - 1].inverse() * d.truth[k] *
+                                    dslo::refine::se3_exp(twist(0, 0, deg * kPi / 180, 0, 0, 0));
+    const int voxels = refiner.map().size();
+    auto r = refiner.process(d.scans[k].data(), d.scans[k].size() / 4, 4, prior, 1.0, true);
+    if (dslo::is_fallback(r.status)) CHECK(refiner.map().size() == voxels);
+    return r;
+  };
+  RefineOptions o;
+  o.enabled = true;
+  o.deskew = false;
+  REQUIRE(o.yaw_search_steps > 0);  // on by default
+  RefineOptions no_search = o;
+  no_search.yaw_search_steps = 0;
+  for (const double deg : {4.0, 5.0, -5.0}) {
+    INFO("the prior " << deg << " deg off in yaw");
+    const auto wrong = refine_off_by(deg, no_search);
+    CHECK(wrong.status == RefineStatus::kApplied);  // what the search is for
+    CHECK(rotation_error_deg(wrong.T_world_cur, d.truth[k]) > 2);
+    const auto r = refine_off_by(deg, o);
+    INFO(dslo::to_string(r.status) << " after " << r.attempts << " attempts, " << r.inliers
+                                   << " inliers against " << wrong.inliers);
+    CHECK(r.status == RefineStatus::kApplied);
+    CHECK(r.yaw_searched);
+    CHECK(r.inliers > wrong.inliers);
+    CHECK(translation_error(r.T_world_cur, d.truth[k]) < 0.05);
+    CHECK(rotation_error_deg(r.T_world_cur, d.truth[k]) < 0.2);
+    // The correction is measured from the prior, so it stays bounded by max_correction_angle.
+    CHECK(std::abs(dslo::refine::rotation_angle(r.correction) * 180 / kPi - std::abs(deg)) < 0.5);
+  }
+  // Without the search, a registration whose inliers fall below min_inlier_ratio of their recent
+  // mean is refused: the prior's pose, the map unchanged.
+  // (One start: the threshold fixed, so that no retry at a wider one reports its own verdict.)
+  RefineOptions strict = no_search;
+  strict.min_inlier_ratio = 0.84;
+  strict.search_inlier_ratio = 0.84;
+  strict.min_threshold = strict.initial_threshold = strict.max_threshold = 0.5;
+  const auto refused = refine_off_by(5.0, strict);
+  CHECK(refused.attempts == 1);
+  CHECK(refused.status == RefineStatus::kFewInliers);
+  CHECK(std::string(dslo::to_string(refused.status)) == "few_inliers");
+  // The search's options are checked.
+  RefineOptions wrong_options = o;
+  wrong_options.yaw_search_steps = 9;
+  CHECK_THROWS(dslo::refine::Refiner(wrong_options, 1));
+  wrong_options = o;
+  wrong_options.search_inlier_ratio = 0.4;  // below min_inlier_ratio
+  CHECK_THROWS(dslo::refine::Refiner(wrong_options, 1));
 }

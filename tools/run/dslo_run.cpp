@@ -238,11 +238,11 @@ RunReport run_frames(const dslo::tools::ScanSequence& seq, dslo::Odometry& odome
     if (sinks.frames_csv != nullptr) {
       const dslo::RefineReport& rr = result.refine;
       std::fprintf(sinks.frames_csv,
-                   "%zu,%.6f,%s,%zu,%zu,%.3f,%s,%.3f,%d,%d,%d,%.3f,%.4f,%.6f,%d\n", i, timestamp,
+                   "%zu,%.6f,%s,%zu,%zu,%.3f,%s,%.3f,%d,%d,%d,%.3f,%.4f,%.6f,%d,%d\n", i, timestamp,
                    dslo::to_string(result.status), result.points_in, result.points_kept, ms,
                    dslo::to_string(rr.status), result.timings.refine, rr.source_points, rr.matched,
                    rr.inliers, rr.threshold, rr.correction, rr.correction_angle,
-                   rr.constant_velocity ? 1 : 0);
+                   rr.constant_velocity ? 1 : 0, rr.yaw_searched ? 1 : 0);
       std::fflush(sinks.frames_csv);
     }
     progress.update(i - first + 1, std::chrono::duration<double>(Clock::now() - start).count(), ms);
@@ -432,7 +432,7 @@ int run_main(int argc, char** argv) {
                  "frame,timestamp_s,status,points_in,points_kept,latency_ms,refine_status,"
                  "refine_ms,refine_source_points,refine_matched,refine_inliers,"
                  "refine_threshold_m,refine_correction_m,refine_correction_rad,"
-                 "refine_constant_velocity\n");
+                 "refine_constant_velocity,refine_yaw_searched\n");
     nlohmann::json settings;
     settings["dslo_version"] = DSLO_VERSION_STRING;
     settings["command"] = std::vector<std::string>(argv, argv + argc);

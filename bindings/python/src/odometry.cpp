@@ -155,6 +155,7 @@ void bind_enums(nb::module_& m) {
       .value("degenerate", RefineStatus::kDegenerate)
       .value("not_converged", RefineStatus::kNotConverged)
       .value("large_correction", RefineStatus::kLargeCorrection)
+      .value("few_inliers", RefineStatus::kFewInliers)
       .value("non_finite", RefineStatus::kNonFinite);
 }
 
@@ -239,6 +240,11 @@ void bind_options(nb::module_& m) {
       .def_rw("max_correction_angle", &RefineOptions::max_correction_angle)
       .def_rw("max_fallbacks", &RefineOptions::max_fallbacks)
       .def_rw("prefer_inliers", &RefineOptions::prefer_inliers)
+      .def_rw("min_inlier_ratio", &RefineOptions::min_inlier_ratio)
+      .def_rw("min_inlier_history", &RefineOptions::min_inlier_history)
+      .def_rw("yaw_search_steps", &RefineOptions::yaw_search_steps)
+      .def_rw("yaw_search_step", &RefineOptions::yaw_search_step)
+      .def_rw("search_inlier_ratio", &RefineOptions::search_inlier_ratio)
       .def_rw("max_acceleration", &RefineOptions::max_acceleration)
       .def_rw("max_angular_acceleration", &RefineOptions::max_angular_acceleration);
   nb::class_<OdometryOptions>(m, "OdometryOptions",
@@ -284,6 +290,8 @@ void bind_results(nb::module_& m) {
       .def_ro("scan_points", &RefineReport::scan_points)
       .def_ro("source_points", &RefineReport::source_points)
       .def_ro("matched", &RefineReport::matched)
+      .def_ro("inliers", &RefineReport::inliers)
+      .def_ro("yaw_searched", &RefineReport::yaw_searched)
       .def_ro("iterations", &RefineReport::iterations)
       .def_ro("condition", &RefineReport::condition)
       .def_ro("threshold", &RefineReport::threshold)
