@@ -121,11 +121,11 @@ struct RefineOptions {
   double max_correction_angle = 0.1;  ///< [rad] correction rotation (5.7 deg), else too
   /// Points within 5 cm of their plane over the registered points, at least this fraction of
   /// its mean over the recent applied frames (exponential over threshold_window frames, after
-  /// min_inlier_history of them since the map started), else kFewInliers. A start that slid into
-  /// a wrong minimum still matches most points within the gate, but fewer lie on their planes
-  /// (docs/refinement.md: 0.21-0.49 of the recent mean in the wrong registrations measured, at
-  /// least 0.52 in the right ones). 0: off.
-  double min_inlier_ratio = 0.5;
+  /// min_inlier_history of them since the map started), else kFewInliers. Off (0) by default: a
+  /// scene that changes abruptly has few inliers in a right registration too (simulated 08: at
+  /// 0.5 it refused one, the map restarted, RTE 0.015 -> 0.074 % from constant velocity); the
+  /// yaw search below compares starts by their inliers instead of refusing.
+  double min_inlier_ratio = 0.0;
   int min_inlier_history = 3;
   /// When every start fails for a reason a start explains (too few matches or inliers, not
   /// converged, too large a correction), the first start turned about the sensor's z axis by

@@ -667,8 +667,9 @@ TEST_CASE(
     // The correction is measured from the prior, so it stays bounded by max_correction_angle.
     CHECK(std::abs(dslo::refine::rotation_angle(r.correction) * 180 / kPi - std::abs(deg)) < 0.5);
   }
-  // Without the search, a registration whose inliers fall below min_inlier_ratio of their recent
-  // mean is refused: the prior's pose, the map unchanged.
+  // Without the search and with min_inlier_ratio set (off by default), a registration whose
+  // inliers fall below that fraction of their recent mean is refused: the prior's pose, the map
+  // unchanged.
   // (One start: the threshold fixed, so that no retry at a wider one reports its own verdict.)
   RefineOptions strict = no_search;
   strict.min_inlier_ratio = 0.84;
@@ -683,6 +684,6 @@ TEST_CASE(
   wrong_options.yaw_search_steps = 9;
   CHECK_THROWS(dslo::refine::Refiner(wrong_options, 1));
   wrong_options = o;
-  wrong_options.search_inlier_ratio = 0.4;  // below min_inlier_ratio
+  wrong_options.search_inlier_ratio = 1.5;  // above 1
   CHECK_THROWS(dslo::refine::Refiner(wrong_options, 1));
 }
