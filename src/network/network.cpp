@@ -76,9 +76,10 @@ kernels::Pose head_residual(const float* embedding, const float* mask, int n,
 // Threads. A stage (the pyramid, one refinement level) is one parallel region: its layers'
 // steps split their fixed blocks statically over the team, with a barrier only where a step
 // reads points other threads wrote (kernels/parallel.hpp). A stage over fewer than
-// kMinParallelPoints points runs on the calling thread: at 2 threads level 2 (256 points) and
-// level 3 (64) were slower than at 1 (bench/PROFILE.md, section 1).
-constexpr int kMinParallelPoints = 512;
+// kMinParallelPoints points runs on the calling thread: at 2 threads level 3 (64 points) was
+// slower than at 1 (bench/PROFILE.md, section 1); level 2 (256) in parallel is 0.3-1.1 ms faster
+// and the frame ~1 ms (section 13; it was not separable from the noise in section 7).
+constexpr int kMinParallelPoints = 256;
 int stage_threads(int points, int num_threads) {
   return points >= kMinParallelPoints ? num_threads : 1;
 }
