@@ -12,8 +12,8 @@ using kernels::sz;
 void VoxelDownsampler::reserve(int max_points) {
   max_points_ = std::max(max_points, 1);
   hash_.reserve(max_points_);
-  sum_.assign(3 * sz(max_points_), 0.0);
-  count_.assign(sz(max_points_), 0);
+  sum_ = PagedArray<double>(3 * sz(max_points_));
+  count_ = PagedArray<int>(sz(max_points_));
 }
 
 int VoxelDownsampler::downsample(float* out, const float* points, std::size_t count,

@@ -5,6 +5,7 @@
 #include <cstddef>
 #include <vector>
 
+#include "refine/paged_array.hpp"
 #include "refine/voxel_hash.hpp"
 
 namespace dslo::refine {
@@ -26,8 +27,8 @@ class VoxelDownsampler {
 
  private:
   VoxelHash hash_;
-  std::vector<double> sum_;  ///< (max_points, 3)
-  std::vector<int> count_;   ///< (max_points)
+  PagedArray<double> sum_;  ///< (max_points, 3)
+  PagedArray<int> count_;   ///< (max_points)
   int max_points_ = 0;
   std::size_t in_range_ = 0;
 };

@@ -121,10 +121,10 @@ Refiner::Refiner(const RefineOptions& options, int num_threads)
   map.min_spread = options_.min_plane_spread;
   map.max_thickness = options_.max_plane_thickness;
   map_.allocate(map);
-  scan_.assign(3 * static_cast<std::size_t>(kMaxScanPoints), 0.f);
-  first_.assign(3 * static_cast<std::size_t>(kMaxScanPoints), 0.f);
-  raw_.assign(3 * static_cast<std::size_t>(kMaxScanPoints), 0.f);
-  source_.assign(3 * static_cast<std::size_t>(kMaxScanPoints), 0.f);
+  scan_ = PagedArray<float>(3 * static_cast<std::size_t>(kMaxScanPoints));
+  first_ = PagedArray<float>(3 * static_cast<std::size_t>(kMaxScanPoints));
+  raw_ = PagedArray<float>(3 * static_cast<std::size_t>(kMaxScanPoints));
+  source_ = PagedArray<float>(3 * static_cast<std::size_t>(kMaxScanPoints));
   reset();
 }
 

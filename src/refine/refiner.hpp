@@ -14,6 +14,7 @@
 #include "dslo/refine.hpp"
 #include "refine/deskew.hpp"
 #include "refine/downsample.hpp"
+#include "refine/paged_array.hpp"
 #include "refine/registration.hpp"
 #include "refine/voxel_map.hpp"
 
@@ -84,7 +85,7 @@ class Refiner {
   VoxelMap map_;
   /// (capacity, 3) each: the scan, before de-skewing (raw_), the first scan of a map (first_),
   /// the registered points (source_).
-  std::vector<float> scan_, raw_, first_, source_;
+  PagedArray<float> scan_, raw_, first_, source_;
   int first_points_ = 0;  ///< first_ waits for the second frame's motion to be de-skewed
 
   bool started_ = false;

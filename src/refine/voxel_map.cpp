@@ -23,11 +23,12 @@ void VoxelMap::allocate(const VoxelMapOptions& options) {
   inv_voxel_ = 1.0 / options.voxel;
   const std::size_t n = sz(options.capacity);
   index_.reserve(options.capacity);
-  keys_.assign(n, 0);
+  // The pool's arrays are resident only as voxels are created (each is set when created).
+  keys_ = PagedArray<std::uint64_t>(n);
   centre_.assign(n, Eigen::Vector3d::Zero());
-  stats_.assign(n, Stats{});
-  cells_.assign(n, Cell{});
-  touched_.assign(n, 0);
+  stats_ = PagedArray<Stats>(n);
+  cells_ = PagedArray<Cell>(n);
+  touched_ = PagedArray<std::int32_t>(n);
   size_ = 0;
   dropped_ = 0;
 }

@@ -19,6 +19,7 @@
 
 #include <Eigen/Geometry>
 
+#include "refine/paged_array.hpp"
 #include "refine/voxel_hash.hpp"
 
 namespace dslo::refine {
@@ -102,11 +103,11 @@ class VoxelMap {
   VoxelMapOptions options_;
   double inv_voxel_ = 1.0;
   VoxelHash index_;
-  std::vector<std::uint64_t> keys_;      ///< (capacity)
+  PagedArray<std::uint64_t> keys_;       ///< (capacity)
   std::vector<Eigen::Vector3d> centre_;  ///< (capacity) [m]
-  std::vector<Stats> stats_;             ///< (capacity)
-  std::vector<Cell> cells_;              ///< (capacity)
-  std::vector<std::int32_t> touched_;    ///< (capacity) voxels changed by the current insert
+  PagedArray<Stats> stats_;              ///< (capacity)
+  PagedArray<Cell> cells_;               ///< (capacity)
+  PagedArray<std::int32_t> touched_;     ///< (capacity) voxels changed by the current insert
   int size_ = 0;
   long dropped_ = 0;
 };
