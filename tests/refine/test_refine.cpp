@@ -14,6 +14,7 @@
 #include "refine/deskew.hpp"
 #include "refine/downsample.hpp"
 #include "refine/lie.hpp"
+#include "refine/paged_array.hpp"
 #include "refine/refiner.hpp"
 #include "refine/registration.hpp"
 #include "refine/stage.hpp"
@@ -225,6 +226,34 @@ TEST_CASE("voxel map: a plane is fitted, a line or a few points are not matched"
   CHECK(map.size() == 1);
   CHECK(map.find(Eigen::Vector3d(0.5, 0.5, 0.5)) != nullptr);
   CHECK(map.find(Eigen::Vector3d(3.5, 0.5, 0.5)) == nullptr);
+}
+
+TEST_CASE("PagedArray: zeroed, writable, moved without a copy", "[refine][map]") {
+  using dslo::refine::PagedArray;
+  struct Plain {
+    double a[3];
+    std::int32_t b;
+  };
+  PagedArray<Plain> big(1 << 18);  // 8 MB: anonymous pages, zero until written
+  REQUIRE(big.size() == std::size_t{1} << 18);
+  bool zero = true;
+  for (std::size_t i = 0; i < big.size(); i += 4099)
+    zero = zero && big[i].a[0] == 0 && big[i].a[2] == 0 && big[i].b == 0;
+  CHECK(zero);
+  big[12345].b = 7;
+  big[big.size() - 1].a[1] = 2.5;
+  const Plain* where = big.data();
+  PagedArray<Plain> moved(std::move(big));
+  CHECK(moved.data() == where);  // the pages themselves moved
+  CHECK(big.size() == 0);        // NOLINT(bugprone-use-after-move): a moved-from array is empty
+  CHECK(big.data() == nullptr);  // NOLINT(bugprone-use-after-move)
+  CHECK(moved[12345].b == 7);
+  CHECK(moved[moved.size() - 1].a[1] == 2.5);
+  PagedArray<float> small(3);
+  CHECK(small.end() - small.begin() == 3);
+  small = PagedArray<float>(5);  // move assignment frees the old pages
+  CHECK(small.size() == 5);
+  CHECK(PagedArray<int>().data() == nullptr);
 }
 
 TEST_CASE("voxel map stays bounded over 10 000 frames", "[refine][map]") {
