@@ -132,11 +132,11 @@ struct RefineOptions {
   /// +-1 .. yaw_search_steps times yaw_search_step [rad] is registered at the widest threshold
   /// and the best that passes every check taken (RefineReport::yaw_searched). 0 steps: off; at
   /// most 8.
-  /// The search also runs when a registration passed with fewer inliers than this fraction of
-  /// the recent mean (a wrong minimum may keep most of them on the ground); a turned start then
-  /// replaces it only with more than prefer_inliers times its inliers.
   int yaw_search_steps = 3;
   double yaw_search_step = 0.026;  ///< 1.5 deg
+  /// The search also runs when a registration passed with fewer inliers than this fraction of
+  /// their recent mean (a wrong minimum may keep most of them on the ground); a turned start then
+  /// replaces it only with more than prefer_inliers times its inliers.
   double search_inlier_ratio = 0.85;
   int max_fallbacks = 3;  ///< in a row, then kMapRestarted
   /// When the prior and constant velocity differ by more than the threshold and both register,

@@ -49,10 +49,6 @@ constexpr int kMaxAttempts = 3 + 2 * 8;
 // Most points of a downsampled scan (a 0.5 m grid of a 120 000-point scan has ~30 000).
 constexpr int kMaxScanPoints = 1 << 17;
 
-double inlier_fraction(int inliers, int points) {
-  return points > 0 ? static_cast<double>(inliers) / points : 0.0;
-}
-
 double ms_since(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - since)
       .count();
@@ -413,7 +409,6 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
       }
       ++count_attempts;
     }
-    if (best >= 0) r.yaw_searched = true;
     return std::pair<int, Outcome>(best, best_outcome);
   };
   // A registration that passed with fewer inliers than search_inlier_ratio of the recent mean
@@ -459,15 +454,17 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
       if (turned >= 0 && turned_outcome.reg.inliers > options_.prefer_inliers * o.reg.inliers) {
         o = turned_outcome;
         chosen = turned;
-      } else {
-        r.yaw_searched = false;  // searched, but the registration stays
+        r.yaw_searched = true;
       }
     }
     return apply(o, chosen);
   }
   if (retryable && options_.yaw_search_steps > 0) {
     const auto [best, best_outcome] = yaw_search();
-    if (best >= 0) return apply(best_outcome, best);
+    if (best >= 0) {
+      r.yaw_searched = true;
+      return apply(best_outcome, best);
+    }
   }
   // Every attempt failed: the prior's pose, the first attempt's verdict; the map is unchanged
   // (the scan, de-skewed by the prior, restarts it after max_fallbacks such frames).

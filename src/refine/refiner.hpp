@@ -39,7 +39,8 @@ struct RefineResult {
   bool deskewed = false;            ///< the scan was de-skewed (Stage sets it)
   bool yaw_searched = false;        ///< applied from a start the yaw search turned
   int iterations = 0;               ///< over every attempt
-  int attempts = 0;  ///< registrations run (1, or up to 3 when the prior looked wrong)
+  int attempts =
+      0;  ///< registrations run (1; up to 3 when the prior looked wrong, + the yaw search's)
   /// The pose started from constant velocity (the prior chosen, or a retry that passed where
   /// the prior failed).
   bool constant_velocity = false;
@@ -48,6 +49,12 @@ struct RefineResult {
   int map_voxels = 0;    ///< after the frame
   RefineTimings timings;
 };
+
+/// Points within 5 cm of their plane over the registered points (0 when none were registered):
+/// what the de-skew decision and the yaw search compare.
+[[nodiscard]] inline double inlier_fraction(int inliers, int points) noexcept {
+  return points > 0 ? static_cast<double>(inliers) / points : 0.0;
+}
 
 class Refiner {
  public:

@@ -14,10 +14,6 @@ RefineOptions without_deskew(RefineOptions o) {
   return o;
 }
 
-double inlier_fraction(const RefineResult& r) {
-  return r.source_points > 0 ? static_cast<double>(r.inliers) / r.source_points : 0.0;
-}
-
 }  // namespace
 
 Stage::Stage(const RefineOptions& options, int num_threads) : options_(options) {
@@ -55,8 +51,8 @@ RefineResult Stage::process(const float* points, std::size_t count, std::size_t 
     const double moved = displacement_at(r.T_prev_cur, options_.reference_range) / revolutions;
     if (r.status == RefineStatus::kApplied && raw.status == RefineStatus::kApplied &&
         moved >= options_.deskew_trial_motion) {
-      inliers_deskewed_ += inlier_fraction(r);
-      inliers_raw_ += inlier_fraction(raw);
+      inliers_deskewed_ += inlier_fraction(r.inliers, r.source_points);
+      inliers_raw_ += inlier_fraction(raw.inliers, raw.source_points);
       ++trial_frames_;
     }
     ++frames_;
