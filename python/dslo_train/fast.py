@@ -125,26 +125,30 @@ class FastMLP(MLP):
             col += p.x.shape[-1]
         if col != w.shape[1]:
             raise ValueError(f"parts have {col} channels, the first layer takes {w.shape[1]}")
-        # Summed with as few passes as autograd allows: the gathered blocks first (a fresh
-        # tensor), the pair blocks added by addmm into it, then the point blocks and the bias in
-        # place (none of these outputs is saved for a backward, so in place is allowed).
-        k = parts_k(parts)
+        # Summed without an in-place update of a view: autograd would record that as CopySlices,
+        # whose backward clones and copies the whole (B, n, k, H) gradient (measured: ~0.1 s of a
+        # 2.3 s sim2048 step). The bias and the point blocks (once per query point) go into one
+        # small (B, n, 1, H) term first; the gathered blocks are gathered rows (a fresh tensor);
+        # the pair blocks are added by addmm; the point term, when there is one, is one
+        # out-of-place broadcast add at the end.
+        parts_k(parts)   # a grouped input has a pair or gathered block (raises otherwise)
+        point_term = first.conv.bias
+        for p, wp in zip(parts, cols):
+            if p.kind == "point":
+                y = F.linear(p.x, wp).unsqueeze(2)                 # broadcast over the k pairs
+                point_term = y if point_term is None else point_term + y
         acc = None
         for p, wp in zip(parts, cols):
             if p.kind == "gathered":
                 y = _gather_rows(F.linear(p.x, wp), p.idx)
-                acc = y if acc is None else acc.add_(y)
+                acc = y if acc is None else acc + y
         for p, wp in zip(parts, cols):
             if p.kind == "pair":
                 x2 = p.x.reshape(-1, p.x.shape[-1])
                 y = torch.mm(x2, wp.t()) if acc is None else torch.addmm(acc.reshape(-1, wp.shape[0]), x2, wp.t())
                 acc = y.reshape(p.x.shape[:-1] + (wp.shape[0],))
-        for p, wp in zip(parts, cols):
-            if p.kind == "point":
-                y = F.linear(p.x, wp).unsqueeze(2)                 # broadcast over the k pairs
-                acc = y.expand(y.shape[0], y.shape[1], k, y.shape[3]).clone() if acc is None else acc.add_(y)
-        if first.conv.bias is not None:
-            acc = acc.add_(first.conv.bias)
+        if point_term is not None:
+            acc = acc + point_term
         y = _bn_relu(first, acc)
         for layer in list(self)[1:]:
             y = _bn_relu(layer, layer.conv(y))
