@@ -72,11 +72,11 @@ std::size_t batchnorm_scratch_floats(int m, int c) {
   return 4 * cc + 4 * cc + sz(blocks_of(std::max(m, 1))) * 2 * cc;
 }
 
-void batchnorm_relu_forward(float* y, float* mean, float* var, float* invstd, const float* x,
-                            const float* weight, const float* bias, int m, int c, float eps,
-                            float* scratch, int num_threads) {
-  check(m, c);
-  const Scratch w = split(scratch, c);
+namespace {
+
+void batchnorm_statistics(float* mean, float* var, float* invstd, const float* x,
+                          const float* weight, const float* bias, int m, int c, float eps,
+                          const Scratch& w, int num_threads) {
   const std::ptrdiff_t ld = c;
   // One pass for both moments, of d = x - K with K the first row: K is a sample of the channel,
   // so E[d]^2 is of the order of the variance and E[d^2] - E[d]^2 does not cancel badly.
@@ -101,6 +101,32 @@ void batchnorm_relu_forward(float* y, float* mean, float* var, float* invstd, co
     scale[ch] = invstd[ch] * weight[ch];
     shift[ch] = bias[ch] - mean[ch] * scale[ch];
   }
+}
+
+/// The forward's scale and shift (scratch's first two coefficient rows) from its outputs, so
+/// that a backward recomputes the ReLU's mask (x * scale + shift > 0) from x instead of reading
+/// y: one tensor less in its passes.
+void scale_shift(const Scratch& w, const float* mean, const float* invstd, const float* weight,
+                 const float* bias, int c) {
+  float* __restrict scale = w.coeff;
+  float* __restrict shift = scale + c;
+  for (int ch = 0; ch < c; ++ch) {
+    scale[ch] = invstd[ch] * weight[ch];
+    shift[ch] = bias[ch] - mean[ch] * scale[ch];
+  }
+}
+
+}  // namespace
+
+void batchnorm_relu_forward(float* y, float* mean, float* var, float* invstd, const float* x,
+                            const float* weight, const float* bias, int m, int c, float eps,
+                            float* scratch, int num_threads) {
+  check(m, c);
+  const Scratch w = split(scratch, c);
+  const std::ptrdiff_t ld = c;
+  batchnorm_statistics(mean, var, invstd, x, weight, bias, m, c, eps, w, num_threads);
+  const float* __restrict scale = w.coeff;
+  const float* __restrict shift = scale + c;
   // Normalise, scale, shift, ReLU, as y = max(0, x * scale + shift) (what the backward's mask
   // recomputes: this file is compiled without FMA contraction, so both round alike).
   each_row(m, num_threads, [&](int r) {
@@ -117,14 +143,9 @@ void batchnorm_relu_backward(float* dx, float* dweight, float* dbias, const floa
   check(m, c);
   const Scratch w = split(scratch, c);
   const std::ptrdiff_t ld = c;
-  // The forward's scale and shift, so that the ReLU's mask (x * scale + shift > 0) is recomputed
-  // from x instead of read from y: one tensor less in both passes.
-  float* __restrict scale = w.coeff;
-  float* __restrict shift = scale + c;
-  for (int ch = 0; ch < c; ++ch) {
-    scale[ch] = invstd[ch] * weight[ch];
-    shift[ch] = bias[ch] - mean[ch] * scale[ch];
-  }
+  scale_shift(w, mean, invstd, weight, bias, c);
+  const float* __restrict scale = w.coeff;
+  const float* __restrict shift = scale + c;
   // __restrict: with this many pointers GCC gives up its run-time alias checks and would not
   // vectorise (measured: 4x slower).
   const float* __restrict mu = mean;
@@ -155,6 +176,89 @@ void batchnorm_relu_backward(float* dx, float* dweight, float* dbias, const floa
       const float gi = in[ch] * scale[ch] + shift[ch] > 0.f ? g[ch] : 0.f;
       const float xhat = (in[ch] - mu[ch]) * is[ch];
       o[ch] = (weight[ch] * is[ch]) * (gi - g_mean[ch] - xhat * xhat_coeff[ch]);
+    }
+  });
+}
+
+void batchnorm_relu_max_forward(float* out, Index* arg, float* mean, float* var, float* invstd,
+                                const float* x, const float* weight, const float* bias, int groups,
+                                int k, int c, float eps, float* scratch, int num_threads) {
+  check(groups, c);
+  if (k < 1) throw std::invalid_argument("batchnorm_relu_max: need k >= 1 rows a group");
+  const Scratch w = split(scratch, c);
+  const std::ptrdiff_t ld = c;
+  batchnorm_statistics(mean, var, invstd, x, weight, bias, groups * k, c, eps, w, num_threads);
+  const float* __restrict scale = w.coeff;
+  const float* __restrict shift = scale + c;
+  // Per group: the running maximum of y over its k rows and the first row that reached it
+  // (strict >), channel by channel in one vectorisable pass over the rows.
+  each_row(groups, num_threads, [&](int g) {
+    const float* __restrict in = x + static_cast<std::ptrdiff_t>(g) * k * ld;
+    float* __restrict best = out + g * ld;
+    Index* __restrict at = arg + g * ld;
+    for (int ch = 0; ch < c; ++ch) {
+      best[ch] = std::max(0.f, in[ch] * scale[ch] + shift[ch]);
+      at[ch] = 0;
+    }
+    for (int j = 1; j < k; ++j) {
+      const float* __restrict row = in + j * ld;
+      for (int ch = 0; ch < c; ++ch) {
+        const float y = std::max(0.f, row[ch] * scale[ch] + shift[ch]);
+        const bool gt = y > best[ch];
+        best[ch] = gt ? y : best[ch];
+        at[ch] = gt ? j : at[ch];
+      }
+    }
+  });
+}
+
+void batchnorm_relu_max_backward(float* dx, float* dweight, float* dbias, const float* dout,
+                                 const Index* arg, const float* x, const float* mean,
+                                 const float* invstd, const float* weight, const float* bias,
+                                 int groups, int k, int c, float* scratch, int num_threads) {
+  check(groups, c);
+  if (k < 1) throw std::invalid_argument("batchnorm_relu_max: need k >= 1 rows a group");
+  const Scratch w = split(scratch, c);
+  const std::ptrdiff_t ld = c;
+  const int m = groups * k;
+  scale_shift(w, mean, invstd, weight, bias, c);
+  const float* __restrict scale = w.coeff;
+  const float* __restrict shift = scale + c;
+  const float* __restrict mu = mean;
+  const float* __restrict is = invstd;
+  // The sums over the chosen rows, a group's terms in one block row (fixed blocks of groups).
+  block_sums(w, groups, c, num_threads, [&](int g, float* __restrict a, float* __restrict s) {
+    const float* __restrict in = x + static_cast<std::ptrdiff_t>(g) * k * ld;
+    const float* __restrict d = dout + g * ld;
+    const Index* __restrict at = arg + g * ld;
+    for (int ch = 0; ch < c; ++ch) {
+      const float xi = in[at[ch] * ld + ch];
+      const float gi = xi * scale[ch] + shift[ch] > 0.f ? d[ch] : 0.f;
+      a[ch] += gi;
+      s[ch] += gi * ((xi - mu[ch]) * is[ch]);
+    }
+  });
+  float* __restrict g_mean = w.coeff + 2 * c;
+  float* __restrict xhat_coeff = g_mean + c;
+  for (int ch = 0; ch < c; ++ch) {
+    dbias[ch] = static_cast<float>(w.total_a[ch]);
+    dweight[ch] = static_cast<float>(w.total_b[ch]);
+    g_mean[ch] = static_cast<float>(w.total_a[ch] / m);
+    xhat_coeff[ch] = static_cast<float>(w.total_b[ch] / m);
+  }
+  each_row(groups, num_threads, [&](int g) {
+    const float* __restrict d = dout + g * ld;
+    const Index* __restrict at = arg + g * ld;
+    for (int j = 0; j < k; ++j) {
+      const std::ptrdiff_t row = (static_cast<std::ptrdiff_t>(g) * k + j) * ld;
+      const float* __restrict in = x + row;
+      float* __restrict o = dx + row;
+      for (int ch = 0; ch < c; ++ch) {
+        const bool chosen = at[ch] == j && in[ch] * scale[ch] + shift[ch] > 0.f;
+        const float gi = chosen ? d[ch] : 0.f;
+        const float xhat = (in[ch] - mu[ch]) * is[ch];
+        o[ch] = (weight[ch] * is[ch]) * (gi - g_mean[ch] - xhat * xhat_coeff[ch]);
+      }
     }
   });
 }

@@ -18,6 +18,8 @@
 // allocation beyond the caller's scratch.
 #include <cstddef>
 
+#include "kernels/types.hpp"
+
 namespace dslo::kernels {
 
 constexpr int kBatchNormBlockRows = 1024;
@@ -36,6 +38,27 @@ void batchnorm_relu_backward(float* dx, float* dweight, float* dbias, const floa
                              const float* x, const float* mean, const float* invstd,
                              const float* weight, const float* bias, int m, int c, float* scratch,
                              int num_threads);
+
+/// The last layer of a grouped MLP and its max over the k neighbours, fused: x (groups * k, c) is
+/// `groups` groups of k consecutive rows; the statistics are batchnorm_relu_forward's over all
+/// groups * k rows, and per group and channel out = max_j y_j with y_j = max(0, x_j * scale +
+/// shift) as batchnorm_relu_forward rounds it (so out is exactly max over k of its y), arg the
+/// first j of that maximum (torch's max over a dimension on the CPU picks the first too). y is
+/// never written. out, arg (groups, c). groups >= 1, k >= 1, c >= 1 (std::invalid_argument).
+/// Scratch: batchnorm_scratch_floats(groups * k, c).
+void batchnorm_relu_max_forward(float* out, Index* arg, float* mean, float* var, float* invstd,
+                                const float* x, const float* weight, const float* bias, int groups,
+                                int k, int c, float eps, float* scratch, int num_threads);
+
+/// The gradients of batchnorm_relu_max_forward from dout (groups, c): the max passes dout to
+/// row arg of its group where that row's y > 0 (recomputed from x), every other row of the
+/// group gets 0; then batchnorm_relu_backward's formulas over the groups * k rows, the two sums
+/// taken over the groups' chosen rows only (the others are 0). dx (groups * k, c) aliases no
+/// input. Scratch: batchnorm_scratch_floats(groups * k, c).
+void batchnorm_relu_max_backward(float* dx, float* dweight, float* dbias, const float* dout,
+                                 const Index* arg, const float* x, const float* mean,
+                                 const float* invstd, const float* weight, const float* bias,
+                                 int groups, int k, int c, float* scratch, int num_threads);
 
 /// Plain serial references (two-pass variance, double sums, the mask read from y), for the tests.
 void batchnorm_relu_forward_reference(float* y, float* mean, float* var, float* invstd,

@@ -97,6 +97,11 @@ class MLP(nn.Sequential):
         k = parts_k(parts)
         return self(torch.cat([p.materialize(k) for p in parts], dim=-1))
 
+    def forward_parts_max(self, parts: Sequence[Part]) -> torch.Tensor:
+        """forward_parts, then the maximum over the k neighbours: (B, n, k, C) -> (B, n, C) (a
+        faster forward may fuse the last layer with the max; this is the definition)."""
+        return self.forward_parts(parts).max(dim=2).values
+
 
 def geometry_code(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
     """G = [p (3), q (3), q - p (3), |q - p| (1)] for queries p (B, n, 3) and their grouped
@@ -164,7 +169,7 @@ class SetUpconv(nn.Module):
         idx (B, n, k): nearest coarse points of each fine point (unwarped, decision 6)."""
         dx = gather_points(xyz_coarse, idx) - xyz_fine.unsqueeze(2)     # x_k - x_i
         # [h_k, x_k - x_i] (B, n, k, 64 + 3)
-        pooled = self.pair.forward_parts((gathered(h_coarse, idx), pair(dx))).max(dim=2).values
+        pooled = self.pair.forward_parts_max((gathered(h_coarse, idx), pair(dx)))
         return self.point(torch.cat((pooled, f_fine), dim=-1))
 
 

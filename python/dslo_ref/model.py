@@ -122,7 +122,7 @@ class DSLO(nn.Module):
             rel = x_j - centroids.unsqueeze(2)                               # x_j - x_c
             # [x_j - x_c, f_j] with f_j = x_j at level 0
             f_j = gathered(xyz_in if f_in is None else f_in, gidx)
-            feats = self.pyramid[f"l{l}"].mlp.forward_parts((pair(rel), f_j)).max(dim=2).values
+            feats = self.pyramid[f"l{l}"].mlp.forward_parts_max((pair(rel), f_j))
             pyr.xyz.append(centroids)
             pyr.features.append(feats)
             pyr.fps_idx.append(fps)
@@ -153,7 +153,7 @@ class DSLO(nn.Module):
         cv2 = self._cost_volume("coarse", src, ref, 2, src.xyz[2], self.cfg["coarse_cv"], trace)
         idx = self.coarse_sa_idx(src)                                        # (B, n_3, k)
         rel = gather_points(src.xyz[2], idx) - src.xyz[3].unsqueeze(2)       # x_j - x_c
-        E_c = self.coarse.sa.forward_parts((pair(rel), gathered(cv2, idx))).max(dim=2).values
+        E_c = self.coarse.sa.forward_parts_max((pair(rel), gathered(cv2, idx)))
         M_c = self.coarse.mask(torch.cat((src.features[3], E_c), dim=-1))
         q_d, t_d = self.head["coarse"](E_c, M_c)
         q_i, t_i = identity_pose(q_d.shape[0], q_d.dtype, q_d.device)

@@ -17,6 +17,12 @@ and every parameter's gradient against the reference's autograd):
   forward and two backward (the ReLU's mask recomputed from the input), against torch's
   separate BatchNorm and ReLU. Used for float32 CPU tensors when the bindings import (use_fused_batchnorm);
   otherwise, and in eval mode, torch's BatchNorm and ReLU as in the reference.
+- The last layer and the max over the k neighbours that follows it (MLP.forward_parts_max: set
+  abstraction, set upconv, the coarse set abstraction) in one more such function
+  (`dslo.batchnorm_relu_max_forward` / `_backward`): y = relu(bn(x)) is rounded as above but
+  never written, only its maximum and the first row reaching it (torch's max picks the first
+  too); the backward sends the gradient to that row without building the dense (B, n, k, C)
+  gradient of the max. The same values; the gradient sums change order only.
 
 Only MLP (the 1x1-convolution stacks) changes class; parameters, buffers and names stay, so a
 checkpoint of an accelerated model is a checkpoint of the reference model.
@@ -73,21 +79,55 @@ class _BatchNormReLU(torch.autograd.Function):
         return dx, dweight, dbias, None
 
 
+class _BatchNormReLUMax(torch.autograd.Function):
+    """max over k of relu(batch_norm(x)) on x (groups, k, c) float32, statistics over all groups * k
+    rows, without writing the (groups, k, c) activations; also returns the batch's mean and biased
+    variance. The backward passes the gradient to the first row of each maximum, as torch's max
+    does, and never builds the dense (groups, k, c) gradient of the max."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, eps: float):
+        x = x.contiguous()
+        groups, _, c = x.shape
+        out = x.new_empty(groups, c)
+        arg = torch.empty(groups, c, dtype=torch.int32)
+        mean, var, invstd = (x.new_empty(c) for _ in range(3))
+        w, b = weight.detach().contiguous(), bias.detach().contiguous()
+        _kernels.batchnorm_relu_max_forward(x.detach(), w, b, eps, out, arg, mean, var, invstd,
+                                            num_threads=torch.get_num_threads())
+        ctx.save_for_backward(x, arg, mean, invstd, w, b)
+        ctx.mark_non_differentiable(mean, var)
+        return out, mean, var
+
+    @staticmethod
+    def backward(ctx, dout, _dmean, _dvar):
+        x, arg, mean, invstd, w, b = ctx.saved_tensors
+        dx = torch.empty_like(x)
+        dweight, dbias = torch.empty_like(w), torch.empty_like(w)
+        _kernels.batchnorm_relu_max_backward(dout.contiguous(), arg, x.detach(), mean, invstd, w, b, dx,
+                                             dweight, dbias, num_threads=torch.get_num_threads())
+        return dx, dweight, dbias, None
+
+
 def _fused_applies(bn, y: torch.Tensor) -> bool:
     return (_kernels is not None and bn.training and bn.affine and bn.track_running_stats
             and y.dtype == torch.float32 and y.device.type == "cpu" and y.numel() > y.shape[-1])
 
 
-def _fused_bn_relu(bn, y2d: torch.Tensor) -> torch.Tensor:
-    """What bn(y2d) then relu does in training, running statistics included (nn.BatchNorm's rule:
+def _track(bn, mean: torch.Tensor, var: torch.Tensor, m: int) -> None:
+    """BatchNorm's running statistics after a training batch of m rows (nn.BatchNorm's rule:
     momentum, or the cumulative mean when momentum is None; the unbiased variance)."""
-    out, mean, var = _BatchNormReLU.apply(y2d, bn.weight, bn.bias, bn.eps)
     with torch.no_grad():
         bn.num_batches_tracked.add_(1)
         factor = bn.momentum if bn.momentum is not None else 1.0 / float(bn.num_batches_tracked)
-        m = y2d.shape[0]
         bn.running_mean.mul_(1.0 - factor).add_(mean, alpha=factor)
         bn.running_var.mul_(1.0 - factor).add_(var * (m / (m - 1)), alpha=factor)
+
+
+def _fused_bn_relu(bn, y2d: torch.Tensor) -> torch.Tensor:
+    """What bn(y2d) then relu does in training, running statistics included."""
+    out, mean, var = _BatchNormReLU.apply(y2d, bn.weight, bn.bias, bn.eps)
+    _track(bn, mean, var, y2d.shape[0])
     return out
 
 
@@ -111,10 +151,29 @@ def _bn_relu(layer: MLPLayer, y: torch.Tensor) -> torch.Tensor:
     return F.relu(y)
 
 
+def _bn_relu_max(layer: MLPLayer, y: torch.Tensor) -> torch.Tensor:
+    """_bn_relu on y (B, n, k, C), then the maximum over k -> (B, n, C): fused in one kernel where
+    the fused BatchNorm applies (the activations are never written), else as the reference."""
+    if layer.bn is not None and _fused_applies(layer.bn, y):
+        B, n, k, C = y.shape
+        out, mean, var = _BatchNormReLUMax.apply(y.reshape(B * n, k, C), layer.bn.weight, layer.bn.bias,
+                                                 layer.bn.eps)
+        _track(layer.bn, mean, var, B * n * k)
+        return out.reshape(B, n, C)
+    return _bn_relu(layer, y).max(dim=2).values
+
+
 class FastMLP(MLP):
-    """MLP with the first layer split over the input's blocks (forward_parts)."""
+    """MLP with the first layer split over the input's blocks (forward_parts), and the last layer
+    fused with the max over the neighbours (forward_parts_max)."""
 
     def forward_parts(self, parts: Sequence[Part]) -> torch.Tensor:
+        return self._grouped(parts, pool=False)
+
+    def forward_parts_max(self, parts: Sequence[Part]) -> torch.Tensor:
+        return self._grouped(parts, pool=True)
+
+    def _grouped(self, parts: Sequence[Part], pool: bool) -> torch.Tensor:
         first = self[0]
         w = first.conv.weight                                      # (out, C_total)
         cols, col = [], 0
@@ -149,9 +208,14 @@ class FastMLP(MLP):
                 acc = y.reshape(p.x.shape[:-1] + (wp.shape[0],))
         if point_term is not None:
             acc = acc + point_term
-        y = _bn_relu(first, acc)
-        for layer in list(self)[1:]:
-            y = _bn_relu(layer, layer.conv(y))
+        layers = list(self)
+        y = acc
+        for i, layer in enumerate(layers):
+            if i > 0:
+                y = layer.conv(y)
+            if pool and i == len(layers) - 1:
+                return _bn_relu_max(layer, y)
+            y = _bn_relu(layer, y)
         return y
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -249,3 +249,50 @@ def test_fused_batchnorm_kernels_name_a_bad_shape():
         dslo.batchnorm_relu_forward(x, c, c, 1e-5, torch.empty(5, 2), c, c, c)
     with pytest.raises(ValueError, match="dx must be"):
         dslo.batchnorm_relu_backward(x, x, c, c, c, c, torch.empty(4, 3), c, c)
+
+
+@needs_bindings
+@pytest.mark.parametrize("k", [1, 6, 32])
+def test_fused_max_is_the_fused_batchnorm_then_torch_max(k):
+    """The last layer fused with the max over k (_bn_relu_max) against the fused BatchNorm + ReLU
+    followed by torch's max: the same values and running statistics to the bit (one rounding
+    formula, the first row of a maximum both ways, ties included), the same gradients to float32
+    sums' order; and against torch's own BatchNorm + ReLU + max to float32 BatchNorm's rounding."""
+    from dslo_ref.layers import MLPLayer
+    from dslo_train import fast
+    g = torch.Generator().manual_seed(k)
+    x = torch.randn(3, 50, k, 24, generator=g) * 2 + 1
+    if k > 2:
+        x[:, ::4, 2] = x[:, ::4, 1]          # exact ties: the first row must take the gradient
+    dout = torch.randn(3, 50, 24, generator=g)
+    previous = fast.use_fused_batchnorm(True)
+    try:
+        results = []
+        for how in ("fused max", "fused then max", "torch"):
+            torch.manual_seed(0)
+            layer = MLPLayer(24, 24, folded=False)
+            with torch.no_grad():
+                layer.bn.weight.uniform_(-1.0, 1.5)   # negative scales too
+                layer.bn.bias.uniform_(-0.5, 0.5)
+            xi = x.clone().requires_grad_(True)
+            if how == "fused max":
+                y = fast._bn_relu_max(layer, xi)
+            elif how == "fused then max":
+                y = fast._bn_relu(layer, xi).max(dim=2).values
+            else:
+                fast.use_fused_batchnorm(False)
+                y = fast._bn_relu(layer, xi).max(dim=2).values
+                fast.use_fused_batchnorm(True)
+            (y * dout).sum().backward()
+            results.append((y.detach(), xi.grad, layer.bn.weight.grad, layer.bn.bias.grad,
+                            layer.bn.running_mean.clone(), layer.bn.running_var.clone()))
+    finally:
+        fast.use_fused_batchnorm(previous)
+    (y0, dx0, dw0, db0, rm0, rv0), (y1, dx1, dw1, db1, rm1, rv1), (y2, dx2, dw2, db2, _, _) = results
+    assert torch.equal(y0, y1) and torch.equal(rm0, rm1) and torch.equal(rv0, rv1)
+    assert (y0 > 0).any() and (y0 == 0).any()
+    for a, b in ((dx0, dx1), (dw0, dw1), (db0, db1)):
+        assert (a - b).abs().max() <= 1e-5 * (1 + b.abs().max()), (a - b).abs().max()
+    assert (y0 - y2).abs().max() <= 1e-4 * (1 + y2.abs().max())
+    for a, b in ((dx0, dx2), (dw0, dw2), (db0, db2)):
+        assert (a - b).abs().max() <= 1e-3 * (1 + b.abs().max()), (a - b).abs().max()

@@ -35,6 +35,8 @@ from ._dslo import (  # noqa: F401
     ball_query,
     batchnorm_relu_backward,
     batchnorm_relu_forward,
+    batchnorm_relu_max_backward,
+    batchnorm_relu_max_forward,
     fps,
     knn,
 )

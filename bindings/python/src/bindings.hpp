@@ -18,7 +18,8 @@ namespace dslo::python {
 void bind_odometry(nanobind::module_& m);
 /// The selection kernels on numpy arrays: fps, knn, ball_query.
 void bind_selection(nanobind::module_& m);
-/// The trainer's kernels: batchnorm_relu_forward, batchnorm_relu_backward.
+/// The trainer's kernels: batchnorm_relu_forward / _backward, batchnorm_relu_max_forward /
+/// _backward.
 void bind_training(nanobind::module_& m);
 
 }  // namespace dslo::python

@@ -1,9 +1,11 @@
-// The trainer's kernels (kernels/batchnorm.hpp) on CPU float32 arrays of any DLPack framework
-// (torch tensors pass without a copy), for python/dslo_train/fast.py. The caller allocates every
-// output; nothing is returned. The GIL is released while they run.
+// The trainer's kernels (kernels/batchnorm.hpp: BatchNorm + ReLU, and its fused max over k) on CPU
+// float32 arrays of any DLPack framework (torch tensors pass without a copy), for
+// python/dslo_train/fast.py. The caller allocates every output; nothing is returned. The GIL is
+// released while they run.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
+#include <array>
 #include <string>
 #include <vector>
 
@@ -19,6 +21,8 @@ namespace {
 
 using In = nb::ndarray<const float, nb::c_contig, nb::device::cpu>;
 using Out = nb::ndarray<float, nb::c_contig, nb::device::cpu>;
+using IndexIn = nb::ndarray<const kernels::Index, nb::c_contig, nb::device::cpu>;
+using IndexOut = nb::ndarray<kernels::Index, nb::c_contig, nb::device::cpu>;
 
 /// `a` must be (m, c).
 template <typename Array>
@@ -78,6 +82,66 @@ void backward(const In& dy, const In& x, const In& mean, const In& invstd, const
                                    scratch.data(), num_threads);
 }
 
+/// x (groups, k, c): -> {groups, k, c}.
+std::array<int, 3> groups_of(const In& x) {
+  if (x.ndim() != 3 || x.shape(0) < 1 || x.shape(1) < 1 || x.shape(2) < 1 ||
+      x.shape(2) >= (std::size_t{1} << 20) || x.shape(0) * x.shape(1) >= (std::size_t{1} << 31))
+    value_error("batchnorm_relu_max: x must be a non-empty (groups, k, c) float32 array");
+  return {static_cast<int>(x.shape(0)), static_cast<int>(x.shape(1)), static_cast<int>(x.shape(2))};
+}
+
+template <typename Array>
+void check_groups(const char* name, const Array& a, int groups, int c) {
+  if (a.ndim() != 2 || a.shape(0) != static_cast<std::size_t>(groups) ||
+      a.shape(1) != static_cast<std::size_t>(c))
+    value_error(std::string("batchnorm_relu_max: ") + name + " must be (" + std::to_string(groups) +
+                ", " + std::to_string(c) + ")");
+}
+
+void max_forward(const In& x, const In& weight, const In& bias, float eps, Out out, IndexOut arg,
+                 Out mean, Out var, Out invstd, int num_threads) {
+  const auto [groups, k, c] = groups_of(x);
+  check_vec("weight", weight, c);
+  check_vec("bias", bias, c);
+  check_groups("out", out, groups, c);
+  check_groups("arg", arg, groups, c);
+  check_vec("mean", mean, c);
+  check_vec("var", var, c);
+  check_vec("invstd", invstd, c);
+  if (!(eps > 0.f)) value_error("batchnorm_relu_max: eps must be > 0");
+  std::vector<float> scratch(kernels::batchnorm_scratch_floats(groups * k, c));
+  nb::gil_scoped_release release;
+  kernels::batchnorm_relu_max_forward(out.data(), arg.data(), mean.data(), var.data(),
+                                      invstd.data(), x.data(), weight.data(), bias.data(), groups,
+                                      k, c, eps, scratch.data(), num_threads);
+}
+
+void max_backward(const In& dout, const IndexIn& arg, const In& x, const In& mean, const In& invstd,
+                  const In& weight, const In& bias, Out dx, Out dweight, Out dbias,
+                  int num_threads) {
+  const auto [groups, k, c] = groups_of(x);
+  check_groups("dout", dout, groups, c);
+  check_groups("arg", arg, groups, c);
+  check_vec("mean", mean, c);
+  check_vec("invstd", invstd, c);
+  check_vec("weight", weight, c);
+  check_vec("bias", bias, c);
+  check_vec("dweight", dweight, c);
+  check_vec("dbias", dbias, c);
+  if (dx.ndim() != 3 || dx.shape(0) != x.shape(0) || dx.shape(1) != x.shape(1) ||
+      dx.shape(2) != x.shape(2))
+    value_error("batchnorm_relu_max: dx must have x's shape");
+  // An arg outside [0, k) would read outside the group: checked here, the kernel trusts it.
+  const kernels::Index* a = arg.data();
+  for (std::size_t i = 0, n = arg.size(); i < n; ++i)
+    if (a[i] < 0 || a[i] >= k) value_error("batchnorm_relu_max: arg holds a row outside [0, k)");
+  std::vector<float> scratch(kernels::batchnorm_scratch_floats(groups * k, c));
+  nb::gil_scoped_release release;
+  kernels::batchnorm_relu_max_backward(
+      dx.data(), dweight.data(), dbias.data(), dout.data(), arg.data(), x.data(), mean.data(),
+      invstd.data(), weight.data(), bias.data(), groups, k, c, scratch.data(), num_threads);
+}
+
 }  // namespace
 
 void bind_training(nb::module_& m) {
@@ -89,6 +153,15 @@ void bind_training(nb::module_& m) {
         "bias"_a, "dx"_a, "dweight"_a, "dbias"_a, nb::kw_only(), "num_threads"_a = 0,
         "The gradients of batchnorm_relu_forward (given its x, mean, invstd, weight and bias): "
         "dx (m, c), dweight and dbias (c)");
+  m.def("batchnorm_relu_max_forward", &max_forward, "x"_a, "weight"_a, "bias"_a, "eps"_a, "out"_a,
+        "arg"_a, "mean"_a, "var"_a, "invstd"_a, nb::kw_only(), "num_threads"_a = 0,
+        "BatchNorm (statistics over all groups * k rows of x (groups, k, c)), ReLU, then the "
+        "maximum over each group's k rows without writing them: out (groups, c), arg (groups, c) "
+        "int32 the first row of the maximum, and the per-channel mean, biased var and invstd");
+  m.def("batchnorm_relu_max_backward", &max_backward, "dout"_a, "arg"_a, "x"_a, "mean"_a,
+        "invstd"_a, "weight"_a, "bias"_a, "dx"_a, "dweight"_a, "dbias"_a, nb::kw_only(),
+        "num_threads"_a = 0,
+        "The gradients of batchnorm_relu_max_forward: dx (groups, k, c), dweight and dbias (c)");
 }
 
 }  // namespace dslo::python
