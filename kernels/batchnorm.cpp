@@ -116,6 +116,70 @@ void scale_shift(const Scratch& w, const float* mean, const float* invstd, const
   }
 }
 
+/// One group of batchnorm_relu_max_forward: the running maximum of y over its k rows `in`
+/// (k, c) and the first row that reached it (strict >). Channels in chunks of kMaxLanes, the
+/// rows inner, so a chunk's maxima and rows stay in registers. (A function of its own: inside the
+/// caller's lambda GCC had to assume the int32 stores could change the captured c and k, and
+/// did not vectorise: 4 ms against 0.6 for batchnorm_relu_forward's pass over the same
+/// (2048 * 8, 64) rows.)
+constexpr int kMaxLanes = 16;
+
+/// Channels [0, lanes) of a group; lanes == kMaxLanes is the fast case (fixed width: the
+/// compiler keeps the chunk in vector registers), fewer the tail of c.
+template <bool Full>
+void max_chunk(float* __restrict best, Index* __restrict at, const float* __restrict in,
+               const float* __restrict scale, const float* __restrict shift, int k, int c,
+               int lanes) {
+  const int n = Full ? kMaxLanes : lanes;
+  float b[kMaxLanes];
+  Index a[kMaxLanes];
+  for (int l = 0; l < n; ++l) {
+    b[l] = std::max(0.f, in[l] * scale[l] + shift[l]);
+    a[l] = 0;
+  }
+  for (int j = 1; j < k; ++j) {
+    const float* __restrict row = in + static_cast<std::ptrdiff_t>(j) * c;
+    for (int l = 0; l < n; ++l) {
+      const float y = std::max(0.f, row[l] * scale[l] + shift[l]);
+      const bool gt = y > b[l];
+      b[l] = gt ? y : b[l];
+      a[l] = gt ? j : a[l];
+    }
+  }
+  for (int l = 0; l < n; ++l) {
+    best[l] = b[l];
+    at[l] = a[l];
+  }
+}
+
+void max_group(float* __restrict best, Index* __restrict at, const float* __restrict in,
+               const float* __restrict scale, const float* __restrict shift, int k, int c) {
+  int ch = 0;
+  for (; ch + kMaxLanes <= c; ch += kMaxLanes)
+    max_chunk<true>(best + ch, at + ch, in + ch, scale + ch, shift + ch, k, c, kMaxLanes);
+  if (ch < c) max_chunk<false>(best + ch, at + ch, in + ch, scale + ch, shift + ch, k, c, c - ch);
+}
+
+/// dx of one group of batchnorm_relu_max_backward (k rows of c): the chosen row's gradient where
+/// its y > 0, then the BatchNorm terms (a function of its own for the same reason as max_group).
+void max_group_backward(float* __restrict dx, const float* __restrict d, const Index* __restrict at,
+                        const float* __restrict in, const float* __restrict scale,
+                        const float* __restrict shift, const float* __restrict mu,
+                        const float* __restrict is, const float* __restrict weight,
+                        const float* __restrict g_mean, const float* __restrict xhat_coeff, int k,
+                        int c) {
+  for (int j = 0; j < k; ++j) {
+    const float* __restrict row = in + static_cast<std::ptrdiff_t>(j) * c;
+    float* __restrict o = dx + static_cast<std::ptrdiff_t>(j) * c;
+    for (int ch = 0; ch < c; ++ch) {
+      const bool chosen = at[ch] == j && row[ch] * scale[ch] + shift[ch] > 0.f;
+      const float gi = chosen ? d[ch] : 0.f;
+      const float xhat = (row[ch] - mu[ch]) * is[ch];
+      o[ch] = (weight[ch] * is[ch]) * (gi - g_mean[ch] - xhat * xhat_coeff[ch]);
+    }
+  }
+}
+
 }  // namespace
 
 void batchnorm_relu_forward(float* y, float* mean, float* var, float* invstd, const float* x,
@@ -193,22 +257,8 @@ void batchnorm_relu_max_forward(float* out, Index* arg, float* mean, float* var,
   // Per group: the running maximum of y over its k rows and the first row that reached it
   // (strict >), channel by channel in one vectorisable pass over the rows.
   each_row(groups, num_threads, [&](int g) {
-    const float* __restrict in = x + static_cast<std::ptrdiff_t>(g) * k * ld;
-    float* __restrict best = out + g * ld;
-    Index* __restrict at = arg + g * ld;
-    for (int ch = 0; ch < c; ++ch) {
-      best[ch] = std::max(0.f, in[ch] * scale[ch] + shift[ch]);
-      at[ch] = 0;
-    }
-    for (int j = 1; j < k; ++j) {
-      const float* __restrict row = in + j * ld;
-      for (int ch = 0; ch < c; ++ch) {
-        const float y = std::max(0.f, row[ch] * scale[ch] + shift[ch]);
-        const bool gt = y > best[ch];
-        best[ch] = gt ? y : best[ch];
-        at[ch] = gt ? j : at[ch];
-      }
-    }
+    max_group(out + g * ld, arg + g * ld, x + static_cast<std::ptrdiff_t>(g) * k * ld, scale, shift,
+              k, c);
   });
 }
 
@@ -247,19 +297,9 @@ void batchnorm_relu_max_backward(float* dx, float* dweight, float* dbias, const 
     xhat_coeff[ch] = static_cast<float>(w.total_b[ch] / m);
   }
   each_row(groups, num_threads, [&](int g) {
-    const float* __restrict d = dout + g * ld;
-    const Index* __restrict at = arg + g * ld;
-    for (int j = 0; j < k; ++j) {
-      const std::ptrdiff_t row = (static_cast<std::ptrdiff_t>(g) * k + j) * ld;
-      const float* __restrict in = x + row;
-      float* __restrict o = dx + row;
-      for (int ch = 0; ch < c; ++ch) {
-        const bool chosen = at[ch] == j && in[ch] * scale[ch] + shift[ch] > 0.f;
-        const float gi = chosen ? d[ch] : 0.f;
-        const float xhat = (in[ch] - mu[ch]) * is[ch];
-        o[ch] = (weight[ch] * is[ch]) * (gi - g_mean[ch] - xhat * xhat_coeff[ch]);
-      }
-    }
+    const std::ptrdiff_t row = static_cast<std::ptrdiff_t>(g) * k * ld;
+    max_group_backward(dx + row, dout + g * ld, arg + g * ld, x + row, scale, shift, mu, is, weight,
+                       g_mean, xhat_coeff, k, c);
   });
 }
 
