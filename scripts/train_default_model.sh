@@ -8,9 +8,9 @@
 # moving cars; sensor height, noise and dropout drawn per sequence), preprocessed once into
 # $CACHE. Validation (checkpoint choice): 07-10 frames 0-399 simulated with another seed (1), so
 # that no frame of the evaluation table (seed 0) chooses a checkpoint: preprocessed into $CACHE
-# for the per-pair validation, and as scans in $VAL_STREAM for the validation by drift
-# (dslo_train.stream_val: the checkpoint through the C++ stream, RTE / RRE against the floor),
-# which chooses best.pt (--best-by drift).
+# for the per-pair validation, and as scans (twice: with that realism and without) for the
+# validation by drift (dslo_train.stream_val: the checkpoint through the C++ stream, RTE / RRE
+# against the floor, the mean over both worlds' sequences), which chooses best.pt (--best-by drift).
 #
 #   scripts/train_default_model.sh                 simulate + cache (once), train
 #   BUDGET=3600 scripts/train_default_model.sh     training time budget [s] (default 5400)
@@ -25,9 +25,11 @@
 #   EPOCH_SAMPLES=4000 LR_DECAY_EPOCHS=8           an "epoch" of this many samples; lr x0.7 every
 #                                                  LR_DECAY_EPOCHS of them
 #   RUN=data/run_m1 CACHE=data/cache_random        run and cache folders
-#   VAL_STREAM=data/sim_val/sequences              the validation scans (simulated once)
+#   VAL_RANDOM=data/sim_val/sequences              the validation scans, with realism and without
+#   VAL_CLEAN=data/sim_val_clean/sequences         (simulated once); VAL_STREAM=ROOT[,ROOT...]
+#                                                  replaces both
 #   CKPT_EVERY=1200                                seconds between checkpoints (each validates:
-#                                                  ~1-3 min for the stream over 1 600 frames);
+#                                                  ~1-3 min for the stream over each 1 600 frames);
 #                                                  every checkpoint is also kept as
 #                                                  $RUN/step_NNNNNN.pt (--keep-checkpoints), for
 #                                                  python -m dslo_train.average
@@ -47,12 +49,20 @@ run=${RUN:-data/run_m1}
   $py -m dslo_train.cache "$cache" --seqs 04,03,01,06,05,00,02 --seed 0 --realism random --kitti "$kitti"
 [[ -f $cache/10.npy ]] ||
   $py -m dslo_train.cache "$cache" --seqs 07,08,09,10 --seed 1 --realism random --frames 0:400 --kitti "$kitti"
-val_stream=${VAL_STREAM:-data/sim_val/sequences}
-for s in 07 08 09 10; do   # the same scans as the cache's validation frames (seed 1, variant = sequence)
-  [[ $(ls "$val_stream/$s/velodyne" 2>/dev/null | wc -l) -eq 400 ]] ||
-    $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$val_stream/$s" \
+# Two validation worlds, because candidates rank differently on distorted and on instantaneous
+# scans (models/MODEL_CARD.md "Choosing a checkpoint"): the cache's validation frames as scans
+# (seed 1, random realism, variant = sequence), and the same frames without realism.
+val_random=${VAL_RANDOM:-data/sim_val/sequences}
+val_clean=${VAL_CLEAN:-data/sim_val_clean/sequences}
+for s in 07 08 09 10; do
+  [[ $(ls "$val_random/$s/velodyne" 2>/dev/null | wc -l) -eq 400 ]] ||
+    $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$val_random/$s" \
       --frames 0:400 --seed 1 --realism random --variant $((10#$s))
+  [[ $(ls "$val_clean/$s/velodyne" 2>/dev/null | wc -l) -eq 400 ]] ||
+    $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$val_clean/$s" \
+      --frames 0:400 --seed 1 --realism none
 done
+val_stream=${VAL_STREAM:-$val_random,$val_clean}
 
 nproc=${NPROC:-2}
 if (( nproc > 1 )); then

@@ -15,7 +15,10 @@ lagged-ground-truth floor on the same frames:
 `python -m dslo_train --val-stream ROOT --best-by drift` keeps the checkpoint of lowest drift as
 best.pt.
 
-    python -m dslo_train.stream_val WEIGHTS ROOT [--seqs 07,08,09,10] [--threads 1]
+    python -m dslo_train.stream_val WEIGHTS ROOT[,ROOT2...] [--seqs 07,08,09,10] [--threads 1]
+
+Several roots (validation worlds: e.g. one simulated with distortion and one without) give one
+drift over all their sequences.
 """
 from __future__ import annotations
 
@@ -73,11 +76,14 @@ def validate_stream(weights: str | Path, seq_dirs: list, threads: int = 1) -> di
     import dslo
     model = dslo.Model.load(str(weights))
     per_seq = {}
-    for d in seq_dirs:
+    names = [Path(d).name for d in seq_dirs]
+    for d, name in zip(seq_dirs, names):
         seq = KittiSequence(d)
         if seq.poses is None or len(seq) < 2:
             raise ValueError(f"{d}: a validation sequence needs scans and poses.txt")
-        per_seq[Path(d).name] = score(stream_poses(model, seq, threads), seq.poses[:len(seq)])
+        # Sequences of several worlds share their names (07 ...): then the folder names them.
+        key = name if names.count(name) == 1 else str(d)
+        per_seq[key] = score(stream_poses(model, seq, threads), seq.poses[:len(seq)])
     rows = list(per_seq.values())
     return {"val_drift": float(np.mean([r["drift"] for r in rows])),
             "val_stream_rte_pct": float(np.mean([r["rte_pct"] for r in rows])),
@@ -90,11 +96,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dslo_train.stream_val", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("weights")
-    ap.add_argument("root", help="folder of sequence folders (NN/velodyne, NN/calib.txt, NN/poses.txt)")
+    ap.add_argument("root", help="folder of sequence folders (NN/velodyne, NN/calib.txt, NN/poses.txt), or "
+                                 "several comma-separated (every sequence of each weighs alike)")
     ap.add_argument("--seqs", default="07,08,09,10")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
-    dirs = [Path(args.root) / s for s in args.seqs.split(",") if s]
+    dirs = [Path(r) / s for r in args.root.split(",") if r for s in args.seqs.split(",") if s]
     print(json.dumps(validate_stream(args.weights, dirs, args.threads), indent=1))
     return 0
 

@@ -305,9 +305,10 @@ def parse_args(argv=None):
                     help="also keep every checkpoint as OUT/step_NNNNNN.pt (for dslo_train.average: a "
                          "checkpoint's bias is one draw; averaging several averages the draws)")
     ap.add_argument("--val-stream", default=None,
-                    help="folder of scan sequences (NN/velodyne, calib.txt, poses.txt) for the --val-seqs: at every "
-                         "checkpoint the model also runs through the C++ stream over them (dslo_train.stream_val: "
-                         "drift against the floor; needs the bindings)")
+                    help="folder of scan sequences (NN/velodyne, calib.txt, poses.txt) for the --val-seqs, or "
+                         "several such folders comma-separated: at every checkpoint the model also runs through "
+                         "the C++ stream over them (dslo_train.stream_val: drift against the floor, the mean over "
+                         "every sequence of every folder; needs the bindings)")
     ap.add_argument("--best-by", choices=("loss", "drift"), default="loss",
                     help="best.pt: the lowest validation loss, or the lowest stream drift (--val-stream)")
     ap.add_argument("--no-augment", action="store_true")
@@ -417,7 +418,10 @@ def main(argv=None) -> int:
              "calibration_samples": len(pts)})
     val_stream_dirs = []
     if args.val_stream:
-        val_stream_dirs = [Path(args.val_stream) / n for n in val_names]
+        # Several worlds (comma-separated roots) weigh each of their sequences alike: candidates
+        # rank differently on instantaneous and on distorted scans (models/MODEL_CARD.md).
+        roots = [Path(r) for r in args.val_stream.split(",") if r]
+        val_stream_dirs = [r / n for r in roots for n in val_names]
         missing = [str(d) for d in val_stream_dirs if not (d / "velodyne").is_dir()]
         if missing:
             raise SystemExit(f"--val-stream: no scans in {', '.join(missing)}")

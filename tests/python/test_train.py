@@ -432,6 +432,8 @@ def test_validation_by_stream_drift_chooses_best_by_drift(tmp_path):
             main(args + ["--best-by", "drift"])
         with pytest.raises(SystemExit, match="no scans"):
             main(args + ["--val-stream", str(tmp_path / "nowhere")])
+        with pytest.raises(SystemExit, match="no scans in .*nowhere"):   # one of two worlds missing
+            main(args + ["--val-stream", f"{streams},{tmp_path / 'nowhere'}"])
         assert main(args + ["--val-stream", str(streams), "--best-by", "drift"]) == 0
     finally:
         selection.use_native_selection(False)
@@ -444,3 +446,9 @@ def test_validation_by_stream_drift_chooses_best_by_drift(tmp_path):
     assert seq["floor_rte_pct"] >= 0 and len(seq["rotation_bias_deg"]) == 3
     assert final["best_val_drift"] == final["val_drift"]
     assert "drift" in torch.load(run / "best.pt", weights_only=False)["description"]
+    # Two worlds: each sequence scored, named by its folder, the drift their mean.
+    from dslo_train.stream_val import validate_stream
+    other = _corridor_sequence(tmp_path / "streams2")
+    both = validate_stream(run / "val_stream.safetensors", [streams / "07", other / "07"])
+    assert set(both["val_stream"]) == {str(streams / "07"), str(other / "07")}
+    assert both["val_drift"] == pytest.approx(np.mean([r["drift"] for r in both["val_stream"].values()]))
