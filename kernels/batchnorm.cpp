@@ -180,6 +180,20 @@ void max_group_backward(float* __restrict dx, const float* __restrict d, const I
   }
 }
 
+/// From the backward's sums over m rows (totals a: of g, b: of g * xhat): dbias, dweight, and in
+/// scratch's coefficient rows 2 and 3 the per-channel terms of dx = k * (g - dbias / m - xhat *
+/// dweight / m), k = weight * invstd.
+void gradient_coefficients(const Scratch& w, float* dweight, float* dbias, int m, int c) {
+  float* __restrict g_mean = w.coeff + 2 * c;
+  float* __restrict xhat_coeff = g_mean + c;
+  for (int ch = 0; ch < c; ++ch) {
+    dbias[ch] = static_cast<float>(w.total_a[ch]);
+    dweight[ch] = static_cast<float>(w.total_b[ch]);
+    g_mean[ch] = static_cast<float>(w.total_a[ch] / m);
+    xhat_coeff[ch] = static_cast<float>(w.total_b[ch] / m);
+  }
+}
+
 }  // namespace
 
 void batchnorm_relu_forward(float* y, float* mean, float* var, float* invstd, const float* x,
@@ -223,15 +237,9 @@ void batchnorm_relu_backward(float* dx, float* dweight, float* dbias, const floa
       s[ch] += gi * ((in[ch] - mu[ch]) * is[ch]);
     }
   });
-  // dx = k * (g - dbias / m - xhat * dweight / m), k = weight * invstd: per-channel coefficients.
-  float* __restrict g_mean = w.coeff + 2 * c;
-  float* __restrict xhat_coeff = g_mean + c;
-  for (int ch = 0; ch < c; ++ch) {
-    dbias[ch] = static_cast<float>(w.total_a[ch]);
-    dweight[ch] = static_cast<float>(w.total_b[ch]);
-    g_mean[ch] = static_cast<float>(w.total_a[ch] / m);
-    xhat_coeff[ch] = static_cast<float>(w.total_b[ch] / m);
-  }
+  const float* __restrict g_mean = w.coeff + 2 * c;
+  const float* __restrict xhat_coeff = g_mean + c;
+  gradient_coefficients(w, dweight, dbias, m, c);
   each_row(m, num_threads, [&](int r) {
     const float* __restrict g = dy + r * ld;
     const float* __restrict in = x + r * ld;
@@ -288,14 +296,9 @@ void batchnorm_relu_max_backward(float* dx, float* dweight, float* dbias, const 
       s[ch] += gi * ((xi - mu[ch]) * is[ch]);
     }
   });
-  float* __restrict g_mean = w.coeff + 2 * c;
-  float* __restrict xhat_coeff = g_mean + c;
-  for (int ch = 0; ch < c; ++ch) {
-    dbias[ch] = static_cast<float>(w.total_a[ch]);
-    dweight[ch] = static_cast<float>(w.total_b[ch]);
-    g_mean[ch] = static_cast<float>(w.total_a[ch] / m);
-    xhat_coeff[ch] = static_cast<float>(w.total_b[ch] / m);
-  }
+  const float* __restrict g_mean = w.coeff + 2 * c;
+  const float* __restrict xhat_coeff = g_mean + c;
+  gradient_coefficients(w, dweight, dbias, m, c);
   each_row(groups, num_threads, [&](int g) {
     const std::ptrdiff_t row = static_cast<std::ptrdiff_t>(g) * k * ld;
     max_group_backward(dx + row, dout + g * ld, arg + g * ld, x + row, scale, shift, mu, is, weight,

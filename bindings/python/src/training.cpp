@@ -40,6 +40,17 @@ void check_vec(const char* name, const Array& a, int c) {
     value_error(std::string("batchnorm_relu: ") + name + " must be (" + std::to_string(c) + ",)");
 }
 
+/// The per-channel arrays both backwards take, each (c,).
+void check_backward_vectors(const In& mean, const In& invstd, const In& weight, const In& bias,
+                            const Out& dweight, const Out& dbias, int c) {
+  check_vec("mean", mean, c);
+  check_vec("invstd", invstd, c);
+  check_vec("weight", weight, c);
+  check_vec("bias", bias, c);
+  check_vec("dweight", dweight, c);
+  check_vec("dbias", dbias, c);
+}
+
 std::pair<int, int> rows_of(const In& x) {
   if (x.ndim() != 2 || x.shape(0) < 1 || x.shape(1) < 1 || x.shape(0) >= (std::size_t{1} << 31) ||
       x.shape(1) >= (std::size_t{1} << 20))
@@ -68,13 +79,8 @@ void backward(const In& dy, const In& x, const In& mean, const In& invstd, const
               const In& bias, Out dx, Out dweight, Out dbias, int num_threads) {
   const auto [m, c] = rows_of(x);
   check_rows("dy", dy, m, c);
-  check_vec("bias", bias, c);
   check_rows("dx", dx, m, c);
-  check_vec("mean", mean, c);
-  check_vec("invstd", invstd, c);
-  check_vec("weight", weight, c);
-  check_vec("dweight", dweight, c);
-  check_vec("dbias", dbias, c);
+  check_backward_vectors(mean, invstd, weight, bias, dweight, dbias, c);
   std::vector<float> scratch(kernels::batchnorm_scratch_floats(m, c));
   nb::gil_scoped_release release;
   kernels::batchnorm_relu_backward(dx.data(), dweight.data(), dbias.data(), dy.data(), x.data(),
@@ -122,12 +128,7 @@ void max_backward(const In& dout, const IndexIn& arg, const In& x, const In& mea
   const auto [groups, k, c] = groups_of(x);
   check_groups("dout", dout, groups, c);
   check_groups("arg", arg, groups, c);
-  check_vec("mean", mean, c);
-  check_vec("invstd", invstd, c);
-  check_vec("weight", weight, c);
-  check_vec("bias", bias, c);
-  check_vec("dweight", dweight, c);
-  check_vec("dbias", dbias, c);
+  check_backward_vectors(mean, invstd, weight, bias, dweight, dbias, c);
   if (dx.ndim() != 3 || dx.shape(0) != x.shape(0) || dx.shape(1) != x.shape(1) ||
       dx.shape(2) != x.shape(2))
     value_error("batchnorm_relu_max: dx must have x's shape");
