@@ -185,11 +185,11 @@ class FastMLP(MLP):
         if col != w.shape[1]:
             raise ValueError(f"parts have {col} channels, the first layer takes {w.shape[1]}")
         # Summed without an in-place update of a view: autograd would record that as CopySlices,
-        # whose backward clones and copies the whole (B, n, k, H) gradient (128 M elements a sim2048
-        # step; the step x1.01 without it, in an A/B). The bias and the point blocks (once per query point) go into one
-        # small (B, n, 1, H) term first; the gathered blocks are gathered rows (a fresh tensor);
-        # the pair blocks are added by addmm; the point term, when there is one, is one
-        # out-of-place broadcast add at the end.
+        # whose backward clones and copies the whole (B, n, k, H) gradient (128 M elements a
+        # sim2048 step; the step x1.01 without it, in an A/B). The bias and the point blocks (once
+        # per query point) go into one small (B, n, 1, H) term first; the gathered blocks are
+        # gathered rows (a fresh tensor); the pair blocks are added by addmm; the point term, when
+        # there is one, is one out-of-place broadcast add at the end.
         parts_k(parts)   # a grouped input has a pair or gathered block (raises otherwise)
         point_term = first.conv.bias
         for p, wp in zip(parts, cols):
