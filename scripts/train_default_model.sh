@@ -6,7 +6,11 @@
 # Data: simulated along KITTI 00-06 (training) with dslo_sim's "random" realism profile (motion
 # distortion on ~70 % of 100-frame segments, lasers that differ, porous foliage, rough ground,
 # moving cars; sensor height, noise and dropout drawn per sequence), preprocessed once into
-# $CACHE. Validation (checkpoint choice): 07-10 frames 0-399 simulated with another seed (1), so
+# $CACHE; plus instantaneous scans (no realism) of 00 and 02 frames 0-1999 and 05 frames 0-999,
+# ~25 % of the frames, in $CLEAN_CACHE, trained as sequences 20, 22 and 25 of $MIX (a folder of
+# links to both caches): a model trained on distorted scans alone gets better on those and worse
+# on instantaneous ones (models/MODEL_CARD.md, "Choosing a checkpoint"). CLEAN=0 trains on
+# $CACHE alone. Validation (checkpoint choice): 07-10 frames 0-399 simulated with another seed (1), so
 # that no frame of the evaluation table (seed 0) chooses a checkpoint: preprocessed into $CACHE
 # for the per-pair validation, and as scans (twice: with that realism and without) for the
 # validation by drift (dslo_train.stream_val: the checkpoint through the C++ stream, RTE / RRE
@@ -24,7 +28,8 @@
 #                                                  (dslo_train.data.Augmentation.mirror)
 #   EPOCH_SAMPLES=4000 LR_DECAY_EPOCHS=8           an "epoch" of this many samples; lr x0.7 every
 #                                                  LR_DECAY_EPOCHS of them
-#   RUN=data/run_m1 CACHE=data/cache_random        run and cache folders
+#   RUN=data/run_x1 CACHE=data/cache_random        run and cache folders
+#   CLEAN_CACHE=data/cache_clean MIX=data/cache_mix the instantaneous scans' cache, the links
 #   VAL_RANDOM=data/sim_val/sequences              the validation scans, with realism and without
 #   VAL_CLEAN=data/sim_val_clean/sequences         (simulated once); VAL_STREAM=ROOT[,ROOT...]
 #                                                  replaces both
@@ -35,6 +40,10 @@
 #                                                  python -m dslo_train.average
 #   MAX_RSS_MB=8000                                stop cleanly above this (a process)
 #   EXPORT=1                                       export $RUN/best.pt to models/dslo_default.safetensors
+#   AVERAGE="629 988 1313"                         no training: the mean of those steps'
+#                                                  checkpoints ($RUN/step_NNNNNN.pt,
+#                                                  dslo_train.average) into $RUN/average.pt,
+#                                                  exported to models/dslo_default.safetensors
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
@@ -43,12 +52,31 @@ py=.venv/bin/python
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 export PYTHONPATH="$root/python"
 cache=${CACHE:-data/cache_random}
-run=${RUN:-data/run_m1}
+run=${RUN:-data/run_x1}
 
 [[ -f $cache/02.npy ]] ||
   $py -m dslo_train.cache "$cache" --seqs 04,03,01,06,05,00,02 --seed 0 --realism random --kitti "$kitti"
 [[ -f $cache/10.npy ]] ||
   $py -m dslo_train.cache "$cache" --seqs 07,08,09,10 --seed 1 --realism random --frames 0:400 --kitti "$kitti"
+train_seqs=00,01,02,03,04,05,06
+train_cache=$cache
+if [[ ${CLEAN:-1} == 1 ]]; then
+  clean=${CLEAN_CACHE:-data/cache_clean}
+  mix=${MIX:-data/cache_mix}
+  [[ -f $clean/02.npy ]] ||
+    $py -m dslo_train.cache "$clean" --seqs 00,02 --frames 0:2000 --seed 0 --realism none --kitti "$kitti"
+  [[ -f $clean/05.npy ]] ||
+    $py -m dslo_train.cache "$clean" --seqs 05 --frames 0:1000 --seed 0 --realism none --kitti "$kitti"
+  mkdir -p "$mix"
+  # Links, not copies (the caches are ~4 GB); the instantaneous 00 becomes sequence 20, etc.
+  cache_abs=$(realpath "$cache") clean_abs=$(realpath "$clean")
+  for f in "$cache_abs"/*; do ln -sfn "$f" "$mix/$(basename "$f")"; done
+  for s in 00 02 05; do
+    for f in "$clean_abs/$s".*; do ln -sfn "$f" "$mix/2${s#0}${f#"$clean_abs/$s"}"; done
+  done
+  train_seqs+=,20,22,25
+  train_cache=$mix
+fi
 # Two validation worlds, because candidates rank differently on distorted and on instantaneous
 # scans (models/MODEL_CARD.md "Choosing a checkpoint"): the cache's validation frames as scans
 # (seed 1, random realism, variant = sequence), and the same frames without realism.
@@ -72,12 +100,19 @@ else
 fi
 init=()
 [[ -n ${INIT-models/dslo_default.safetensors} ]] && init=(--init-weights "${INIT-models/dslo_default.safetensors}")
-"${launch[@]}" --cache "$cache" --train-seqs 00,01,02,03,04,05,06 \
-  --val-seqs 07,08,09,10 --out "$run" --config sim2048 --batch-size 4 --threads 1 \
-  --ckpt-every "${CKPT_EVERY:-1200}" --val-batches 8 --val-stream "$val_stream" --best-by drift \
-  --skip-missing --resume --keep-checkpoints --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
-  --chain "${CHAIN:-6}" --epoch-samples "${EPOCH_SAMPLES:-4000}" --lr-decay-epochs "${LR_DECAY_EPOCHS:-8}" \
-  --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" "${init[@]}"
-if [[ ${EXPORT:-0} == 1 ]]; then
+if [[ -z ${AVERAGE:-} ]]; then
+  "${launch[@]}" --cache "$train_cache" --train-seqs "$train_seqs" \
+    --val-seqs 07,08,09,10 --out "$run" --config sim2048 --batch-size 4 --threads 1 \
+    --ckpt-every "${CKPT_EVERY:-1200}" --val-batches 8 --val-stream "$val_stream" --best-by drift \
+    --skip-missing --resume --keep-checkpoints --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
+    --chain "${CHAIN:-6}" --epoch-samples "${EPOCH_SAMPLES:-4000}" --lr-decay-epochs "${LR_DECAY_EPOCHS:-8}" \
+    --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" "${init[@]}"
+fi
+if [[ -n ${AVERAGE:-} ]]; then
+  ckpts=()
+  for step in $AVERAGE; do ckpts+=("$(printf '%s/step_%06d.pt' "$run" "$step")"); done
+  $py -m dslo_train.average "$run/average.pt" "${ckpts[@]}"
+  $py -m dslo_ref.export "$run/average.pt" models/dslo_default.safetensors
+elif [[ ${EXPORT:-0} == 1 ]]; then
   $py -m dslo_ref.export "$run/best.pt" models/dslo_default.safetensors
 fi
