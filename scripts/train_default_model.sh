@@ -26,6 +26,9 @@
 #                                                  and a batch of 4 each)
 #   MIRROR=0.5                                     probability a sample is mirrored left-right
 #                                                  (dslo_train.data.Augmentation.mirror)
+#   EMA=0.998                                      keep a moving average of the weights (decay a
+#                                                  step; dslo_train.ema), scored and saved as
+#                                                  $RUN/ema.pt (default 0: none, the shipped recipe)
 #   EPOCH_SAMPLES=4000 LR_DECAY_EPOCHS=8           an "epoch" of this many samples; lr x0.7 every
 #                                                  LR_DECAY_EPOCHS of them
 #   RUN=data/run_x1 CACHE=data/cache_random        run and cache folders
@@ -106,7 +109,7 @@ if [[ -z ${AVERAGE:-} ]]; then
     --ckpt-every "${CKPT_EVERY:-1200}" --val-batches 8 --val-stream "$val_stream" --best-by drift \
     --skip-missing --resume --keep-checkpoints --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
     --chain "${CHAIN:-6}" --epoch-samples "${EPOCH_SAMPLES:-4000}" --lr-decay-epochs "${LR_DECAY_EPOCHS:-8}" \
-    --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" "${init[@]}"
+    --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" --ema "${EMA:-0}" "${init[@]}"
 fi
 if [[ -n ${AVERAGE:-} ]]; then
   ckpts=()

@@ -36,6 +36,7 @@ from dslo_ref.loss import PoseLoss
 from dslo_ref.model import DSLO
 
 from .data import Augmentation, CachedSequence, ChainDataset, KittiSequence, LiveSequence, chain_pairs
+from .ema import WeightEMA
 
 
 def speed_up(model: DSLO, device, selection: str = "auto", layers: str = "fast") -> dict:
@@ -225,12 +226,25 @@ def is_distributed() -> bool:
 
 
 # ---- checkpoints -----------------------------------------------------------------------------------
-def save_checkpoint(path: Path, model: DSLO, loss: PoseLoss, opt, state: dict, description: str) -> None:
+def save_checkpoint(path: Path, model: DSLO, loss: PoseLoss, opt, state: dict, description: str,
+                    ema: WeightEMA | None = None) -> None:
     """Atomic (write then rename). Keys "model", "config", "description" are what
-    dslo_ref.export reads; the rest is for --resume."""
+    dslo_ref.export reads; the rest is for --resume (with --ema, "ema": the weight average)."""
     tmp = path.with_suffix(".tmp")
-    torch.save({"model": model.state_dict(), "config": model.cfg, "description": description,
-                "loss": loss.state_dict(), "optimizer": opt.state_dict(), "trainer": state}, tmp)
+    ckpt = {"model": model.state_dict(), "config": model.cfg, "description": description,
+            "loss": loss.state_dict(), "optimizer": opt.state_dict(), "trainer": state}
+    if ema is not None:
+        ckpt["ema"] = ema.state_dict()
+    torch.save(ckpt, tmp)
+    tmp.replace(path)
+
+
+def save_average(path: Path, model: DSLO, loss: PoseLoss, ema: WeightEMA, description: str) -> None:
+    """The weight average as an export-ready checkpoint (what dslo_train.average writes)."""
+    tmp = path.with_suffix(".tmp")
+    torch.save({"model": ema.shadow, "config": model.cfg, "loss": loss.state_dict(),
+                "description": description + f", weight average (--ema {ema.decay}) over {ema.steps} steps"},
+               tmp)
     tmp.replace(path)
 
 
@@ -301,9 +315,14 @@ def parse_args(argv=None):
     ap.add_argument("--time-budget", type=float, default=0.0, help="seconds; stop with a checkpoint (0: none)")
     ap.add_argument("--ckpt-every", type=float, default=600.0, help="seconds between checkpoints")
     ap.add_argument("--val-batches", type=int, default=8)
+    ap.add_argument("--ema", type=float, default=0.0,
+                    help="keep an exponential moving average of the weights with this decay a step (e.g. 0.998; "
+                         "0: none; dslo_train.ema): the validation, best.pt's weights and OUT/ema.pt are the "
+                         "average's")
     ap.add_argument("--keep-checkpoints", action="store_true",
                     help="also keep every checkpoint as OUT/step_NNNNNN.pt (for dslo_train.average: a "
-                         "checkpoint's bias is one draw; averaging several averages the draws)")
+                         "checkpoint's bias is one draw; averaging several averages the draws), and with --ema "
+                         "the average as OUT/step_NNNNNN.ema.pt")
     ap.add_argument("--val-stream", default=None,
                     help="folder of scan sequences (NN/velodyne, calib.txt, poses.txt) for the --val-seqs, or "
                          "several such folders comma-separated: at every checkpoint the model also runs through "
@@ -370,6 +389,7 @@ def main(argv=None) -> int:
     opt = build_optimizer(model, loss_fn, args.lr)
     state = {"epoch": 0, "batch_in_epoch": 0, "samples_in_epoch": 0, "step": 0, "samples": 0,
              "train_seconds": 0.0, "best_val_loss": math.inf}
+    resumed_ema = None
     if args.resume and (out / "last.pt").exists():
         ckpt = torch.load(out / "last.pt", map_location=device, weights_only=False)
         if ckpt["config"] != cfg:
@@ -378,6 +398,7 @@ def main(argv=None) -> int:
         loss_fn.load_state_dict(ckpt["loss"])
         opt.load_state_dict(ckpt["optimizer"])
         state.update(ckpt["trainer"])
+        resumed_ema = ckpt.get("ema")
         log({"event": "resume", **state})
         if state.get("chain", 2) != args.chain:
             # Another chain is another set of samples: the epoch's permutation and the validation
@@ -416,6 +437,13 @@ def main(argv=None) -> int:
         net.train()
         log({"event": "init_weights", "file": args.init_weights, "batchnorm_layers_calibrated": done["layers"],
              "calibration_samples": len(pts)})
+    # After the resume and the warm start: a new average starts from the weights the run starts with.
+    ema = WeightEMA(model, args.ema) if args.ema else None
+    if ema is not None and resumed_ema is not None:
+        ema.load_state_dict(resumed_ema)
+    if ema is not None:
+        log({"event": "ema", "decay": args.ema, "steps_averaged": ema.steps,
+             "resumed": resumed_ema is not None})
     val_stream_dirs = []
     if args.val_stream:
         # Several worlds (comma-separated roots) weigh each of their sequences alike: candidates
@@ -443,17 +471,25 @@ def main(argv=None) -> int:
         nonlocal last_ckpt
         state["train_seconds"] += time.perf_counter() - ckpt_clock[0]
         ckpt_clock[0] = time.perf_counter()
-        val = validate(net.module if is_distributed() else net, val_loader, device, args.val_batches) \
-            if (val_loader is not None and rank == 0) else {}
+        # With --ema every score is the average's: it is what would be exported.
+        scored = ema.swapped_in(model) if ema is not None else contextlib.nullcontext()
+        with scored:
+            val = validate(net.module if is_distributed() else net, val_loader, device, args.val_batches) \
+                if (val_loader is not None and rank == 0) else {}
         if rank == 0:
             desc = description + f", {state['step']} steps, {state['samples']} samples"
-            save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc)
+            save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc, ema)
             if args.keep_checkpoints:
                 shutil.copyfile(out / "last.pt", out / f"step_{state['step']:06d}.pt")
+            if ema is not None:
+                save_average(out / "ema.pt", model, loss_fn, ema, desc)
+                if args.keep_checkpoints:
+                    shutil.copyfile(out / "ema.pt", out / f"step_{state['step']:06d}.ema.pt")
             if val_stream_dirs:
                 from dslo_ref.export import export_checkpoint
                 from .stream_val import validate_stream
-                export_checkpoint(str(out / "last.pt"), str(out / "val_stream.safetensors"))
+                export_checkpoint(str(out / ("ema.pt" if ema is not None else "last.pt")),
+                                  str(out / "val_stream.safetensors"))
                 val.update(validate_stream(out / "val_stream.safetensors", val_stream_dirs))
             # "Best" is the lowest validation loss (the training objective of docs/network.md, which
             # weighs rotation and translation: a translation-only criterion preferred early
@@ -467,10 +503,15 @@ def main(argv=None) -> int:
                 state["best_val_drift" if args.best_by == "drift" else "best_val_loss"] = \
                     val["val_drift" if args.best_by == "drift" else "val_loss"]
                 drift = f", drift {val['val_drift']:.3f} x the floor" if "val_drift" in val else ""
-                save_checkpoint(out / "best.pt", model, loss_fn, opt, state,
-                                desc + f", val loss {val['val_loss']:.3f}, t err {val['val_t_err_m']:.4f} m, "
-                                f"r err {val['val_r_err_deg']:.3f} deg" + drift)
-                save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc)
+                # With --ema best.pt's weights are the average that scored (its optimiser state is
+                # the run's; runs resume from last.pt).
+                with ema.swapped_in(model) if ema is not None else contextlib.nullcontext():
+                    save_checkpoint(out / "best.pt", model, loss_fn, opt, state,
+                                    desc + f", val loss {val['val_loss']:.3f}, t err {val['val_t_err_m']:.4f} m, "
+                                    f"r err {val['val_r_err_deg']:.3f} deg" + drift
+                                    + (f", weight average (--ema {ema.decay}) over {ema.steps} steps"
+                                       if ema is not None else ""))
+                save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc, ema)
             log({"event": "checkpoint", "final": final, **state, **val})
         last_ckpt = time.perf_counter()
 
@@ -495,6 +536,8 @@ def main(argv=None) -> int:
         for batch in loader:
             t0 = time.perf_counter()
             loss, pair_losses, samples = train_step(net, opt, batch, device)
+            if ema is not None:
+                ema.update(model)
             state["step"] += 1
             state["batch_in_epoch"] += 1
             state["samples"] += samples * world

@@ -452,3 +452,75 @@ def test_validation_by_stream_drift_chooses_best_by_drift(tmp_path):
     both = validate_stream(run / "val_stream.safetensors", [streams / "07", other / "07"])
     assert set(both["val_stream"]) == {str(streams / "07"), str(other / "07")}
     assert both["val_drift"] == pytest.approx(np.mean([r["drift"] for r in both["val_stream"].values()]))
+
+
+def test_weight_ema_is_the_moving_average_of_every_float_tensor_and_swaps_back():
+    """dslo_train.ema: ema = d * ema + (1 - d) * weights after each update, for parameters and
+    BatchNorm's running statistics; the integer batch counter copied; swapped_in restores."""
+    from dslo_train.ema import WeightEMA
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.BatchNorm1d(4))
+    ema = WeightEMA(net, 0.75)
+    expect = {k: v.detach().clone().double() for k, v in net.state_dict().items()}
+    for _ in range(3):
+        with torch.no_grad():
+            net[0].weight.add_(torch.randn_like(net[0].weight))
+        net.train()
+        net(torch.randn(8, 3))   # moves the running statistics and the batch counter
+        ema.update(net)
+        for k, v in net.state_dict().items():
+            expect[k] = 0.75 * expect[k] + 0.25 * v.double() if torch.is_floating_point(v) else v.double()
+    assert ema.steps == 3
+    for k, v in ema.shadow.items():
+        assert torch.allclose(v.double(), expect[k], atol=1e-6), k
+    assert ema.shadow["1.num_batches_tracked"].item() == 3
+    own = {k: v.clone() for k, v in net.state_dict().items()}
+    with ema.swapped_in(net):
+        assert torch.equal(net[0].weight, ema.shadow["0.weight"])
+    for k, v in net.state_dict().items():
+        assert torch.equal(v, own[k]), k
+    other = WeightEMA(net, 0.5)
+    other.load_state_dict(ema.state_dict())
+    assert other.steps == 3 and other.decay == 0.5   # the decay is the run's argument
+    assert torch.equal(other.shadow["0.weight"], ema.shadow["0.weight"])
+    with pytest.raises(ValueError, match="decay"):
+        WeightEMA(net, 1.0)
+    with pytest.raises(ValueError, match="other tensors"):
+        WeightEMA(torch.nn.Linear(3, 4), 0.5).load_state_dict(ema.state_dict())
+
+
+def test_a_run_with_ema_scores_saves_and_resumes_the_average(tmp_path):
+    """--ema: ema.pt (export-ready) and best.pt hold the average, not the weights; the average is
+    in last.pt and a resumed run continues it; --keep-checkpoints keeps step_N.ema.pt."""
+    from dslo_ref import selection
+    from dslo_ref.export import export_checkpoint
+    from dslo_train import fast
+    from dslo_train.train import main
+    cache, run = tmp_path / "cache", tmp_path / "run"
+    _tiny_cache(cache)
+    (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
+    args = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
+            "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--device", "cpu",
+            "--val-batches", "1", "--ema", "0.5", "--lr", "1e-2"]
+    try:
+        assert main(args + ["--max-steps", "2"]) == 0
+        assert main(args + ["--max-steps", "3", "--resume", "--keep-checkpoints"]) == 0
+    finally:
+        selection.use_native_selection(False)
+        fast.use_fused_batchnorm(False)
+    last = torch.load(run / "last.pt", weights_only=False)
+    average = torch.load(run / "ema.pt", weights_only=False)
+    assert last["ema"]["steps"] == 3 and "over 3 steps" in average["description"]
+    for k, v in average["model"].items():
+        assert torch.equal(v, last["ema"]["shadow"][k]), k
+    moved = [k for k, v in average["model"].items()
+             if torch.is_floating_point(v) and not torch.equal(v, last["model"][k])]
+    assert moved, "the average equals the weights: nothing was averaged"
+    best = torch.load(run / "best.pt", weights_only=False)
+    assert "weight average" in best["description"]
+    kept = torch.load(run / "step_000003.ema.pt", weights_only=False)
+    assert all(torch.equal(v, average["model"][k]) for k, v in kept["model"].items())
+    export_checkpoint(str(run / "ema.pt"), str(tmp_path / "ema.safetensors"))   # export-ready
+    recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    emas = [r for r in recs if r["event"] == "ema"]
+    assert [(r["resumed"], r["steps_averaged"]) for r in emas] == [(False, 0), (True, 2)]
