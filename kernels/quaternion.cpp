@@ -65,4 +65,24 @@ Pose compose_pose(const Pose& residual, const Pose& current) {
   return composed;
 }
 
+Pose scale_motion(const Pose& pose, double ratio) {
+  double w = pose.q.w, v[3] = {pose.q.x, pose.q.y, pose.q.z};
+  if (w < 0) {  // the same rotation, by its shorter angle
+    w = -w;
+    for (double& c : v) c = -c;
+  }
+  const double sin_half = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+  const double half = ratio * std::atan2(sin_half, w);  // half the scaled angle
+  // v / sin_half is the axis; below 1e-12 the angle is 0 to double precision (identity).
+  const double k = sin_half > 1e-12 ? std::sin(half) / sin_half : 0.0;
+  double scaled[4] = {std::cos(half), k * v[0], k * v[1], k * v[2]};
+  if (scaled[0] < 0)
+    for (double& c : scaled) c = -c;
+  Pose out;
+  out.q = Quaternion{static_cast<float>(scaled[0]), static_cast<float>(scaled[1]),
+                     static_cast<float>(scaled[2]), static_cast<float>(scaled[3])};
+  for (int i = 0; i < 3; ++i) out.t[i] = static_cast<float>(ratio * static_cast<double>(pose.t[i]));
+  return out;
+}
+
 }  // namespace dslo::kernels

@@ -37,4 +37,10 @@ void warp_points(float* out, const float* in, int n, const Pose& pose);
 /// head"): q = normalize(q_d * q_c), t = R(q_d) t_c + t_d (element order of transform_points()).
 Pose compose_pose(const Pose& residual, const Pose& current);
 
+/// The motion of `pose` over `ratio` times its interval at the same rates: the rotation's angle
+/// about the same axis and the translation, times the ratio (the straight-line part of the
+/// screw: a frame's turn is small). In double inside; the result's w >= 0, as the network's
+/// poses. ratio 2 of a rotation is q * q; ratio 1 is q normalised (sign-fixed), not q itself.
+Pose scale_motion(const Pose& pose, double ratio);
+
 }  // namespace dslo::kernels

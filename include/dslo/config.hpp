@@ -38,7 +38,13 @@ struct OdometryOptions {
   bool reuse_pyramid =
       true;  ///< off: recompute the reference pyramid every pair (same poses, slower)
   bool sequential_init = true;  ///< off: coarse estimate every pair
-  bool temporal = true;         ///< off: no relay, zero LSTM state every pair
+  /// The sequential initialisation is the previous pair's motion, which assumes the same
+  /// interval: when this pair's interval (its timestamps' difference; frames when they do not
+  /// increase) differs from that pair's by more than 25 % (a dropped or rejected frame), the
+  /// motion is scaled to it (rotation angle and translation times the ratio, the ratio held to
+  /// [1/8, 8]). Off: the paper's unscaled initialisation. A regular stream is the same either way.
+  bool scale_init = true;
+  bool temporal = true;  ///< off: no relay, zero LSTM state every pair
   RelayMode relay = RelayMode::kLearned;
   /// OpenMP threads inside push(); 0 = omp_get_max_threads() read once at construction. Passed to
   /// every parallel region as a num_threads clause: no process-wide OpenMP setting is changed.

@@ -30,7 +30,8 @@ using Isometry3 = Eigen::Transform<double, 3, Eigen::Isometry, Eigen::DontAlign>
 ///   kImplausibleMotion           the pose against max_speed and max_turn_rate over the interval.
 /// A frame that fails is dropped from the stream: it is not cached, so the next frame is matched
 /// against the last accepted one (its reference), with that frame's pose as its sequential
-/// initialisation and that pair's LSTM state, exactly as if the failed frame had not been pushed;
+/// initialisation (scaled to the longer interval: OdometryOptions::scale_init) and that pair's
+/// LSTM state, exactly as if the failed frame had not been pushed (when the timestamps increase);
 /// the frame index that seeds the sampling does not advance. Its result carries the
 /// constant-velocity guess: T_prev_cur = the last accepted one-frame motion (identity before
 /// there is one), T_world_cur = the previous frame's T_world_cur times that. After
@@ -55,7 +56,9 @@ enum class FrameStatus {
 const char* to_string(FrameStatus s) noexcept;
 
 /// Where the initial pose (q0, t0) of level 3 came from (docs/network.md, "Level 3").
-enum class InitSource { kNone, kCoarse, kSequential };
+/// kSequentialScaled: the previous pair's pose scaled to this pair's interval
+/// (OdometryOptions::scale_init).
+enum class InitSource { kNone, kCoarse, kSequential, kSequentialScaled };
 
 /// Wall-clock time of each stage of one push() [ms].
 struct StageTimings {

@@ -65,7 +65,7 @@ def run_variant(model, scans, options: StreamOptions, stages: bool) -> Dict[str,
     out: Dict[str, np.ndarray] = {}
     for t, s in enumerate(scans):
         trace: Dict[str, torch.Tensor] = {}
-        res = stream.push(s, trace)
+        res = stream.push(s, trace=trace)
         for name, value in trace.items():
             # Frames 0-2 cover the first frame, a coarse first pair and a sequential pair with
             # relayed state; frame 3 repeats frame 2's path, so only its poses are kept.

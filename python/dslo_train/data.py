@@ -47,6 +47,15 @@ class KittiSequence:
     def scan(self, i: int) -> np.ndarray:
         return read_velodyne_bin(self.scan_paths[i])
 
+    def timestamps(self) -> list:
+        """[s] a scan: times.txt, else 0.1 s a frame (as dslo_run reads a sequence)."""
+        path = self.dir / "times.txt"
+        if path.exists():
+            values = [float(v) for v in path.read_text().split()]
+            if len(values) >= len(self):
+                return values
+        return [0.1 * i for i in range(len(self))]
+
 
 def build_cache(frames, n: int, Tr: np.ndarray, poses: np.ndarray, cfg: dict, out_stem: str | Path,
                 log=None) -> None:

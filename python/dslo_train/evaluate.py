@@ -174,11 +174,11 @@ def _python_poses(seq: KittiSequence, weights: str, frames: int | None = None, t
     from dslo_ref.weights import load_folded_model
     torch.set_num_threads(1)
     odo = ReferenceOdometry(load_folded_model(weights), seq.Tr[:3, :4])
-    poses = []
+    poses, stamps = [], seq.timestamps()
     for i in range(len(seq) if frames is None else frames):
         scan = seq.scan(i)
         t0 = time.perf_counter()
-        res = odo.push(scan)
+        res = odo.push(scan, stamps[i])   # dslo_run's timestamps: the same intervals
         if times is not None:
             times.append(time.perf_counter() - t0)
         if res.status == "ok":

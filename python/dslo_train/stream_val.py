@@ -38,17 +38,8 @@ def stream_poses(model, seq: KittiSequence, threads: int = 1) -> np.ndarray:
     fallback pose for a frame it cannot estimate), (n, 4, 4)."""
     import dslo
     odo = dslo.Odometry(model, T_cam_lidar=seq.Tr, options=dslo.OdometryOptions(num_threads=threads))
-    times = _times(seq)
+    times = seq.timestamps()
     return np.stack([odo.push(seq.scan(i), times[i]).T_world_cur for i in range(len(seq))])
-
-
-def _times(seq: KittiSequence) -> list:
-    path = seq.dir / "times.txt"
-    if path.exists():
-        values = [float(v) for v in path.read_text().split()]
-        if len(values) >= len(seq):
-            return values
-    return [0.1 * i for i in range(len(seq))]
 
 
 def score(est: np.ndarray, gt: np.ndarray) -> dict:

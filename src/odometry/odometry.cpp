@@ -133,6 +133,7 @@ void OdometryImpl::reset() {
   frames_since_reset_ = 0;
   have_prev_pose_ = false;
   prev_pose_ = kernels::Pose{};
+  prev_interval_ = 0;
   T_world_ref_ = T_world_last_ = motion_ = Isometry3::Identity();
   ref_timestamp_ = 0;
   gap_ = 1;
@@ -155,10 +156,13 @@ FrameResult& OdometryImpl::guess(FrameResult& result, FrameStatus status) {
   return result;
 }
 
+double OdometryImpl::interval(double timestamp) const {
+  return timestamp > ref_timestamp_ ? timestamp - ref_timestamp_
+                                    : options_.frame_interval * static_cast<double>(gap_);
+}
+
 bool OdometryImpl::plausible(const Isometry3& T, double timestamp) const {
-  const double dt = timestamp > ref_timestamp_
-                        ? timestamp - ref_timestamp_
-                        : options_.frame_interval * static_cast<double>(gap_);
+  const double dt = interval(timestamp);
   const Eigen::Matrix4d& M = T.matrix();
   const double cos_angle = (M(0, 0) + M(1, 1) + M(2, 2) - 1) / 2;  // the trace of R
   const double angle = std::acos(std::clamp(cos_angle, -1.0, 1.0));
@@ -314,10 +318,19 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
         options_.temporal ? &states_[static_cast<std::size_t>(state_)] : nullptr;
     network::PairState& state_out = states_[static_cast<std::size_t>(1 - state_)];
     network::PairTimings pair_timings;
-    const kernels::Pose pose =
-        network::run_pair(cur, prev, sequential ? &prev_pose_ : nullptr, state_in, options_.relay,
-                          weights, config, state_out, ws_, pair_timings, hook);
+    const double pair_interval = interval(timestamp);
+    kernels::Pose init = prev_pose_;
     result.init = sequential ? InitSource::kSequential : InitSource::kCoarse;
+    if (sequential && options_.scale_init && prev_interval_ > 0) {
+      const double ratio = pair_interval / prev_interval_;
+      if (ratio > 1.25 || ratio < 0.8) {
+        init = kernels::scale_motion(prev_pose_, std::clamp(ratio, 0.125, 8.0));
+        result.init = InitSource::kSequentialScaled;
+      }
+    }
+    const kernels::Pose pose =
+        network::run_pair(cur, prev, sequential ? &init : nullptr, state_in, options_.relay,
+                          weights, config, state_out, ws_, pair_timings, hook);
     result.timings.coarse = pair_timings.coarse;
     result.timings.level3 = pair_timings.level3;
     result.timings.level2 = pair_timings.level2;
@@ -350,6 +363,7 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
     }
     state_ = 1 - state_;
     prev_pose_ = pose;
+    prev_interval_ = pair_interval;
     have_prev_pose_ = true;
     if (gap_ == 1) motion_ = T;  // the guess is a one-frame motion
     result.status = FrameStatus::kOk;

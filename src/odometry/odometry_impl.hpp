@@ -51,7 +51,8 @@ class OdometryImpl {
   // Stream state. A frame that fails the health check changes only the last three.
   std::size_t frames_since_reset_ = 0;  ///< frames cached since reset (seeds the sampling)
   bool have_prev_pose_ = false;
-  kernels::Pose prev_pose_;  ///< the last accepted pair's level-0 pose (sequential init)
+  kernels::Pose prev_pose_;   ///< the last accepted pair's level-0 pose (sequential init)
+  double prev_interval_ = 0;  ///< ... and that pair's interval [s] (OdometryOptions::scale_init)
   Isometry3 T_world_ref_ = Isometry3::Identity();  ///< the cached (reference) frame's global pose
   double ref_timestamp_ = 0;                       ///< ... and its timestamp [s]
   Isometry3 motion_ = Isometry3::Identity();  ///< the last accepted one-frame motion (the guess)
@@ -70,6 +71,9 @@ class OdometryImpl {
   bool refine_started_ = false;
 
   FrameResult& guess(FrameResult& result, FrameStatus status);
+  /// [s] from the reference frame to a frame at `timestamp`: the timestamps' difference, or
+  /// frame_interval per frame when they do not increase.
+  double interval(double timestamp) const;
   bool plausible(const Isometry3& T, double timestamp) const;
   /// The network's part of push(): the paper's method with the health check.
   FrameResult push_network(const float* points, std::size_t count, std::size_t stride,

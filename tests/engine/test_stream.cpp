@@ -231,3 +231,40 @@ TEST_CASE("ball-query grouping (a config alternative) runs allocation-free and t
   const long allocations = dslo::test::stop_counting_allocations();
   CHECK(allocations == 0);
 }
+
+TEST_CASE("sequential init is scaled to the pair's interval only when a frame is missing",
+          "[stream]") {
+  const auto m = model("small");
+  const auto in = scans(5);
+  auto push_all = [&](bool scale, const std::vector<double>& stamps,
+                      const std::vector<std::size_t>& frames) {
+    dslo::OdometryOptions o = threads(1);
+    o.scale_init = scale;
+    dslo::Odometry odom(m, kTr, o);
+    std::vector<dslo::FrameResult> out;
+    for (std::size_t i = 0; i < frames.size(); ++i) {
+      const auto& s = in[frames[i]];
+      out.push_back(odom.push(s.data(), s.size() / 4, 4, stamps[i]));
+    }
+    return out;
+  };
+  // A regular stream with the jitter of a real sensor (here up to 20 %): the paper's init, the
+  // same poses with the option on and off.
+  const std::vector<double> jittered = {0.0, 0.1, 0.21, 0.3, 0.41};
+  const auto on = push_all(true, jittered, {0, 1, 2, 3, 4});
+  const auto off = push_all(false, jittered, {0, 1, 2, 3, 4});
+  for (std::size_t t = 2; t < on.size(); ++t) {
+    CHECK(on[t].init == dslo::InitSource::kSequential);
+    CHECK(on[t].T_prev_cur.matrix() == off[t].T_prev_cur.matrix());
+  }
+  // Frame 2 missing: the pair (1, 3) spans twice the interval of (0, 1).
+  const std::vector<double> gap = {0.0, 0.1, 0.3, 0.4};
+  const auto scaled = push_all(true, gap, {0, 1, 3, 4});
+  const auto unscaled = push_all(false, gap, {0, 1, 3, 4});
+  REQUIRE(scaled[2].status == dslo::FrameStatus::kOk);
+  CHECK(scaled[2].init == dslo::InitSource::kSequentialScaled);
+  CHECK(unscaled[2].init == dslo::InitSource::kSequential);
+  CHECK(scaled[2].T_prev_cur.matrix() != unscaled[2].T_prev_cur.matrix());
+  // ... and the next pair, (3, 4), is back to one interval after two: scaled by 1/2.
+  CHECK(scaled[3].init == dslo::InitSource::kSequentialScaled);
+}

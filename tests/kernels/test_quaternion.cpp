@@ -124,3 +124,44 @@ TEST_CASE("compose_pose equals warping by the current pose, then by the residual
   CHECK(same.t[0] == current.t[0]);
   CHECK(same.q.w == Approx(current.q.w));
 }
+
+TEST_CASE("scale_motion: the rotation's angle and the translation times the ratio") {
+  auto near = [](float a, double b) { return std::abs(static_cast<double>(a) - b) < 1e-6; };
+  for (std::uint32_t seed = 1; seed <= 20; ++seed) {
+    k::Pose p = random_pose(seed);
+    // A frame's motion: a turn of up to ~23 deg (w >= 0.98), about a random axis.
+    const auto v = k::test::random_values(3, seed + 7, 0.2f);
+    p.q = k::quat_normalize({1.f, v[0], v[1], v[2]});
+    INFO("seed " << seed);
+    const Eigen::Quaterniond q(p.q.w, p.q.x, p.q.y, p.q.z);
+    // Ratio 2 and 3 are the rotation applied twice and three times.
+    for (const int n : {2, 3}) {
+      const k::Pose s = k::scale_motion(p, n);
+      Eigen::Quaterniond want = q;
+      for (int i = 1; i < n; ++i) want = want * q;
+      if (want.w() < 0) want.coeffs() = -want.coeffs();
+      CHECK(near(s.q.w, want.w()));
+      CHECK(near(s.q.x, want.x()));
+      CHECK(near(s.q.y, want.y()));
+      CHECK(near(s.q.z, want.z()));
+      for (int c = 0; c < 3; ++c)
+        CHECK(s.t[c] == static_cast<float>(n * static_cast<double>(p.t[c])));
+    }
+    // Ratio 1/2 is the square root (the slerp halfway from the identity).
+    const k::Pose h = k::scale_motion(p, 0.5);
+    const Eigen::Quaterniond half = Eigen::Quaterniond::Identity().slerp(0.5, q);
+    CHECK(near(h.q.w, half.w()));
+    CHECK(near(h.q.x, half.x()));
+    CHECK(near(h.q.y, half.y()));
+    CHECK(near(h.q.z, half.z()));
+    // -q is the same rotation: the same result.
+    k::Pose neg = p;
+    neg.q = {-p.q.w, -p.q.x, -p.q.y, -p.q.z};
+    const k::Pose a = k::scale_motion(p, 2.5), b = k::scale_motion(neg, 2.5);
+    CHECK((a.q.w == b.q.w && a.q.x == b.q.x && a.q.y == b.q.y && a.q.z == b.q.z));
+    CHECK(a.q.w >= 0.f);
+  }
+  // The identity stays the identity at any ratio.
+  const k::Pose id = k::scale_motion(k::Pose{}, 4.0);
+  CHECK((id.q.w == 1.f && id.q.x == 0.f && id.q.y == 0.f && id.q.z == 0.f));
+}

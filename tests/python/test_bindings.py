@@ -120,6 +120,7 @@ def test_push_matches_dslo_run(model, seq, tmp_path, mode):
 def test_result_object(model, seq):
     opts = dslo.OdometryOptions(num_threads=1, temporal=False)
     assert not opts.temporal and opts.reuse_pyramid and opts.num_threads == 1
+    assert opts.scale_init and not dslo.OdometryOptions(scale_init=False).scale_init
     odo = dslo.Odometry(model, T_cam_lidar=np.vstack([seq.Tr, [0, 0, 0, 1]]), options=opts)
     assert odo.options.temporal is False and odo.frames_since_reset == 0
     first = odo.push(seq.scans[0], timestamp=seq.times[0])
@@ -376,3 +377,27 @@ def test_build_requirements_agree():
     line = re.search(r"^bindings_build=\((.*)\)$", (ROOT / "scripts" / "install_deps.sh").read_text(), re.M)
     assert requires and line, "no [build-system] requires, or no bindings_build=(...) line"
     assert re.findall(r'"([^"]+)"', line.group(1)) == re.findall(r'"([^"]+)"', requires.group(1))
+
+
+def test_a_missing_frame_scales_the_start_as_the_reference_does(model, seq):
+    """layer_graph.md A11: with a frame left out, the engine's pair after the gap starts from the
+    previous pose scaled to the longer interval, as the PyTorch reference stream does (the same
+    poses to float32 rounding); with scale_init off both start from it unscaled."""
+    from dslo_ref.odometry import ReferenceOdometry, StreamOptions
+    from dslo_ref.weights import load_folded_model
+    frames = [0, 1, 2, 4, 5]   # frame 3 missing: the pair (2, 4) spans two intervals, (4, 5) one
+    expect = {True: ["none", "coarse", "sequential", "sequential_scaled", "sequential_scaled"],
+              False: ["none", "coarse", "sequential", "sequential", "sequential"]}
+    for scale, inits in expect.items():
+        odo = dslo.Odometry(model, T_cam_lidar=seq.Tr,
+                            options=dslo.OdometryOptions(num_threads=1, scale_init=scale))
+        ref = ReferenceOdometry(load_folded_model(str(WEIGHTS)), seq.Tr, StreamOptions(scale_init=scale))
+        got_inits, want_inits = [], []
+        for i in frames:
+            got = odo.push(seq.scans[i], timestamp=seq.times[i])
+            want = ref.push(seq.scans[i], float(seq.times[i]))
+            assert got.status.name == want.status
+            got_inits.append(got.init.name)
+            want_inits.append(want.init)
+            np.testing.assert_allclose(got.T_world_cur, want.T_world_cur, atol=2e-5)
+        assert got_inits == want_inits == inits

@@ -67,6 +67,8 @@ options:
   --quiet            no progress display
   --no-reuse         switch off pyramid reuse (same poses, slower)
   --no-sequential-init  coarse estimate every pair instead of starting from the previous pose
+  --no-scale-init    start from the previous pose unscaled when a pair's interval differs
+                     from the previous pair's by more than 25 % (dropped frames; the paper's)
   --no-temporal      no motion-information relay: zero LSTM state every pair
   --relay M          learned (default) or nearest (copy the nearest point's state)
   --refine           scan-to-map refinement after the network (the default, docs/refinement.md):
@@ -95,7 +97,8 @@ exit codes: 0 ok, 1 runtime error (missing folder, no scans, bad scan, bad calib
 struct RunArgs {
   std::string sequence_dir, weights, out, format = "kitti", threads = "0", first = "0", last, gt;
   std::string relay = "learned", refine_prior = "network", results, sensor_to_body, calib;
-  bool quiet = false, no_reuse = false, no_sequential_init = false, no_temporal = false;
+  bool quiet = false, no_reuse = false, no_sequential_init = false, no_scale_init = false,
+       no_temporal = false;
   bool refine = false, no_refine = false, refine_seed = false, no_deskew = false, deskew = false;
 };
 
@@ -324,6 +327,7 @@ int run_main(int argc, char** argv) {
   parser.flag("--quiet", &a.quiet);
   parser.flag("--no-reuse", &a.no_reuse);
   parser.flag("--no-sequential-init", &a.no_sequential_init);
+  parser.flag("--no-scale-init", &a.no_scale_init);
   parser.flag("--no-temporal", &a.no_temporal);
   parser.option("--relay", &a.relay);
   parser.flag("--refine", &a.refine);
@@ -345,6 +349,7 @@ int run_main(int argc, char** argv) {
   options.num_threads = static_cast<int>(parse_long("--threads", a.threads, 0, 1024));
   options.reuse_pyramid = !a.no_reuse;
   options.sequential_init = !a.no_sequential_init;
+  options.scale_init = !a.no_scale_init;
   options.temporal = !a.no_temporal;
   if (a.relay == "learned") {
     options.relay = dslo::RelayMode::kLearned;
@@ -454,6 +459,7 @@ int run_main(int argc, char** argv) {
     settings["options"] = {{"threads", options.num_threads},
                            {"reuse_pyramid", options.reuse_pyramid},
                            {"sequential_init", options.sequential_init},
+                           {"scale_init", options.scale_init},
                            {"temporal", options.temporal},
                            {"relay", a.relay},
                            {"refine",

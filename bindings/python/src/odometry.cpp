@@ -137,7 +137,8 @@ void bind_enums(nb::module_& m) {
   nb::enum_<InitSource>(m, "InitSource", "Where level 3's initial pose came from")
       .value("none", InitSource::kNone)
       .value("coarse", InitSource::kCoarse)
-      .value("sequential", InitSource::kSequential);
+      .value("sequential", InitSource::kSequential)
+      .value("sequential_scaled", InitSource::kSequentialScaled);
   nb::enum_<RelayMode>(m, "RelayMode")
       .value("learned", RelayMode::kLearned)
       .value("nearest", RelayMode::kNearest);
@@ -252,6 +253,7 @@ void bind_options(nb::module_& m) {
       .def("__init__", &init_from_kwargs<OdometryOptions>, "Defaults, then each keyword's field")
       .def_rw("reuse_pyramid", &OdometryOptions::reuse_pyramid)
       .def_rw("sequential_init", &OdometryOptions::sequential_init)
+      .def_rw("scale_init", &OdometryOptions::scale_init)
       .def_rw("temporal", &OdometryOptions::temporal)
       .def_rw("relay", &OdometryOptions::relay)
       .def_rw("num_threads", &OdometryOptions::num_threads)
