@@ -14,8 +14,8 @@
 #                                                        frame; random gaps of 0-3 frames), into
 #                                                        data/eval_full_DROP
 #   THREADS=2 scripts/evaluate_default_model.sh          dslo_run and KISS-ICP at 2 threads (default 1)
-#   DSLO_RUN=build-x/tools/dslo_run ...                  that dslo_run (default: the first built one
-#                                                        that passes the parity gate)
+#   DSLO_RUN=build-x/tools/dslo_run ...                  that dslo_run (default: the first built one,
+#                                                        build/ first; a parity-gate failure stops)
 #   REALISM=kitti scripts/evaluate_default_model.sh      on 07-10 simulated with dslo_sim --realism kitti
 #                                                        (motion distortion, moving cars, ...; seed 0)
 #                                                        in data/sim_kitti, results in data/eval_kitti

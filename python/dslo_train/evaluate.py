@@ -4,10 +4,10 @@
         [--weights models/dslo_default.safetensors] [--out data/eval] [--methods dslo,kiss_icp,lagged_gt]
 
 Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
-  dslo       the C++ engine through dslo_run when a build of it (build/, build-tools/; never a
-             mock build) passes a parity gate (its first 6 poses equal the PyTorch reference's
-             on the same weights within 1e-3), else the PyTorch reference stream
-             (dslo_ref.odometry); the table says which
+  dslo       the C++ engine through the first built dslo_run (build/, build-tools/, build-*/;
+             never a mock build), after a parity gate: its first 6 poses equal the PyTorch
+             reference's on the same weights within 1e-3, or the run stops; the PyTorch
+             reference stream (dslo_ref.odometry) when none is built; the table says which
   kiss_icp   KISS-ICP's Python API on the same Velodyne scans (defaults, no de-skewing since the
              simulated scans are instantaneous, --threads), poses moved into camera 0 with Tr
   lagged_gt  the floor: each frame moves as the previous frame truly moved
@@ -240,7 +240,8 @@ def main(argv=None) -> int:
                     help="dslo through dslo_run (cpp), the PyTorch reference (python), or cpp when built")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     ap.add_argument("--dslo-run", default=None,
-                    help="the dslo_run binary to use (default: the first built one that passes the parity gate)")
+                    help="the dslo_run binary to use (default: the first built one, build/ first; it must "
+                         "pass the parity gate)")
     ap.add_argument("--threads", type=int, default=1,
                     help="threads of dslo_run and KISS-ICP (the parity gate runs at 1)")
     ap.add_argument("--drop", default="", help="every2 or gaps03: run on the frame-dropped sequences")
@@ -260,12 +261,16 @@ def main(argv=None) -> int:
     dslo_run = None
     if any(m in DSLO_VARIANTS for m in methods) and args.engine != "python":
         first_seq = Path(args.root) / args.seqs.split(",")[0]
-        for cand in ([args.dslo_run] if args.dslo_run else find_binaries("dslo_run")):
+        # The first build found is the one scored: a build that disagrees stops the run rather
+        # than handing it to an older build that still agrees (a stale build-*/ once scored a
+        # stream change that build/ had and the reference had not yet).
+        for cand in ([args.dslo_run] if args.dslo_run else find_binaries("dslo_run"))[:1]:
             ok, detail = engine_agrees(cand, first_seq, args.weights)
             print(f"parity gate {cand}: {'pass' if ok else 'FAIL'} ({detail})", file=sys.stderr)
-            if ok:
-                dslo_run = cand
-                break
+            if not ok:
+                raise SystemExit(f"{cand} disagrees with the PyTorch reference on {first_seq} "
+                                 f"({detail}): rebuild it (scripts/build.sh) or name one with --dslo-run")
+            dslo_run = cand
         if args.engine == "cpp" and not dslo_run:
             raise SystemExit("no built dslo_run agrees with the PyTorch reference (build/, build-tools/)")
     dslo_eval = find_binary("dslo_eval")

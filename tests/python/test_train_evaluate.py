@@ -99,3 +99,19 @@ def test_reported_median_is_read_from_the_dslo_run_summary():
     assert reported_median_ms(log) == 26.3
     assert reported_median_ms("frames 1\n") is None
     assert reported_median_ms("latency        n/a\n") is None
+
+
+def test_a_build_that_fails_the_parity_gate_stops_the_run(tmp_path):
+    """The first dslo_run found is the one scored: when it fails the gate the evaluation stops,
+    naming it, instead of scoring another (possibly stale) build."""
+    import pytest
+    seq = tmp_path / "sequences" / "07"
+    (seq / "velodyne").mkdir(parents=True)
+    np.zeros((10, 4), np.float32).tofile(seq / "velodyne" / "000000.bin")
+    (seq / "calib.txt").write_text(REPO_CALIB_FALLBACK)
+    broken = tmp_path / "dslo_run"
+    broken.write_text("#!/bin/sh\necho broken >&2\nexit 3\n")
+    broken.chmod(0o755)
+    with pytest.raises(SystemExit, match="dslo_run disagrees with the PyTorch reference.*exit 3"):
+        eval_main(["--root", str(tmp_path / "sequences"), "--seqs", "07", "--out", str(tmp_path / "eval"),
+                   "--methods", "dslo", "--dslo-run", str(broken)])
