@@ -41,6 +41,10 @@ class WeightEMA:
                 shadow.copy_(value)
         self.steps += 1
 
+    def describe(self) -> str:
+        """What a checkpoint's description says of the average."""
+        return f", weight average (--ema {self.decay}) over {self.steps} steps"
+
     def state_dict(self) -> dict:
         return {"decay": self.decay, "steps": self.steps, "shadow": self.shadow}
 

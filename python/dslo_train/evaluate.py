@@ -264,15 +264,15 @@ def main(argv=None) -> int:
         # The first build found is the one scored: a build that disagrees stops the run rather
         # than handing it to an older build that still agrees (a stale build-*/ once scored a
         # stream change that build/ had and the reference had not yet).
-        for cand in ([args.dslo_run] if args.dslo_run else find_binaries("dslo_run"))[:1]:
-            ok, detail = engine_agrees(cand, first_seq, args.weights)
-            print(f"parity gate {cand}: {'pass' if ok else 'FAIL'} ({detail})", file=sys.stderr)
+        dslo_run = args.dslo_run or find_binary("dslo_run")
+        if dslo_run:
+            ok, detail = engine_agrees(dslo_run, first_seq, args.weights)
+            print(f"parity gate {dslo_run}: {'pass' if ok else 'FAIL'} ({detail})", file=sys.stderr)
             if not ok:
-                raise SystemExit(f"{cand} disagrees with the PyTorch reference on {first_seq} "
+                raise SystemExit(f"{dslo_run} disagrees with the PyTorch reference on {first_seq} "
                                  f"({detail}): rebuild it (scripts/build.sh) or name one with --dslo-run")
-            dslo_run = cand
         if args.engine == "cpp" and not dslo_run:
-            raise SystemExit("no built dslo_run agrees with the PyTorch reference (build/, build-tools/)")
+            raise SystemExit("--engine cpp: no dslo_run is built (build/, build-tools/, build-*/; scripts/build.sh)")
     dslo_eval = find_binary("dslo_eval")
     rows = []
     for name in args.seqs.split(","):
@@ -310,7 +310,7 @@ def main(argv=None) -> int:
                     engine = "PyTorch reference"
             elif method in DSLO_VARIANTS:
                 if not dslo_run:
-                    raise SystemExit(f"{method}: the switches run on the C++ engine only, and no built dslo_run passed the parity gate")
+                    raise SystemExit(f"{method}: the switches run on the C++ engine only, and no dslo_run is built")
                 est, ms = run_dslo_cpp(dslo_run, seq_dir, args.weights, est_path, len(seq),
                                        DSLO_VARIANTS[method], args.threads)
                 engine = "C++ dslo_run " + " ".join(DSLO_VARIANTS[method])

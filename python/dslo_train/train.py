@@ -226,26 +226,28 @@ def is_distributed() -> bool:
 
 
 # ---- checkpoints -----------------------------------------------------------------------------------
-def save_checkpoint(path: Path, model: DSLO, loss: PoseLoss, opt, state: dict, description: str,
-                    ema: WeightEMA | None = None) -> None:
-    """Atomic (write then rename). Keys "model", "config", "description" are what
-    dslo_ref.export reads; the rest is for --resume (with --ema, "ema": the weight average)."""
+def _save_atomic(ckpt: dict, path: Path) -> None:
+    """Write then rename: a checkpoint on disk is always complete."""
     tmp = path.with_suffix(".tmp")
-    ckpt = {"model": model.state_dict(), "config": model.cfg, "description": description,
-            "loss": loss.state_dict(), "optimizer": opt.state_dict(), "trainer": state}
-    if ema is not None:
-        ckpt["ema"] = ema.state_dict()
     torch.save(ckpt, tmp)
     tmp.replace(path)
 
 
+def save_checkpoint(path: Path, model: DSLO, loss: PoseLoss, opt, state: dict, description: str,
+                    ema: WeightEMA | None = None) -> None:
+    """Keys "model", "config", "description" are what dslo_ref.export reads; the rest is for
+    --resume (with --ema, "ema": the weight average)."""
+    ckpt = {"model": model.state_dict(), "config": model.cfg, "description": description,
+            "loss": loss.state_dict(), "optimizer": opt.state_dict(), "trainer": state}
+    if ema is not None:
+        ckpt["ema"] = ema.state_dict()
+    _save_atomic(ckpt, path)
+
+
 def save_average(path: Path, model: DSLO, loss: PoseLoss, ema: WeightEMA, description: str) -> None:
     """The weight average as an export-ready checkpoint (what dslo_train.average writes)."""
-    tmp = path.with_suffix(".tmp")
-    torch.save({"model": ema.shadow, "config": model.cfg, "loss": loss.state_dict(),
-                "description": description + f", weight average (--ema {ema.decay}) over {ema.steps} steps"},
-               tmp)
-    tmp.replace(path)
+    _save_atomic({"model": ema.shadow, "config": model.cfg, "loss": loss.state_dict(),
+                  "description": description + ema.describe()}, path)
 
 
 def load_sequences(args, names: list, cfg: dict, log) -> list:
@@ -472,8 +474,10 @@ def main(argv=None) -> int:
         state["train_seconds"] += time.perf_counter() - ckpt_clock[0]
         ckpt_clock[0] = time.perf_counter()
         # With --ema every score is the average's: it is what would be exported.
-        scored = ema.swapped_in(model) if ema is not None else contextlib.nullcontext()
-        with scored:
+        def averaged():
+            return ema.swapped_in(model) if ema is not None else contextlib.nullcontext()
+
+        with averaged():
             val = validate(net.module if is_distributed() else net, val_loader, device, args.val_batches) \
                 if (val_loader is not None and rank == 0) else {}
         if rank == 0:
@@ -505,12 +509,11 @@ def main(argv=None) -> int:
                 drift = f", drift {val['val_drift']:.3f} x the floor" if "val_drift" in val else ""
                 # With --ema best.pt's weights are the average that scored (its optimiser state is
                 # the run's; runs resume from last.pt).
-                with ema.swapped_in(model) if ema is not None else contextlib.nullcontext():
+                with averaged():
                     save_checkpoint(out / "best.pt", model, loss_fn, opt, state,
                                     desc + f", val loss {val['val_loss']:.3f}, t err {val['val_t_err_m']:.4f} m, "
                                     f"r err {val['val_r_err_deg']:.3f} deg" + drift
-                                    + (f", weight average (--ema {ema.decay}) over {ema.steps} steps"
-                                       if ema is not None else ""))
+                                    + (ema.describe() if ema is not None else ""))
                 save_checkpoint(out / "last.pt", model, loss_fn, opt, state, desc, ema)
             log({"event": "checkpoint", "final": final, **state, **val})
         last_ckpt = time.perf_counter()

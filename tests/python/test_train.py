@@ -3,6 +3,7 @@ quaternion convention, the lr schedule, and a real run (torchrun, gloo, one CPU 
 checkpoints, resumes and exports."""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -358,26 +359,16 @@ def test_relay_drift_table_from_a_checkpoint(tmp_path, capsys):
 def test_a_run_starts_from_a_weights_file(tmp_path):
     """--init-weights: a new run starts from a folded weights file (BatchNorm calibrated), logs it,
     and logs which fast paths it runs; a resumed run ignores it."""
-    from dslo_ref import selection
     from dslo_ref.model import DSLO
     from dslo_ref.weights import fold_batchnorm, write_weights
-    from dslo_train import fast
     from dslo_train.train import main
-    cache, run = tmp_path / "cache", tmp_path / "run"
-    _tiny_cache(cache)
-    (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
     torch.manual_seed(4)
     weights = tmp_path / "w.safetensors"
     write_weights(str(weights), fold_batchnorm(DSLO(TINY_CONFIG)), TINY_CONFIG, "test")
-    args = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
-            "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--device", "cpu",
-            "--val-batches", "1", "--init-weights", str(weights)]
-    try:
+    args, run = _tiny_run(tmp_path, "--init-weights", str(weights))
+    with _fast_paths_reset():
         assert main(args + ["--max-steps", "1"]) == 0
         assert main(args + ["--max-steps", "2", "--resume", "--keep-checkpoints"]) == 0
-    finally:
-        selection.use_native_selection(False)
-        fast.use_fused_batchnorm(False)
     # --keep-checkpoints kept the second run's checkpoint beside last.pt (the first run did not)
     assert sorted(p.name for p in run.glob("step_*.pt")) == ["step_000002.pt"]
     assert torch.load(run / "step_000002.pt", weights_only=False)["trainer"]["step"] == 2
@@ -387,6 +378,30 @@ def test_a_run_starts_from_a_weights_file(tmp_path):
     start = [r for r in recs if r["event"] == "start"][0]
     assert start["layers"] == "fast" and start["selection"] in ("native", "torch")
     assert torch.load(run / "last.pt", weights_only=False)["trainer"]["step"] == 2
+
+
+def _tiny_run(tmp_path: Path, *extra: str) -> tuple:
+    """A tiny cached run's trainer arguments (sequence 00 to train, 07 to validate) -> (args, run)."""
+    cache, run = tmp_path / "cache", tmp_path / "run"
+    _tiny_cache(cache)
+    (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
+    args = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
+            "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--device", "cpu",
+            "--val-batches", "1", *extra]
+    return args, run
+
+
+@contextlib.contextmanager
+def _fast_paths_reset():
+    """The trainer switches dslo_ref's selection and BatchNorm to the fast paths process-wide:
+    back to the reference's after the block, so later tests see the reference."""
+    from dslo_ref import selection
+    from dslo_train import fast
+    try:
+        yield
+    finally:
+        selection.use_native_selection(False)
+        fast.use_fused_batchnorm(False)
 
 
 def _corridor_sequence(root: Path, frames: int = 130) -> Path:
@@ -417,17 +432,10 @@ def test_validation_by_stream_drift_chooses_best_by_drift(tmp_path):
     drift against the floor; --best-by drift keeps the lowest; without --val-stream it is refused."""
     if os.environ.get("DSLO_REQUIRE_BINDINGS") != "1":
         pytest.importorskip("dslo", reason="the bindings are not installed (scripts/install_bindings.sh)")
-    from dslo_ref import selection
-    from dslo_train import fast
     from dslo_train.train import main
-    cache, run = tmp_path / "cache", tmp_path / "run"
-    _tiny_cache(cache)
+    args, run = _tiny_run(tmp_path, "--max-steps", "1")
     streams = _corridor_sequence(tmp_path / "streams")
-    (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
-    args = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
-            "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--device", "cpu",
-            "--val-batches", "1", "--max-steps", "1"]
-    try:
+    with _fast_paths_reset():
         with pytest.raises(SystemExit, match="needs --val-stream"):
             main(args + ["--best-by", "drift"])
         with pytest.raises(SystemExit, match="no scans"):
@@ -435,9 +443,6 @@ def test_validation_by_stream_drift_chooses_best_by_drift(tmp_path):
         with pytest.raises(SystemExit, match="no scans in .*nowhere"):   # one of two worlds missing
             main(args + ["--val-stream", f"{streams},{tmp_path / 'nowhere'}"])
         assert main(args + ["--val-stream", str(streams), "--best-by", "drift"]) == 0
-    finally:
-        selection.use_native_selection(False)
-        fast.use_fused_batchnorm(False)
     recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     final = [r for r in recs if r["event"] == "checkpoint"][-1]
     assert np.isfinite(final["val_drift"]) and final["val_drift"] > 0
@@ -492,22 +497,12 @@ def test_weight_ema_is_the_moving_average_of_every_float_tensor_and_swaps_back()
 def test_a_run_with_ema_scores_saves_and_resumes_the_average(tmp_path):
     """--ema: ema.pt (export-ready) and best.pt hold the average, not the weights; the average is
     in last.pt and a resumed run continues it; --keep-checkpoints keeps step_N.ema.pt."""
-    from dslo_ref import selection
     from dslo_ref.export import export_checkpoint
-    from dslo_train import fast
     from dslo_train.train import main
-    cache, run = tmp_path / "cache", tmp_path / "run"
-    _tiny_cache(cache)
-    (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
-    args = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
-            "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--device", "cpu",
-            "--val-batches", "1", "--ema", "0.5", "--lr", "1e-2"]
-    try:
+    args, run = _tiny_run(tmp_path, "--ema", "0.5", "--lr", "1e-2")
+    with _fast_paths_reset():
         assert main(args + ["--max-steps", "2"]) == 0
         assert main(args + ["--max-steps", "3", "--resume", "--keep-checkpoints"]) == 0
-    finally:
-        selection.use_native_selection(False)
-        fast.use_fused_batchnorm(False)
     last = torch.load(run / "last.pt", weights_only=False)
     average = torch.load(run / "ema.pt", weights_only=False)
     assert last["ema"]["steps"] == 3 and "over 3 steps" in average["description"]
