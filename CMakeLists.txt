@@ -44,9 +44,9 @@ endif()
 option(DSLO_WITH_LIBXSMM "Run the dense layers' products with libxsmm (default: ON when found)"
        ${dslo_xsmm_found})
 set(DSLO_PRODUCT eigen)
+find_package(Threads REQUIRED)  # libxsmm's runtime, and the tests' own threads
 if(DSLO_WITH_LIBXSMM AND dslo_xsmm_found)
   set(DSLO_PRODUCT libxsmm)
-  find_package(Threads REQUIRED)
   message(STATUS "dslo: matrix product: libxsmm (${DSLO_XSMM_LIB}), Eigen for the rest")
 elseif(DSLO_WITH_LIBXSMM)
   message(WARNING "dslo: DSLO_WITH_LIBXSMM is ON but libxsmm (libxsmm.h, libxsmm.a, "

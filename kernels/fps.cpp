@@ -1,7 +1,7 @@
 // Farthest point sampling. Compiled with -ffp-contract=off (see CMakeLists.txt).
 #include "kernels/fps.hpp"
 
-#if defined(__AVX512F__)
+#if defined(__AVX2__)
 #include <immintrin.h>
 #endif
 
@@ -123,12 +123,86 @@ Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const fl
   }
   return best;
 }
+#elif defined(__AVX2__)
+// AVX2 form (a machine without AVX-512, or a portable x86-64-v3 build): the same arithmetic,
+// eight lanes per instruction. Each lane keeps its first maximum as kLanes lanes do, so the
+// combined winner is the same lowest-index maximum. Without it the generic loop ran the
+// 8192 -> 2048 FPS in 4.6 ms on a Zen 3 core (bench/PROFILE.md section 15).
+Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const float* zs, int lo,
+                       int hi, float px, float py, float pz) {
+  constexpr int kAvx2Lanes = 8;
+  const __m256 vx = _mm256_set1_ps(px), vy = _mm256_set1_ps(py), vz = _mm256_set1_ps(pz);
+  __m256 lane_d2 = _mm256_set1_ps(-1.f);
+  __m256i lane_idx = _mm256_set1_epi32(lo);
+  __m256i idx = _mm256_add_epi32(_mm256_set1_epi32(lo), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+  const __m256i step = _mm256_set1_epi32(kAvx2Lanes);
+  int j0 = lo;
+  for (; j0 + kAvx2Lanes <= hi; j0 += kAvx2Lanes) {
+    const __m256 dx = _mm256_sub_ps(_mm256_loadu_ps(xs + j0), vx);
+    const __m256 dy = _mm256_sub_ps(_mm256_loadu_ps(ys + j0), vy);
+    const __m256 dz = _mm256_sub_ps(_mm256_loadu_ps(zs + j0), vz);
+    const __m256 d2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+                                    _mm256_mul_ps(dz, dz));
+    // std::min(old, d2) as a blend: (d2 < old) ? d2 : old.
+    const __m256 old = _mm256_loadu_ps(min_d2 + j0);
+    const __m256 md = _mm256_blendv_ps(old, d2, _mm256_cmp_ps(d2, old, _CMP_LT_OQ));
+    _mm256_storeu_ps(min_d2 + j0, md);
+    const __m256 gt = _mm256_cmp_ps(md, lane_d2, _CMP_GT_OQ);
+    lane_d2 = _mm256_blendv_ps(lane_d2, md, gt);
+    lane_idx = _mm256_castps_si256(
+        _mm256_blendv_ps(_mm256_castsi256_ps(lane_idx), _mm256_castsi256_ps(idx), gt));
+    idx = _mm256_add_epi32(idx, step);
+  }
+  alignas(32) float d2s[kAvx2Lanes];
+  alignas(32) Index ids[kAvx2Lanes];
+  _mm256_store_ps(d2s, lane_d2);
+  _mm256_store_si256(reinterpret_cast<__m256i*>(ids), lane_idx);
+  Candidate best{-1.f, lo};
+  for (int l = 0; l < kAvx2Lanes; ++l) {
+    const Candidate c{d2s[l], ids[l]};
+    if (better(c, best)) best = c;
+  }
+  if (j0 < hi) {  // tail: indices above every lane's
+    const Candidate tail = update_chunk_generic(min_d2, xs, ys, zs, j0, hi, px, py, pz);
+    if (tail.d2 > best.d2) best = tail;
+  }
+  return best;
+}
 #else
 Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const float* zs, int lo,
                        int hi, float px, float py, float pz) {
   return update_chunk_generic(min_d2, xs, ys, zs, lo, hi, px, py, pz);
 }
 #endif
+
+// bound[b] = (ex * ex + ey * ey) + ez * ez for blocks [0, count), e = max(lo - p, p - hi, 0)
+// per axis: the float32 lower bound of a pick's distance to each block's box.
+void box_bounds(float* bound, const float* const lo[3], const float* const hi[3], int count,
+                float px, float py, float pz) {
+  int b = 0;
+#if defined(__AVX2__)
+  // max_ps differs from std::max only in the sign of a zero, which squaring removes.
+  const __m256 p[3] = {_mm256_set1_ps(px), _mm256_set1_ps(py), _mm256_set1_ps(pz)};
+  const __m256 zero = _mm256_setzero_ps();
+  for (; b + 8 <= count; b += 8) {
+    __m256 e[3];
+    for (int a = 0; a < 3; ++a) {
+      const __m256 below = _mm256_sub_ps(_mm256_loadu_ps(lo[a] + b), p[a]);
+      const __m256 above = _mm256_sub_ps(p[a], _mm256_loadu_ps(hi[a] + b));
+      e[a] = _mm256_max_ps(_mm256_max_ps(below, above), zero);
+    }
+    _mm256_storeu_ps(bound + b, _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(e[0], e[0]),
+                                                            _mm256_mul_ps(e[1], e[1])),
+                                              _mm256_mul_ps(e[2], e[2])));
+  }
+#endif
+  const float q[3] = {px, py, pz};
+  for (; b < count; ++b) {
+    float e[3];
+    for (int a = 0; a < 3; ++a) e[a] = std::max(std::max(lo[a][b] - q[a], q[a] - hi[a][b]), 0.f);
+    bound[b] = (e[0] * e[0] + e[1] * e[1]) + e[2] * e[2];
+  }
+}
 
 // Spatially blocked serial FPS. The points are counting-sorted into a G x G grid of blocks
 // over the two widest axes (stable, so inside a block positions follow the original index),
@@ -144,6 +218,9 @@ Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const fl
 // position (n, int32 bits stored with memcpy); per block lo[3], hi[3], best_d2, bound, begin
 // (int32 bits) and the original index of the block's best (an exact float: n < 2^24).
 constexpr int kPointsPerBlock = 64;
+// fps()'s `picked`: published every this many picks (and at the end). A release store is a plain
+// store on x86; publishing less often keeps the waiting reader's polls off the writer's line.
+constexpr int kPublishEvery = 8;
 
 inline void put_int(float* slot, int v) { std::memcpy(slot, &v, sizeof v); }
 inline int get_int(const float* slot) {
@@ -152,7 +229,8 @@ inline int get_int(const float* slot) {
   return v;
 }
 
-void fps_blocked(Index* out_idx, const float* xyz, int n, int m, float* workspace) {
+void fps_blocked(Index* out_idx, const float* xyz, int n, int m, float* workspace, float* out_xyz,
+                 std::atomic<int>* picked) {
   // Grid: G x G blocks, G = ceil(sqrt(n / 64)); G * G <= n / 32 + 2 = fps_max_blocks(n).
   const int G =
       std::max(1, static_cast<int>(std::ceil(std::sqrt(static_cast<double>(n) / kPointsPerBlock))));
@@ -240,13 +318,7 @@ void fps_blocked(Index* out_idx, const float* xyz, int n, int m, float* workspac
     const float px = xyz[3 * static_cast<std::size_t>(last)];
     const float py = xyz[3 * static_cast<std::size_t>(last) + 1];
     const float pz = xyz[3 * static_cast<std::size_t>(last) + 2];
-    // Box bounds of every block (a vectorisable pass): e = max(lo - p, p - hi, 0) per axis.
-    for (int b = 0; b < B; ++b) {
-      const float ex = std::max(std::max(lo[0][b] - px, px - hi[0][b]), 0.f);
-      const float ey = std::max(std::max(lo[1][b] - py, py - hi[1][b]), 0.f);
-      const float ez = std::max(std::max(lo[2][b] - pz, pz - hi[2][b]), 0.f);
-      bound[b] = (ex * ex + ey * ey) + ez * ez;
-    }
+    box_bounds(bound, lo, hi, B, px, py, pz);
     for (int b = 0; b < B; ++b) {
       if (bound[b] < best_d2[b]) {  // else no min_d2 of the block can change
         const Candidate c = update_chunk(min_d2, xs, ys, zs, get_int(begin + b),
@@ -282,20 +354,28 @@ void fps_blocked(Index* out_idx, const float* xyz, int n, int m, float* workspac
     }
     last = best.idx;
     out_idx[s] = last;
+    if (out_xyz != nullptr)
+      std::copy_n(xyz + 3 * static_cast<std::size_t>(last), 3, out_xyz + 3 * s);
+    if (picked != nullptr && (s + 1) % kPublishEvery == 0)
+      picked->store(s + 1, std::memory_order_release);
   }
 }
 
 }  // namespace
 
-void fps(Index* out_idx, const float* xyz, int n, int m, float* workspace, int num_threads) {
+void fps(Index* out_idx, const float* xyz, int n, int m, float* workspace, int num_threads,
+         float* out_xyz, std::atomic<int>* picked) {
   (void)num_threads;  // serial by design, see fps.hpp
   if (n < 1 || m < 0) throw std::invalid_argument("dslo::kernels::fps: need n >= 1 and m >= 0");
   if (n >= kMaxPoints) {
     throw std::invalid_argument("dslo::kernels::fps: n = " + std::to_string(n) + " >= 2^24 points");
   }
-  if (m == 0) return;
-  out_idx[0] = 0;
-  fps_blocked(out_idx, xyz, n, m, workspace);
+  if (m > 0) {
+    out_idx[0] = 0;
+    if (out_xyz != nullptr) std::copy_n(xyz, 3, out_xyz);
+    fps_blocked(out_idx, xyz, n, m, workspace, out_xyz, picked);
+  }
+  if (picked != nullptr) picked->store(m, std::memory_order_release);
 }
 
 void fps_reference(Index* out_idx, const float* xyz, int n, int m) {

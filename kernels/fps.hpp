@@ -1,6 +1,7 @@
 #pragma once
 // Farthest point sampling (docs/network.md "Point feature pyramid"; docs/layer_graph.md decision
 // 2).
+#include <atomic>
 #include <cstddef>
 
 #include "kernels/types.hpp"
@@ -38,7 +39,14 @@ constexpr std::size_t fps_workspace_floats(int n) {
 /// the shared 2-core machine against 8 ms serial). Call it from several threads at once for
 /// several sets instead (distinct outputs and workspaces). Allocates nothing.
 /// Throws std::invalid_argument on bad sizes.
-void fps(Index* out_idx, const float* xyz, int n, int m, float* workspace, int num_threads);
+///   out_xyz   (m, 3)   or nullptr: the picked points, row s = xyz row out_idx[s]
+///   picked    or nullptr: the picks published so far, for a reader on another thread: after a
+///             release store of p (every few picks, and m at the end, also when m == 0), rows
+///             [0, p) of out_idx and out_xyz are final (a reader loads it with acquire), so a
+///             consumer can start on the first centroids while the later ones are picked
+///             (src/network/network.cpp: the level-0 groups behind the level-0 FPS).
+void fps(Index* out_idx, const float* xyz, int n, int m, float* workspace, int num_threads,
+         float* out_xyz = nullptr, std::atomic<int>* picked = nullptr);
 
 /// Plain serial reference of fps(), written for obviousness (tests compare the two).
 void fps_reference(Index* out_idx, const float* xyz, int n, int m);

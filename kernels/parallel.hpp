@@ -32,6 +32,8 @@
 
 #include <atomic>
 #include <exception>
+#include <stdexcept>
+#include <thread>
 
 #include "kernels/types.hpp"
 
@@ -93,6 +95,45 @@ class Team {
     }
   }
 
+  /// body(i) for the items of [0, count) this thread claims, one at a time, from `next` (the
+  /// team's shared counter, 0 before the step): a dynamic share, for items that become ready at
+  /// different times (the level-0 groups, behind the FPS that picks their centroids;
+  /// src/network/network.cpp). Which thread runs an item then varies from run to run, so an
+  /// item's result must depend on the item alone (per-thread scratch by rank, as everywhere).
+  /// No barrier.
+  template <typename Body>
+  void for_each_claimed(std::atomic<int>& next, int count, Body&& body) {
+    const long long step = step_++;
+    for (;;) {
+      if (errors_->failed.load(std::memory_order_relaxed)) return;
+      const int i = next.fetch_add(1, std::memory_order_relaxed);
+      if (i >= count) return;
+      try {
+        body(i);
+      } catch (...) {
+        keep(step, i);
+        return;
+      }
+    }
+  }
+  /// Waits until `value` >= `target`, a value another thread of the team publishes with release
+  /// stores (loaded here with acquire, so what was written before the store is visible). Returns
+  /// false at once when a step of the team failed (the value may then never come): the caller
+  /// skips its item. In a team of one nothing can publish while this waits, so there the value
+  /// must be there already (std::logic_error otherwise).
+  [[nodiscard]] bool wait_until(const std::atomic<int>& value, int target) const {
+    for (int polls = 0; value.load(std::memory_order_acquire) < target; ++polls) {
+      if (errors_->failed.load(std::memory_order_relaxed)) return false;
+      if (size_ == 1)
+        throw std::logic_error("dslo::kernels::Team::wait_until: a team of one waits");
+      if (polls < kSpinPolls) {
+        cpu_relax();
+      } else {
+        std::this_thread::yield();  // the publisher may share this core (a busy machine)
+      }
+    }
+    return true;
+  }
   /// body() on the thread of rank `rank % size()` only. No barrier.
   template <typename Body>
   void single(int rank, Body&& body) {
@@ -109,6 +150,12 @@ class Team {
   }
 
  private:
+  static constexpr int kSpinPolls = 256;
+  static void cpu_relax() noexcept {
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#endif
+  }
   void keep(long long step, int item) {
     const long long key = step * (1LL << 31) + item;
 #pragma omp critical(dslo_team_error)
@@ -145,9 +192,8 @@ void parallel_region(int num_threads, Body&& body) {
 /// thread or one item).
 template <typename Body>
 void parallel_for(int count, int num_threads, Body&& body) {
-  parallel_region(count > 1 ? num_threads : 1, [&](Team& team) {
-    team.for_each(count, [&](int i) { body(i, team.rank()); });
-  });
+  parallel_region(count > 1 ? num_threads : 1,
+                  [&](Team& team) { team.for_each(count, [&](int i) { body(i, team.rank()); }); });
 }
 
 }  // namespace dslo::kernels

@@ -1,5 +1,7 @@
 #include "kernels/layers/set_abstraction.hpp"
 
+#include <algorithm>
+
 #include "kernels/gather.hpp"
 #include "kernels/parallel.hpp"
 #include "kernels/reduce.hpp"
@@ -20,25 +22,35 @@ std::size_t set_abstraction_workspace_floats(const kernels::Mlp& mlp, int k, int
   return sz(kernels::resolve_threads(num_threads)) * per_thread_floats(mlp, k);
 }
 
+std::size_t set_abstraction_thread_floats(const kernels::Mlp& mlp, int k) {
+  return per_thread_floats(mlp, k);
+}
+
+void set_abstraction_block(float* out, const float* centroids, int m, const PointSet& grouped,
+                           const Neighbours& groups, const kernels::Mlp& net, int b,
+                           float* thread_workspace) {
+  const int k = groups.k, per_block = queries_per_block(k);
+  const int in_width = 3 + grouped.c, out_width = net.out();
+  const int c0 = b * per_block, count = std::min(per_block, m - c0), rows = count * k;
+  float* pair_in = thread_workspace;
+  float* pair_out = pair_in + sz(per_block * k) * sz(in_width);
+  float* mlp_scratch = pair_out + sz(per_block * k) * sz(out_width);
+  // Pair inputs [x_j - x_c, f_j], one row per (centroid, member).
+  kernels::relative_xyz(pair_in, in_width, grouped.xyz, groups.row(c0), centroids + 3 * sz(c0),
+                        count, k);
+  kernels::gather_rows(pair_in + 3, in_width, grouped.feat, grouped.c, groups.row(c0), rows);
+  kernels::mlp(pair_out, out_width, pair_in, in_width, rows, net, kernels::Activation::kRelu,
+               mlp_scratch);
+  kernels::max_over_neighbours(out + sz(c0) * sz(out_width), out_width, pair_out, out_width, count,
+                               k, out_width);
+}
+
 void set_abstraction(float* out, const float* centroids, int m, const PointSet& grouped,
                      const Neighbours& groups, const kernels::Mlp& net, float* workspace,
                      kernels::Team& team) {
-  const int k = groups.k, per_block = queries_per_block(k);
-  const int in_width = 3 + grouped.c, out_width = net.out();
-  const std::size_t per_thread = per_thread_floats(net, k);
-  float* pair_in = workspace + per_thread * sz(team.rank());
-  float* pair_out = pair_in + sz(per_block * k) * sz(in_width);
-  float* mlp_scratch = pair_out + sz(per_block * k) * sz(out_width);
-  team.for_each(block_count(m, per_block), [&](int b) {
-    const int c0 = b * per_block, count = std::min(per_block, m - c0), rows = count * k;
-    // Pair inputs [x_j - x_c, f_j], one row per (centroid, member).
-    kernels::relative_xyz(pair_in, in_width, grouped.xyz, groups.row(c0), centroids + 3 * sz(c0),
-                          count, k);
-    kernels::gather_rows(pair_in + 3, in_width, grouped.feat, grouped.c, groups.row(c0), rows);
-    kernels::mlp(pair_out, out_width, pair_in, in_width, rows, net, kernels::Activation::kRelu,
-                 mlp_scratch);
-    kernels::max_over_neighbours(out + sz(c0) * sz(out_width), out_width, pair_out, out_width,
-                                 count, k, out_width);
+  float* mine = workspace + per_thread_floats(net, groups.k) * sz(team.rank());
+  team.for_each(block_count(m, queries_per_block(groups.k)), [&](int b) {
+    set_abstraction_block(out, centroids, m, grouped, groups, net, b, mine);
   });
 }
 

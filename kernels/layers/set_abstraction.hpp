@@ -29,5 +29,13 @@ void set_abstraction(float* out, const float* centroids, int m, const PointSet& 
 void set_abstraction(float* out, const float* centroids, int m, const PointSet& grouped,
                      const Neighbours& groups, const kernels::Mlp& mlp, float* workspace,
                      kernels::Team& team);
+/// Floats of one thread's part of the workspace (set_abstraction_block's `thread_workspace`).
+std::size_t set_abstraction_thread_floats(const kernels::Mlp& mlp, int k);
+/// One block b of the above (centroids [b * per_block, ...), per_block = queries_per_block(k)):
+/// `centroids` and `out` as above (only the block's rows read and written), on one thread's
+/// workspace. For a step whose blocks do not all become ready at once (Team::for_each_claimed).
+void set_abstraction_block(float* out, const float* centroids, int m, const PointSet& grouped,
+                           const Neighbours& groups, const kernels::Mlp& mlp, int b,
+                           float* thread_workspace);
 
 }  // namespace dslo::layers

@@ -1,6 +1,7 @@
 #include "network/network.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 
 #include "kernels/fps.hpp"
@@ -98,15 +99,22 @@ LevelArena level_arena(const NetworkWeights& w, const ModelConfig& c, int l, int
   a.up_embedding = layers::cost_volume_point_floats(w.cv[L], n, n);
   a.up_mask = a.up_embedding + layers::set_upconv_coarse_floats(w.up_embedding[L], n_coarse);
   a.scratch = a.up_mask + layers::set_upconv_coarse_floats(w.up_mask[L], n_coarse);
-  a.per_thread = std::max(
-      {layers::cost_volume_thread_floats(w.cv[L], c.refine_k_query, c.refine_k_self),
-       layers::set_upconv_thread_floats(w.up_embedding[L], c.upconv_k),
-       layers::set_upconv_thread_floats(w.up_mask[L], c.upconv_k),
-       layers::gru_workspace_floats(kernels::kRowBlock, kWidth + feature_width(l)),
-       kernels::mlp_scratch_floats(w.mask[L], kernels::kRowBlock)});
+  a.per_thread =
+      std::max({layers::cost_volume_thread_floats(w.cv[L], c.refine_k_query, c.refine_k_self),
+                layers::set_upconv_thread_floats(w.up_embedding[L], c.upconv_k),
+                layers::set_upconv_thread_floats(w.up_mask[L], c.upconv_k),
+                layers::gru_workspace_floats(kernels::kRowBlock, kWidth + feature_width(l)),
+                kernels::mlp_scratch_floats(w.mask[L], kernels::kRowBlock)});
   a.per_thread = (a.per_thread + 15) / 16 * 16;
   a.total = a.scratch + sz(threads) * a.per_thread;
   return a;
+}
+
+// Where the pyramid's region keeps level 0's set abstraction in Workspace::arena [floats]: after
+// the FPS's workspace, since level 0 runs beside the FPS chain (levels 1-3 run after it and use
+// the arena from its start). A multiple of 16 floats, as every thread's part is.
+std::size_t pyramid_level0_offset(const ModelConfig& c) {
+  return (kernels::fps_workspace_floats(c.num_points) + 15) / 16 * 16;
 }
 
 // One pair's forward, step by step (docs/network.md "Level 3" and "Levels 2, 1, 0").
@@ -191,14 +199,13 @@ class PairForward {
     const PointSet coarse_m{S_.xyz[L + 1].data(), ws_.mask[L + 1].data(), S_.n[L + 1], kWidth};
     const LevelArena a = level_arena(w_, config_, l, ws_.num_threads);
     float* arena = ws_.arena.data();
-    const layers::CostVolumeSteps cv(ws_.cv_out.data(),
-                                     trace_.on() ? ws_.cv_embedding.data() : nullptr, source,
-                                     R_.level(l), query, self, w_.cv[L], arena, arena + a.scratch,
-                                     a.per_thread);
+    const layers::CostVolumeSteps cv(
+        ws_.cv_out.data(), trace_.on() ? ws_.cv_embedding.data() : nullptr, source, R_.level(l),
+        query, self, w_.cv[L], arena, arena + a.scratch, a.per_thread);
     // CE and CM over one shared (unwarped) neighbour search.
     const layers::SetUpconvSteps up_e(ws_.up_embedding.data(), fine, coarse_e, up,
-                                      w_.up_embedding[L], arena + a.up_embedding,
-                                      arena + a.scratch, a.per_thread);
+                                      w_.up_embedding[L], arena + a.up_embedding, arena + a.scratch,
+                                      a.per_thread);
     const layers::SetUpconvSteps up_m(ws_.up_mask.data(), fine, coarse_m, up, w_.up_mask[L],
                                       arena + a.up_mask, arena + a.scratch, a.per_thread);
     // The cost volume's last step and the GRU blocks share their items when its query blocks
@@ -340,6 +347,9 @@ void Workspace::allocate(const ModelConfig& c, const NetworkWeights& w, int thre
   std::size_t max_mask_in = sz(n3) * sz(w.coarse_mask.in());
   std::size_t arena_floats = kernels::fps_workspace_floats(c.num_points);
   auto need = [&](std::size_t floats) { arena_floats = std::max(arena_floats, floats); };
+  // build_pyramid: level 0's set abstraction beside the FPS's workspace.
+  need(pyramid_level0_offset(c) +
+       layers::set_abstraction_workspace_floats(w.pyramid[0], c.levels[0].k, threads));
   for (int l = 0; l < 4; ++l) {
     const auto L = sz(l);
     const int nl = c.levels[L].points, cl = feature_width(l);
@@ -382,27 +392,31 @@ void Workspace::allocate(const ModelConfig& c, const NetworkWeights& w, int thre
 
 namespace {
 
-// Level l's groups and features F_l, this thread's blocks (layers::set_abstraction's): each
+// The groups of centroids [c0, c0 + count) of level l (l = 0: in the points themselves).
+void group_block(FramePyramid& f, const ModelConfig& config, int l, int c0, int count) {
+  const auto L = sz(l);
+  const LevelConfig& level = config.levels[L];
+  std::int32_t* groups = f.groups[L].data() + sz(c0) * sz(level.k);
+  const float* centroids = f.xyz[L].data() + 3 * sz(c0);
+  if (level.grouping == Grouping::kKnn)
+    f.knn(l - 1).search(groups, centroids, count, level.k, 1);
+  else
+    f.ball[L].search(groups, centroids, count, level.radius, level.k, 1);
+}
+
+// Level l >= 1's groups and features F_l, this thread's blocks (layers::set_abstraction's): each
 // block's groups are searched by the thread that abstracts them, so no barrier between.
 void abstract_level(FramePyramid& f, const NetworkWeights& weights, const ModelConfig& config,
                     int l, Workspace& ws, kernels::Team& team) {
   const auto L = sz(l);
   const LevelConfig& level = config.levels[L];
-  const float* xyz_in = l == 0 ? f.points.data() : f.xyz[L - 1].data();
-  const int n_in = l == 0 ? f.num_points : f.n[L - 1];
   const int per_block = layers::queries_per_block(level.k);
   team.for_each(layers::block_count(f.n[L], per_block), [&](int b) {
-    const int c0 = b * per_block, count = std::min(per_block, f.n[L] - c0);
-    std::int32_t* groups = f.groups[L].data() + sz(c0) * sz(level.k);
-    const float* centroids = f.xyz[L].data() + 3 * sz(c0);
-    if (level.grouping == Grouping::kKnn)
-      f.knn(l - 1).search(groups, centroids, count, level.k, 1);
-    else
-      f.ball[L].search(groups, centroids, count, level.radius, level.k, 1);
+    const int c0 = b * per_block;
+    group_block(f, config, l, c0, std::min(per_block, f.n[L] - c0));
   });
-  // Level 0 groups [x_j - x_c, x_j]: the points are their own features.
-  const PointSet grouped{xyz_in, l == 0 ? xyz_in : f.feat[L - 1].data(), n_in,
-                         l == 0 ? 3 : feature_width(l - 1)};
+  const PointSet grouped{f.xyz[L - 1].data(), f.feat[L - 1].data(), f.n[L - 1],
+                         feature_width(l - 1)};
   layers::set_abstraction(f.feat[L].data(), f.xyz[L].data(), f.n[L], grouped,
                           {f.groups[L].data(), level.k}, weights.pyramid[L], ws.arena.data(), team);
 }
@@ -426,19 +440,38 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
                    bool source_neighbourhoods, Workspace& ws, const Tap* tap) {
   const Tracer trace(tap);
   auto ball = [&](int l) { return config.levels[sz(l)].grouping == Grouping::kBall; };
+  const LevelConfig& level0 = config.levels[0];
+  std::atomic<int> level0_picked{0}, grid0_ready{0}, next_level0_block{0};
   kernels::parallel_region(stage_threads(f.n[0], ws.num_threads), [&](kernels::Team& team) {
     team.single(0, [&] {
       for (int l = 0; l < 4; ++l) {
         const auto L = sz(l);
         const float* xyz_in = l == 0 ? f.points.data() : f.xyz[L - 1].data();
         const int n_in = l == 0 ? f.num_points : f.n[L - 1];
-        kernels::fps(f.fps_idx[L].data(), xyz_in, n_in, f.n[L], ws.arena.data(), 1);
-        kernels::gather_rows(f.xyz[L].data(), 3, xyz_in, 3, f.fps_idx[L].data(), f.n[L]);
+        kernels::fps(f.fps_idx[L].data(), xyz_in, n_in, f.n[L], ws.arena.data(), 1, f.xyz[L].data(),
+                     l == 0 ? &level0_picked : nullptr);
       }
     });
     team.single(team.size() - 1, [&] {
       f.grid[0].set_points(f.points.data(), f.num_points);
       if (ball(0)) f.ball[0].set_points(f.points.data(), f.num_points);  // reserved: no allocation
+      grid0_ready.store(1, std::memory_order_release);
+    });
+    // Level 0's groups and features, block by block as soon as the FPS has picked the block's
+    // centroids (and the grid is binned): the other thread starts on them while the FPS chain
+    // runs, and the FPS thread joins when it is done.
+    float* sa0_workspace =
+        ws.arena.data() + pyramid_level0_offset(config) +
+        layers::set_abstraction_thread_floats(weights.pyramid[0], level0.k) * sz(team.rank());
+    const int per_block = layers::queries_per_block(level0.k);
+    team.for_each_claimed(next_level0_block, layers::block_count(f.n[0], per_block), [&](int b) {
+      const int c0 = b * per_block, count = std::min(per_block, f.n[0] - c0);
+      if (!team.wait_until(grid0_ready, 1) || !team.wait_until(level0_picked, c0 + count)) return;
+      group_block(f, config, 0, c0, count);
+      layers::set_abstraction_block(f.feat[0].data(), f.xyz[0].data(), f.n[0],
+                                    PointSet{f.points.data(), f.points.data(), f.num_points, 3},
+                                    {f.groups[0].data(), level0.k}, weights.pyramid[0], b,
+                                    sa0_workspace);
     });
     team.barrier();
     team.for_each(4, [&](int l) {  // the grid (and ball set) over level l
@@ -446,9 +479,9 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
       f.grid[L + 1].set_points(f.xyz[L].data(), f.n[L]);
       if (l < 3 && ball(l + 1)) f.ball[L + 1].set_points(f.xyz[L].data(), f.n[L]);
     });
-    for (int l = 0; l < 4; ++l) {
+    for (int l = 1; l < 4; ++l) {
+      team.barrier();
       abstract_level(f, weights, config, l, ws, team);
-      if (l < 3) team.barrier();
     }
     if (!source_neighbourhoods) return;
     // Decision 5: CV step-2 neighbours on the unwarped source; decision 6: upconv neighbours.

@@ -8,7 +8,7 @@ add_executable(dslo_kernel_tests
   test_quaternion.cpp
   test_batchnorm.cpp
   test_golden.cpp)
-target_link_libraries(dslo_kernel_tests PRIVATE dslo_kernels dslo_catch_main dslo_warnings
+target_link_libraries(dslo_kernel_tests PRIVATE dslo_kernels dslo_catch_main dslo_warnings Threads::Threads
   nlohmann_json::nlohmann_json)
 # The hand-written expectations of these files compute squared distances and |q - p| with the
 # selecting kernels' rounding (kernels/distance.hpp): no FMA contraction, like the kernels.

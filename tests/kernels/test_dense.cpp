@@ -6,6 +6,8 @@
 // Thread counts: every parallel result must be bit-identical for 1, 2 and 3 threads.
 #include <catch2/catch.hpp>
 
+#include <atomic>
+
 #include <omp.h>
 
 #include <algorithm>
@@ -372,6 +374,60 @@ TEST_CASE("parallel_region splits steps statically, barriers order them, errors 
     }
     CHECK(steps_after == 0);  // past the barrier every thread skips the later steps
   }
+}
+
+// for_each_claimed: every item runs exactly once, whichever thread claims it, also when items
+// wait on a value another thread publishes as it goes (the level-0 groups behind the FPS); a
+// failed step stops the waiters instead of leaving them waiting; a team of one refuses to wait
+// for a value nothing can publish.
+TEST_CASE("for_each_claimed runs each item once, wait_until sees what was published before it",
+          "[dense][parallel]") {
+  for (const int threads : {1, 2, 3}) {
+    INFO("threads " << threads);
+    const int count = 200;
+    std::vector<int> produced(u(count), 0), runs(u(count), 0), seen(u(count), -1);
+    std::atomic<int> published{0}, next{0};
+    k::parallel_region(threads, [&](k::Team& team) {
+      team.single(0, [&] {
+        for (int i = 0; i < count; ++i) {
+          produced[u(i)] = 1000 + i;
+          if (i % 7 == 6 || i == count - 1) published.store(i + 1, std::memory_order_release);
+        }
+      });
+      team.for_each_claimed(next, count, [&](int i) {
+        if (!team.wait_until(published, i + 1)) return;
+        ++runs[u(i)];
+        seen[u(i)] = produced[u(i)];
+      });
+    });
+    for (int i = 0; i < count; ++i) {
+      CHECK(runs[u(i)] == 1);
+      CHECK(seen[u(i)] == 1000 + i);
+    }
+    // The publisher fails: the waiters give up, the error reaches the caller, nothing hangs.
+    std::atomic<int> never{0}, next2{0}, waited{0};
+    try {
+      k::parallel_region(threads, [&](k::Team& team) {
+        team.single(0, [&] { throw std::runtime_error("publisher failed"); });
+        team.for_each_claimed(next2, count, [&](int) {
+          if (team.wait_until(never, 1)) waited.fetch_add(1);
+        });
+        team.barrier();
+      });
+      FAIL("no exception");
+    } catch (const std::runtime_error& e) {
+      CHECK(std::string(e.what()) == "publisher failed");
+    }
+    CHECK(waited.load() == 0);
+  }
+  std::atomic<int> nothing{0}, next{0};
+  CHECK_THROWS_AS(k::parallel_region(1,
+                                     [&](k::Team& team) {
+                                       team.for_each_claimed(next, 1, [&](int) {
+                                         if (team.wait_until(nothing, 1)) FAIL("waited");
+                                       });
+                                     }),
+                  std::logic_error);
 }
 
 TEST_CASE("dense_parallel matches the reference, is thread-count independent, and accumulates") {

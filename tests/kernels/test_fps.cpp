@@ -1,6 +1,8 @@
 // FPS against its plain reference, bit for bit, plus the rule's edge cases.
 #include <catch2/catch.hpp>
 
+#include <atomic>
+#include <thread>
 #include <vector>
 
 #include "kernels/fps.hpp"
@@ -111,4 +113,48 @@ TEST_CASE("fps rejects sets of 2^24 points or more") {
   k::Index out = 0;
   const float p[3] = {0.f, 0.f, 0.f};
   CHECK_THROWS_AS(k::fps(&out, p, 1 << 24, 1, ws.data(), 1), std::invalid_argument);
+}
+
+// The picked points and the published count: out_xyz holds the picked rows, and a reader on
+// another thread that reads rows [0, p) after loading p (acquire) sees their final values while
+// the picking goes on (the network's level 0 groups start this way behind the FPS).
+TEST_CASE("fps writes the picked points and publishes its picks as it goes") {
+  const int n = 8192, m = 2048;
+  const auto xyz = k::test::random_points(n, 41u);
+  const auto ref = run_reference(xyz, m);
+  std::vector<float> ws(k::fps_workspace_floats(n)), picked_xyz(3u * m, -1.f);
+  std::vector<k::Index> out(static_cast<std::size_t>(m), -1);
+  std::atomic<int> picked{-1};
+  std::vector<float> read_xyz(3u * m, -2.f);
+  std::vector<k::Index> read_idx(static_cast<std::size_t>(m), -2);
+  picked.store(0);
+  std::thread reader([&] {
+    int done = 0;
+    while (done < m) {
+      const int p = picked.load(std::memory_order_acquire);
+      for (; done < p; ++done) {
+        read_idx[static_cast<std::size_t>(done)] = out[static_cast<std::size_t>(done)];
+        for (int a = 0; a < 3; ++a)
+          read_xyz[3u * static_cast<unsigned>(done) + static_cast<unsigned>(a)] =
+              picked_xyz[3u * static_cast<unsigned>(done) + static_cast<unsigned>(a)];
+      }
+    }
+  });
+  k::fps(out.data(), xyz.data(), n, m, ws.data(), 1, picked_xyz.data(), &picked);
+  reader.join();
+  CHECK(picked.load() == m);
+  CHECK(out == ref);
+  CHECK(read_idx == ref);
+  for (int s = 0; s < m; ++s) {
+    for (int a = 0; a < 3; ++a) {
+      const float expected = xyz[3u * static_cast<unsigned>(ref[static_cast<std::size_t>(s)]) +
+                                 static_cast<unsigned>(a)];
+      CHECK(picked_xyz[3u * static_cast<unsigned>(s) + static_cast<unsigned>(a)] == expected);
+      CHECK(read_xyz[3u * static_cast<unsigned>(s) + static_cast<unsigned>(a)] == expected);
+    }
+  }
+  // m = 0 publishes 0 and writes nothing.
+  std::atomic<int> none{-1};
+  k::fps(out.data(), xyz.data(), n, 0, ws.data(), 1, picked_xyz.data(), &none);
+  CHECK(none.load() == 0);
 }
