@@ -34,6 +34,7 @@
 #include "kernels/fps.hpp"
 #include "kernels/gather.hpp"
 #include "kernels/knn.hpp"
+#include "kernels/narrow_mlp.hpp"
 #include "kernels/reduce.hpp"
 
 namespace k = dslo::kernels;
@@ -130,18 +131,26 @@ std::vector<float> fps_sample(const std::vector<float>& xyz, int m) {
 }
 
 // Random weights of an MLP (in, w0, w1, ...), owned.
+// With W^T bound as the network binds it (src/network/weights.cpp), so that the products are
+// the engine's own (libxsmm's in a libxsmm build; before 2026-12-22 these cases ran Eigen's).
 struct Weights {
-  std::vector<std::vector<float>> w, b;
+  std::vector<std::vector<float>> w, b, wt;
   k::Mlp mlp;
   Weights(const std::vector<int>& widths, unsigned seed) {
     for (std::size_t l = 1; l < widths.size(); ++l) {
-      w.push_back(
-          normal_values(u(widths[l]) * u(widths[l - 1]), seed + static_cast<unsigned>(l), 0.1f));
-      b.push_back(normal_values(u(widths[l]), seed + 100u + static_cast<unsigned>(l), 0.1f));
+      const int out = widths[l], in = widths[l - 1];
+      w.push_back(normal_values(u(out) * u(in), seed + static_cast<unsigned>(l), 0.1f));
+      b.push_back(normal_values(u(out), seed + 100u + static_cast<unsigned>(l), 0.1f));
+      wt.emplace_back(u(out) * u(in));
+      for (int o = 0; o < out; ++o)
+        for (int i = 0; i < in; ++i)
+          wt.back()[u(i) * u(out) + u(o)] = w.back()[u(o) * u(in) + u(i)];
     }
     mlp.depth = static_cast<int>(w.size());
     for (std::size_t l = 0; l < w.size(); ++l)
-      mlp.layer[l] = {w[l].data(), b[l].data(), widths[l + 1], widths[l], 0};
+      mlp.layer[l] = {
+          w[l].data(), b[l].data(), widths[l + 1],
+          widths[l],   0,           k::product_uses_weight_t() ? wt[l].data() : nullptr};
   }
 };
 
@@ -312,6 +321,34 @@ void bench_reduce_gather(const Options& o, int threads, const Sets& s) {
        [&] { k::max_over_neighbours(out.data(), 16, pair_vals.data(), 16, m, 32, 16); });
 }
 
+// The pyramid's set abstraction MLPs and their max over each group, levels 0-2: the general
+// kernels (mlp, then max_over_neighbours) against narrow_mlp_max, one thread (serial kernels, as
+// each block of the engine's set abstraction runs them).
+void bench_narrow(const Options& o) {
+  struct Level {
+    const char* name;
+    int groups, k;
+    std::vector<int> widths;
+  };
+  for (const Level& lv :
+       {Level{"l0", 2048, 32, {6, 8, 8, 16}}, Level{"l1", 1024, 32, {19, 16, 16, 32}},
+        Level{"l2", 256, 16, {35, 32, 32, 64}}}) {
+    const Weights net(lv.widths, 40u);
+    const int rows = lv.groups * lv.k, in = net.mlp.in(), out = net.mlp.out();
+    const auto x = normal_values(u(rows) * u(in), 41u, 1.f);
+    std::vector<float> pairs(u(rows) * u(out)), pooled(u(lv.groups) * u(out));
+    std::vector<float> scratch(k::mlp_scratch_floats(net.mlp, rows));
+    const std::string shape = std::string(lv.name) + " " + std::to_string(lv.groups) + "x" +
+                              std::to_string(lv.k) + " x " + std::to_string(in);
+    line(o, 1, "set abstraction " + shape + ": mlp + max_over_neighbours", [&] {
+      k::mlp(pairs.data(), out, x.data(), in, rows, net.mlp, k::Activation::kRelu, scratch.data());
+      k::max_over_neighbours(pooled.data(), out, pairs.data(), out, lv.groups, lv.k, out);
+    });
+    line(o, 1, "set abstraction " + shape + ": narrow_mlp_max",
+         [&] { k::narrow_mlp_max(pooled.data(), out, x.data(), in, lv.groups, lv.k, net.mlp); });
+  }
+}
+
 // Pyramid level 0 end to end, as the engine runs it with these kernels: FPS 8192 -> 2048, GridKnn
 // of the centroids in the scan (k = 32), pair inputs [x_j - x_c, x_j], MLP [8, 8, 16], max over j.
 void bench_pyramid_l0(const Options& o, int threads, const Sets& s) {
@@ -382,6 +419,7 @@ int main(int argc, char** argv) {
     bench_dense(o, t);
     bench_reduce_gather(o, t, sets);
     bench_pyramid_l0(o, t, sets);
+    if (t == 1) bench_narrow(o);
     std::printf("\n");
   }
   if (getloadavg(load, 3) == 3)

@@ -2,6 +2,7 @@
 add_library(dslo_kernels STATIC
   threads.cpp
   dense.cpp
+  narrow_mlp.cpp
   fps.cpp
   knn.cpp
   ball_query.cpp

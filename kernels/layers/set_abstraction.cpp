@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "kernels/gather.hpp"
+#include "kernels/narrow_mlp.hpp"
 #include "kernels/parallel.hpp"
 #include "kernels/reduce.hpp"
 
@@ -32,6 +33,7 @@ void set_abstraction_block(float* out, const float* centroids, int m, const Poin
   const int k = groups.k, per_block = queries_per_block(k);
   const int in_width = 3 + grouped.c, out_width = net.out();
   const int c0 = b * per_block, count = std::min(per_block, m - c0), rows = count * k;
+  const bool narrow = kernels::narrow_mlp_vectorised() && kernels::narrow_mlp_fits(net);
   float* pair_in = thread_workspace;
   float* pair_out = pair_in + sz(per_block * k) * sz(in_width);
   float* mlp_scratch = pair_out + sz(per_block * k) * sz(out_width);
@@ -39,6 +41,11 @@ void set_abstraction_block(float* out, const float* centroids, int m, const Poin
   kernels::relative_xyz(pair_in, in_width, grouped.xyz, groups.row(c0), centroids + 3 * sz(c0),
                         count, k);
   kernels::gather_rows(pair_in + 3, in_width, grouped.feat, grouped.c, groups.row(c0), rows);
+  if (narrow) {  // the pyramid's narrow levels: the MLP and the max in one pass
+    kernels::narrow_mlp_max(out + sz(c0) * sz(out_width), out_width, pair_in, in_width, count, k,
+                            net);
+    return;
+  }
   kernels::mlp(pair_out, out_width, pair_in, in_width, rows, net, kernels::Activation::kRelu,
                mlp_scratch);
   kernels::max_over_neighbours(out + sz(c0) * sz(out_width), out_width, pair_out, out_width, count,

@@ -19,7 +19,9 @@
 
 #include "kernels/dense.hpp"
 #include "kernels/fast_exp.hpp"
+#include "kernels/narrow_mlp.hpp"
 #include "kernels/parallel.hpp"
+#include "kernels/reduce.hpp"
 #include "test_util.hpp"
 
 namespace k = dslo::kernels;
@@ -495,6 +497,56 @@ TEST_CASE("mlp and mlp_parallel match the chained reference, thread-count indepe
       }
     }
   }
+}
+
+// narrow_mlp_max (kernels/narrow_mlp.hpp): the MLP and the max over each group of k rows
+// against the chained reference and max_over_neighbours_reference, at the pyramid's shapes and
+// at edge cases (k = 1, a group longer than one tile, widths of 24 and 56, depth 1 and 2), a
+// strided input and output; refused shapes throw and narrow_mlp_fits says which are taken.
+TEST_CASE("narrow_mlp_max matches the MLP then the max over each group") {
+  const auto [groups, k_rows, widths] =
+      GENERATE(table<int, int, std::vector<int>>({{16, 32, {6, 8, 8, 16}},
+                                                  {16, 32, {19, 16, 16, 32}},
+                                                  {7, 16, {35, 32, 32, 64}},
+                                                  {5, 1, {6, 8, 8, 16}},
+                                                  {3, 45, {19, 16, 16, 32}},
+                                                  {4, 70, {10, 24, 56}},
+                                                  {9, 3, {64, 64}},
+                                                  {2, 13, {3, 40, 8, 48}}}));
+  const Chain chain(widths, 23u);
+  const k::Mlp& m = chain.mlp;
+  REQUIRE(k::narrow_mlp_fits(m));
+  const int rows = groups * k_rows, ld_x = m.in() + 3, ld_out = m.out() + 5;
+  INFO("groups " << groups << ", k " << k_rows << ", depth " << m.depth << ", in " << m.in());
+  const auto x = k::test::random_values(u(rows) * u(ld_x), 24u);
+  const auto pairs = reference(columns(x, ld_x, 0, m.in()), rows, m, Activation::kRelu);
+  std::vector<float> want(u(groups) * u(m.out()));
+  k::max_over_neighbours_reference(want.data(), pairs.data(), groups, k_rows, m.out());
+  std::vector<float> got(u(groups) * u(ld_out), kUntouched);
+  k::narrow_mlp_max(got.data(), ld_out, x.data(), ld_x, groups, k_rows, m);
+  check_close(columns(got, ld_out, 0, m.out()), want);
+  for (int g = 0; g < groups; ++g)  // the padding of each output row is left alone
+    for (int c = m.out(); c < ld_out; ++c) CHECK(got[u(g) * u(ld_out) + u(c)] == kUntouched);
+  std::vector<float> again(got.size(), kUntouched);
+  k::narrow_mlp_max(again.data(), ld_out, x.data(), ld_x, groups, k_rows, m);
+  CHECK(again == got);  // deterministic
+}
+
+TEST_CASE("narrow_mlp_fits takes the pyramid's narrow levels only") {
+  CHECK(k::narrow_mlp_fits(Chain({6, 8, 8, 16}, 1u).mlp));
+  CHECK(k::narrow_mlp_fits(Chain({35, 32, 32, 64}, 1u).mlp));
+  CHECK_FALSE(k::narrow_mlp_fits(Chain({67, 64, 64, 128}, 1u).mlp));  // pyramid level 3: wide
+  CHECK_FALSE(k::narrow_mlp_fits(Chain({67, 128, 64, 64}, 1u).mlp));  // the coarse abstraction
+  CHECK_FALSE(k::narrow_mlp_fits(Chain({6, 12, 16}, 1u).mlp));        // not a multiple of 8
+  CHECK_FALSE(k::narrow_mlp_fits(Chain({65, 8}, 1u).mlp));            // input too wide
+  Chain no_bias({6, 8}, 1u);
+  no_bias.mlp.layer[0].bias = nullptr;
+  CHECK_FALSE(k::narrow_mlp_fits(no_bias.mlp));
+  std::vector<float> x(64 * 65, 0.f), y(64, 0.f);
+  CHECK_THROWS_AS(k::narrow_mlp_max(y.data(), 8, x.data(), 6, 1, 1, no_bias.mlp),
+                  std::invalid_argument);
+  const Chain ok({6, 8}, 1u);
+  CHECK_THROWS_AS(k::narrow_mlp_max(y.data(), 8, x.data(), 6, 1, 0, ok.mlp), std::invalid_argument);
 }
 
 TEST_CASE("mlp reads a strided input and writes a strided output, depth 1 needs no scratch") {
