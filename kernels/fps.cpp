@@ -78,6 +78,25 @@ Candidate update_chunk_generic(float* min_d2, const float* xs, const float* ys, 
   return best;
 }
 
+#if defined(__AVX2__)
+// A vector chunk update's best: the lanes' winners (d2, index) combined by (value desc, index
+// asc), then the scalar tail [j0, hi), whose indices are above every lane's.
+Candidate combine_lanes(const float* lane_d2, const Index* lane_idx, int lanes, int lo,
+                        float* min_d2, const float* xs, const float* ys, const float* zs, int j0,
+                        int hi, float px, float py, float pz) {
+  Candidate best{-1.f, lo};
+  for (int l = 0; l < lanes; ++l) {
+    const Candidate c{lane_d2[l], lane_idx[l]};
+    if (better(c, best)) best = c;
+  }
+  if (j0 < hi) {
+    const Candidate tail = update_chunk_generic(min_d2, xs, ys, zs, j0, hi, px, py, pz);
+    if (tail.d2 > best.d2) best = tail;
+  }
+  return best;
+}
+#endif
+
 #if defined(__AVX512F__)
 // AVX-512 form of update_chunk_generic(): the same arithmetic, sixteen lanes per instruction
 // (separate multiply and add instructions, so the rounding is the scalar formula's), with the
@@ -112,16 +131,7 @@ Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const fl
   alignas(64) Index ids[kLanes];
   _mm512_store_ps(d2s, lane_d2);
   _mm512_store_si512(reinterpret_cast<__m512i*>(ids), lane_idx);
-  Candidate best{-1.f, lo};
-  for (int l = 0; l < kLanes; ++l) {
-    const Candidate c{d2s[l], ids[l]};
-    if (better(c, best)) best = c;
-  }
-  if (j0 < hi) {  // tail: indices above every lane's
-    const Candidate tail = update_chunk_generic(min_d2, xs, ys, zs, j0, hi, px, py, pz);
-    if (tail.d2 > best.d2) best = tail;
-  }
-  return best;
+  return combine_lanes(d2s, ids, kLanes, lo, min_d2, xs, ys, zs, j0, hi, px, py, pz);
 }
 #elif defined(__AVX2__)
 // AVX2 form (a machine without AVX-512, or a portable x86-64-v3 build): the same arithmetic,
@@ -157,16 +167,7 @@ Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const fl
   alignas(32) Index ids[kAvx2Lanes];
   _mm256_store_ps(d2s, lane_d2);
   _mm256_store_si256(reinterpret_cast<__m256i*>(ids), lane_idx);
-  Candidate best{-1.f, lo};
-  for (int l = 0; l < kAvx2Lanes; ++l) {
-    const Candidate c{d2s[l], ids[l]};
-    if (better(c, best)) best = c;
-  }
-  if (j0 < hi) {  // tail: indices above every lane's
-    const Candidate tail = update_chunk_generic(min_d2, xs, ys, zs, j0, hi, px, py, pz);
-    if (tail.d2 > best.d2) best = tail;
-  }
-  return best;
+  return combine_lanes(d2s, ids, kAvx2Lanes, lo, min_d2, xs, ys, zs, j0, hi, px, py, pz);
 }
 #else
 Candidate update_chunk(float* min_d2, const float* xs, const float* ys, const float* zs, int lo,

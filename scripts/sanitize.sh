@@ -5,7 +5,7 @@
 #         LeakSanitizer on, into build-asan/: the whole ctest suite except fuzz.smoke (which makes
 #         its own clang ASan+UBSan build, scripts/fuzz.sh) and the style checks (no code runs).
 #   tsan  GCC with -fsanitize=thread into build-tsan/: the test of two dslo::Odometry streams in
-#         two threads, one OpenMP thread a stream.
+#         two threads, one OpenMP thread a stream; the FPS publishing its picks to a reader thread.
 # Why GCC's TSan with GCC's libgomp: libgomp is not built with TSan, so its barriers would show up
 # as races; but a stream of 1 thread never enters an OpenMP region (kernels/parallel.hpp runs the
 # body on the calling thread and the stream does not even ask OpenMP for its thread count), so
@@ -45,11 +45,17 @@ if [[ "$what" == tsan || "$what" == all ]]; then
   build="$root/build-tsan"
   echo "[sanitize] TSan (GCC): building $build"
   if configure "$build" "-fsanitize=thread" &&
-     cmake --build "$build" -j "$jobs" --target test_engine_stream; then
+     cmake --build "$build" -j "$jobs" --target test_engine_stream dslo_kernel_tests; then
     echo "[sanitize] TSan: two streams in two threads, 1 OpenMP thread each"
     TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 \
       "$build/tests/engine/test_engine_stream" "two streams in two threads give the results each gives alone" ||
       failed+=("tsan")
+    # The FPS's published picks read by another std::thread while it picks (the protocol the
+    # pyramid's level-0 groups rely on; kernels/fps.hpp), without OpenMP.
+    echo "[sanitize] TSan: FPS picks published to a reader thread"
+    TSAN_OPTIONS=halt_on_error=1 \
+      "$build/tests/kernels/dslo_kernel_tests" "fps writes the picked points and publishes its picks as it goes" ||
+      failed+=("tsan (fps)")
   else
     failed+=("tsan (build)")
   fi
