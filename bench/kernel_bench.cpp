@@ -263,6 +263,19 @@ void bench_dense(const Options& o, int threads) {
     k::dense_parallel(out.data(), 128, geo.data(), 10, pairs, embed.mlp.layer[0].columns(0, 10),
                       k::Activation::kRelu, true, threads);
   });
+  // The other small-K products of a level-0 pair: query_geo [64] over G_ij (10) per query pair,
+  // and the set upconv's x part (x_k - x_i, 3 columns of its first layer) per pair (2048 x 8).
+  const Weights query_geo({10, 64}, 21u), upconv_pair({67, 128}, 22u);
+  line(o, threads, "dense_parallel CV l0 query_geo 12288 x 10 -> 64", [&] {
+    k::dense_parallel(out.data(), 64, geo.data(), 10, pairs, query_geo.mlp.layer[0],
+                      k::Activation::kRelu, false, threads);
+  });
+  const auto dxyz = normal_values(2048u * 8u * 3u, 16u, 1.f);
+  std::vector<float> up_out(2048u * 8u * 128u);
+  line(o, threads, "dense_parallel upconv l0 x part += 16384 x 3 -> 128", [&] {
+    k::dense_parallel(up_out.data(), 128, dxyz.data(), 3, 2048 * 8,
+                      upconv_pair.mlp.layer[0].columns(64, 3), k::Activation::kRelu, true, threads);
+  });
   // A mask MLP [128, 64] over [E_0, F_0, CM] = 144 inputs, 2048 points.
   const auto mask_in = normal_values(2048u * 144u, 14u, 1.f);
   line(o, threads, "mlp_parallel mask l0 2048 x 144 -> 128-64", [&] {

@@ -139,11 +139,20 @@ TEST_CASE("linear matches dense_reference, with and without bias, and accumulate
 // Every Layer above carries weight_t, so in a libxsmm build the tests run libxsmm's product; this
 // one also runs Eigen's (the same Dense without weight_t) beside it: both match the reference,
 // with strided x and y, column slices (rows of W^T) and both beta (= and +=), and agree closely.
+// Shapes of the network's products, the split geometry parts (K = 10 and 3) among them, and
+// odd widths (72, 24 over 17, 12 over 5).
 TEST_CASE("the libxsmm product (weight_t) and Eigen's both match, strided and sliced") {
   INFO("product " << k::product_library());
   CHECK(std::string(k::product_library()) == (k::product_uses_weight_t() ? "libxsmm" : "eigen"));
-  const auto [rows, out, in, first] = GENERATE(table<int, int, int, int>(
-      {{1, 3, 7, 0}, {128, 64, 144, 0}, {512, 128, 10, 0}, {510, 64, 128, 3}, {77, 16, 6, 2}}));
+  const auto [rows, out, in, first] = GENERATE(table<int, int, int, int>({{1, 3, 7, 0},
+                                                                          {128, 64, 144, 0},
+                                                                          {512, 128, 10, 0},
+                                                                          {510, 64, 128, 3},
+                                                                          {77, 16, 6, 2},
+                                                                          {300, 128, 3, 64},
+                                                                          {33, 72, 16, 1},
+                                                                          {40, 24, 17, 0},
+                                                                          {9, 12, 5, 0}}));
   const int full_in = in + first + 5, ld_x = in + 3, ld_y = out + 7;
   const Layer layer(out, full_in, 23u);
   const k::Dense xs = layer.view.columns(first, in), eig = layer.eigen().columns(first, in);
