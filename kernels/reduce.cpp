@@ -82,7 +82,7 @@ void softmax_points_weighted_sum(float* out, const float* logits, const float* v
   for (int i = 0; i < n; ++i)
     for (int ch = 0; ch < c; ++ch) {
       const std::size_t e = sz(i) * sz(c) + sz(ch);
-      const float ex = std::exp(logits[e] - max_m[ch]);
+      const float ex = exp_nonpositive(logits[e] - max_m[ch]);
       sum_e[ch] += ex;
       out[ch] += ex * values[e];
     }

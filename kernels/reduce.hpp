@@ -25,7 +25,9 @@ void softmax_weighted_sum(float* out, int ld_out, const float* logits, int ld_lo
                           int c);
 
 /// Pose-head pooling, per channel ch: w_i = softmax over points i of logits[i, ch],
-/// out[ch] = sum_i w_i * values[i, ch] (i ascending), std::exp. logits, values (n, c); out (c).
+/// out[ch] = sum_i w_i * values[i, ch] (i ascending), exp as above (it was std::exp, scalar:
+/// 0.58 ms of serial time at level 0's 2048 x 64, bench/PROFILE.md section 15). logits, values
+/// (n, c); out (c).
 /// 1 <= n, 0 <= c <= kReduceMaxChannels (std::invalid_argument otherwise).
 void softmax_points_weighted_sum(float* out, const float* logits, const float* values, int n,
                                  int c);
