@@ -433,9 +433,10 @@ void search_share(const kernels::GridKnn& grid, std::int32_t* out, const float* 
 
 // docs/network.md "Point feature pyramid": FPS centroids of the level below, grouping, MLP, max.
 // One region: one thread samples every level (FPS is serial: a pick costs less than a barrier)
-// while another bins the points; then the grids over the levels, and level by level the groups
-// and features, a barrier between levels (a level groups all of the features below); the
-// frame's own neighbour tables beside level 3.
+// while another bins the points and then groups and abstracts level 0 block by block behind the
+// level-0 FPS (the first thread joins after its chain); then the grids over the levels, and
+// level by level the groups and features of levels 1-3, a barrier between levels (a level groups
+// all of the features below); the frame's own neighbour tables after level 3.
 void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelConfig& config,
                    bool source_neighbourhoods, Workspace& ws, const Tap* tap) {
   const Tracer trace(tap);
