@@ -33,7 +33,8 @@ bool narrow_mlp_vectorised();
 /// Serial. out[g, 0:mlp.out()] = max over j < k of MLP(x[g * k + j, 0:mlp.in()]) for g < groups,
 /// ReLU after every layer (the set abstraction's pooled features).
 ///   out (groups, ld_out), x (groups * k, ld_x); k >= 1.
-/// std::invalid_argument when !narrow_mlp_fits(mlp). Allocates nothing.
+/// std::invalid_argument when !narrow_mlp_fits(mlp). Allocates nothing; uses ~48 KiB of the
+/// calling thread's stack (W^T of every layer and two tiles of 32 rows x kNarrowMaxWidth).
 void narrow_mlp_max(float* out, int ld_out, const float* x, int ld_x, int groups, int k,
                     const Mlp& mlp);
 
