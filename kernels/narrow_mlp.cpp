@@ -16,7 +16,8 @@ namespace {
 // Rows a tile carries through the layers (a group of k rows goes in tiles of at most this).
 constexpr int kTileRows = 32;
 
-// W^T of every layer, (in, out) row-major each, one after the other.
+// W^T of every layer, (in, out) row-major each: the layer's bound weight_t where it has one (the
+// network binds them in a libxsmm build), else a copy transposed into `buffer`.
 struct Transposed {
   const float* wt[Mlp::kMaxLayers] = {};
 };
@@ -25,6 +26,10 @@ Transposed transpose_into(float* buffer, const Mlp& m) {
   float* p = buffer;
   for (int l = 0; l < m.depth; ++l) {
     const Dense& d = m.layer[l];
+    if (d.weight_t != nullptr) {
+      t.wt[l] = d.weight_t;
+      continue;
+    }
     for (int i = 0; i < d.in; ++i)
       for (int o = 0; o < d.out; ++o)
         p[sz(i) * sz(d.out) + sz(o)] = d.weight[sz(o) * sz(d.stride()) + sz(i)];

@@ -19,7 +19,8 @@ namespace dslo::kernels {
 
 /// Widest layer narrow_mlp_max() takes (outputs and the first layer's input) [floats].
 constexpr int kNarrowMaxWidth = 64;
-/// Most weights of all its layers together [floats] (a copy of W^T lives on the stack).
+/// Most weights of all its layers together [floats] (W^T of a layer without a bound weight_t is
+/// copied to the stack).
 constexpr int kNarrowMaxWeights = 8192;
 
 /// Whether narrow_mlp_max() takes this MLP: 1 to Mlp::kMaxLayers layers, each with a bias,
@@ -34,7 +35,8 @@ bool narrow_mlp_vectorised();
 /// ReLU after every layer (the set abstraction's pooled features).
 ///   out (groups, ld_out), x (groups * k, ld_x); k >= 1.
 /// std::invalid_argument when !narrow_mlp_fits(mlp). Allocates nothing; uses ~48 KiB of the
-/// calling thread's stack (W^T of every layer and two tiles of 32 rows x kNarrowMaxWidth).
+/// calling thread's stack (room for W^T of every layer, used for layers without weight_t, and
+/// two tiles of 32 rows x kNarrowMaxWidth).
 void narrow_mlp_max(float* out, int ld_out, const float* x, int ld_x, int groups, int k,
                     const Mlp& mlp);
 

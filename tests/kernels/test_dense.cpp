@@ -539,6 +539,12 @@ TEST_CASE("narrow_mlp_max matches the MLP then the max over each group") {
   std::vector<float> again(got.size(), kUntouched);
   k::narrow_mlp_max(again.data(), ld_out, x.data(), ld_x, groups, k_rows, m);
   CHECK(again == got);  // deterministic
+  // Without bound W^T (an Eigen build's layers) the kernel transposes W itself: the same result.
+  k::Mlp plain = m;
+  for (int l = 0; l < plain.depth; ++l) plain.layer[l].weight_t = nullptr;
+  std::vector<float> transposed_here(got.size(), kUntouched);
+  k::narrow_mlp_max(transposed_here.data(), ld_out, x.data(), ld_x, groups, k_rows, plain);
+  CHECK(transposed_here == got);
 }
 
 TEST_CASE("narrow_mlp_fits takes the pyramid's narrow levels only") {
