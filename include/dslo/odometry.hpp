@@ -60,7 +60,9 @@ const char* to_string(FrameStatus s) noexcept;
 /// (OdometryOptions::scale_init).
 enum class InitSource { kNone, kCoarse, kSequential, kSequentialScaled };
 
-/// Wall-clock time of each stage of one push() [ms].
+/// Wall-clock time of each stage of one push() [ms]. With sequential initialisation and pyramid
+/// reuse (the defaults) level 3 runs inside the pyramid's parallel region, beside the frame's own
+/// neighbour tables: `level3` is then its own time and is also part of `pyramid`.
 struct StageTimings {
   double preprocess = 0, pyramid = 0, coarse = 0, level3 = 0, level2 = 0, level1 = 0, level0 = 0,
          refine = 0, total = 0;

@@ -1,8 +1,10 @@
 #include "network/network.hpp"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
+#include <stdexcept>
 
 #include "kernels/fps.hpp"
 #include "kernels/gather.hpp"
@@ -120,9 +122,11 @@ std::size_t pyramid_level0_offset(const ModelConfig& c) {
 // One pair's forward, step by step (docs/network.md "Level 3" and "Levels 2, 1, 0").
 class PairForward {
  public:
+  // `threads`: the team size of the stages' regions (at most ws.num_threads; 1 where the pair
+  // runs on one thread of an enclosing region, beside other work).
   PairForward(const FramePyramid& S, const FramePyramid& R, const NetworkWeights& w,
-              const ModelConfig& config, Workspace& ws, const Tracer& trace)
-      : S_(S), R_(R), w_(w), config_(config), ws_(ws), trace_(trace) {}
+              const ModelConfig& config, Workspace& ws, const Tracer& trace, int threads)
+      : S_(S), R_(R), w_(w), config_(config), ws_(ws), trace_(trace), threads_(threads) {}
 
   // "Initial pose": CV2 on the unwarped level 2, a set abstraction onto level 3 (E_c), its mask
   // M_c over [F_3, E_c], and the coarse head's residual over the identity.
@@ -133,7 +137,7 @@ class PairForward {
     const Neighbours groups{S_.coarse_sa_groups.data(), config_.coarse_sa_k};
     layers::set_abstraction(ws_.coarse_embedding.data(), S_.xyz[3].data(), n3,
                             PointSet{S_.xyz[2].data(), ws_.cv_out.data(), S_.n[2], kWidth}, groups,
-                            w_.coarse_sa, ws_.arena.data(), stage_threads(n3, ws_.num_threads));
+                            w_.coarse_sa, ws_.arena.data(), stage_threads(n3, threads_));
     concat(ws_.mask_in.data(), n3, S_.feat[3].data(), feature_width(3), ws_.coarse_embedding.data(),
            kWidth);
     mask_mlp(ws_.coarse_mask.data(), feature_width(3) + kWidth, n3, w_.coarse_mask);
@@ -162,7 +166,7 @@ class PairForward {
     relay_state(state_in, relay);
     layers::lstm(state_out.cell.data(), ws_.embedding[3].data(), ws_.relay_cell.data(),
                  ws_.relay_hidden.data(), ws_.x.data(), kWidth + c3, n3, w_.lstm, ws_.arena.data(),
-                 stage_threads(n3, ws_.num_threads));
+                 stage_threads(n3, threads_));
     std::copy(ws_.embedding[3].begin(), ws_.embedding[3].end(), state_out.hidden.begin());
     state_out.valid = true;
     concat(ws_.mask_in.data(), n3, ws_.embedding[3].data(), kWidth, S_.feat[3].data(), c3);
@@ -197,7 +201,7 @@ class PairForward {
     const PointSet fine = S_.level(l);
     const PointSet coarse_e{S_.xyz[L + 1].data(), ws_.embedding[L + 1].data(), S_.n[L + 1], kWidth};
     const PointSet coarse_m{S_.xyz[L + 1].data(), ws_.mask[L + 1].data(), S_.n[L + 1], kWidth};
-    const LevelArena a = level_arena(w_, config_, l, ws_.num_threads);
+    const LevelArena a = level_arena(w_, config_, l, threads_);
     float* arena = ws_.arena.data();
     const layers::CostVolumeSteps cv(
         ws_.cv_out.data(), trace_.on() ? ws_.cv_embedding.data() : nullptr, source, R_.level(l),
@@ -211,7 +215,7 @@ class PairForward {
     // The cost volume's last step and the GRU blocks share their items when its query blocks
     // are the GRU's row blocks (k_s = 4): then each thread's CV_i rows are its own.
     const bool same_blocks = layers::queries_per_block(self.k) == kernels::kRowBlock;
-    kernels::parallel_region(stage_threads(n, ws_.num_threads), [&](kernels::Team& team) {
+    kernels::parallel_region(stage_threads(n, threads_), [&](kernels::Team& team) {
       team.for_share(n, [&](int i0, int i1) {
         float* p = ws_.warped.data() + 3 * sz(i0);
         kernels::warp_points(p, S_.xyz[L].data() + 3 * sz(i0), i1 - i0, pose_above);
@@ -257,12 +261,12 @@ class PairForward {
                    const float* p, const Neighbours& self, int k_query) {
     const auto L = sz(level);
     const int n = S_.n[L];
-    R_.knn(level).search(ws_.nbr_query.data(), p, n, k_query, stage_threads(n, ws_.num_threads));
+    R_.knn(level).search(ws_.nbr_query.data(), p, n, k_query, stage_threads(n, threads_));
     const Neighbours query{ws_.nbr_query.data(), k_query};
     const PointSet source{p, S_.feat[L].data(), n, feature_width(level)};
     layers::cost_volume(ws_.cv_out.data(), trace_.on() ? ws_.cv_embedding.data() : nullptr, source,
                         R_.level(level), query, self, w, ws_.arena.data(),
-                        stage_threads(n, ws_.num_threads));
+                        stage_threads(n, threads_));
     if (trace_.on()) trace_cost_volume(name, n, query, self);
   }
   void trace_cost_volume(const std::string& name, int n, const Neighbours& query,
@@ -301,7 +305,7 @@ class PairForward {
       return;
     }
     R_.knn(3).search(ws_.relay_nbr.data(), ws_.warped.data(), n3, config_.relay_k,
-                     stage_threads(n3, ws_.num_threads));
+                     stage_threads(n3, threads_));
     const Neighbours nbr{ws_.relay_nbr.data(), config_.relay_k};
     if (relay == RelayMode::kNearest) {
       layers::relay_nearest(ws_.relay_cell.data(), n3, state_in->cell.data(), nbr);
@@ -321,7 +325,7 @@ class PairForward {
   void mask_mlp(float* out, int in_width, int rows, const kernels::Mlp& m) {
     kernels::mlp_parallel(out, kWidth, ws_.mask_in.data(), in_width, rows, m,
                           kernels::Activation::kRelu, ws_.arena.data(),
-                          stage_threads(rows, ws_.num_threads));
+                          stage_threads(rows, threads_));
   }
 
   const FramePyramid& S_;
@@ -330,6 +334,7 @@ class PairForward {
   const ModelConfig& config_;
   Workspace& ws_;
   const Tracer& trace_;
+  int threads_;
 };
 
 }  // namespace
@@ -421,13 +426,16 @@ void abstract_level(FramePyramid& f, const NetworkWeights& weights, const ModelC
                           {f.groups[L].data(), level.k}, weights.pyramid[L], ws.arena.data(), team);
 }
 
-// kNN of `m` queries in `grid`, this thread's share of the queries.
-void search_share(const kernels::GridKnn& grid, std::int32_t* out, const float* queries, int m,
-                  int k, kernels::Team& team) {
-  team.for_share(m, [&](int i0, int i1) {
-    grid.search(out + sz(i0) * sz(k), queries + 3 * sz(i0), i1 - i0, k, 1);
-  });
-}
+// One neighbour table of the source (decisions 5, 6 and 12): the k nearest points in `grid` of
+// each of the m queries.
+struct NeighbourTable {
+  const kernels::GridKnn* grid = nullptr;
+  std::int32_t* out = nullptr;
+  const float* queries = nullptr;
+  int m = 0, k = 0;
+};
+// Queries a claimed block of a table (its result depends on the block alone).
+constexpr int kTableBlock = 128;
 
 }  // namespace
 
@@ -436,13 +444,36 @@ void search_share(const kernels::GridKnn& grid, std::int32_t* out, const float* 
 // while another bins the points and then groups and abstracts level 0 block by block behind the
 // level-0 FPS (the first thread joins after its chain); then the grids over the levels, and
 // level by level the groups and features of levels 1-3, a barrier between levels (a level groups
-// all of the features below); the frame's own neighbour tables after level 3.
+// all of the features below); the frame's own neighbour tables after level 3, in blocks any
+// thread claims, the first item being level 3's table and then the pair's level 3 (Level3Job).
 void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelConfig& config,
-                   bool source_neighbourhoods, Workspace& ws, const Tap* tap) {
+                   bool source_neighbourhoods, Workspace& ws, const Tap* tap, Level3Job* level3) {
   const Tracer trace(tap);
   auto ball = [&](int l) { return config.levels[sz(l)].grouping == Grouping::kBall; };
   const LevelConfig& level0 = config.levels[0];
-  std::atomic<int> level0_picked{0}, grid0_ready{0}, next_level0_block{0};
+  if (level3 != nullptr && !source_neighbourhoods)
+    throw std::invalid_argument(
+        "dslo::network::build_pyramid: a level-3 job needs the source's neighbourhoods");
+  // Decision 5: CV step-2 neighbours on the unwarped source; decision 6: upconv neighbours;
+  // decision 12: the coarse estimate's own tables where they are not the same search. Level 3's
+  // self neighbours first (item 0 below).
+  std::array<NeighbourTable, 10> tables;
+  int table_count = 0, table_blocks = 0;
+  auto add_table = [&](const kernels::GridKnn& grid, std::vector<std::int32_t>& out, int l, int k) {
+    tables[sz(table_count++)] = {&grid, out.data(), f.xyz[sz(l)].data(), f.n[sz(l)], k};
+  };
+  add_table(f.knn(3), f.self_nbr[3], 3, config.refine_k_self);
+  for (int l = 0; l < 3; ++l) {
+    add_table(f.knn(l), f.self_nbr[sz(l)], l, config.refine_k_self);
+    add_table(f.knn(l + 1), f.up_nbr[sz(l)], l, config.upconv_k);
+  }
+  if (config.coarse_k_self != config.refine_k_self)
+    add_table(f.knn(2), f.coarse_self_nbr, 2, config.coarse_k_self);
+  if (config.levels[3].grouping != Grouping::kKnn || config.levels[3].k != config.coarse_sa_k)
+    add_table(f.knn(2), f.coarse_sa_groups, 3, config.coarse_sa_k);
+  for (int t = 1; t < table_count; ++t)
+    table_blocks += (tables[sz(t)].m + kTableBlock - 1) / kTableBlock;
+  std::atomic<int> level0_picked{0}, grid0_ready{0}, next_level0_block{0}, next_table_item{0};
   kernels::parallel_region(stage_threads(f.n[0], ws.num_threads), [&](kernels::Team& team) {
     team.single(0, [&] {
       for (int l = 0; l < 4; ++l) {
@@ -485,22 +516,31 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
       abstract_level(f, weights, config, l, ws, team);
     }
     if (!source_neighbourhoods) return;
-    // Decision 5: CV step-2 neighbours on the unwarped source; decision 6: upconv neighbours.
-    for (int l = 0; l < 4; ++l) {
-      const auto L = sz(l);
-      search_share(f.knn(l), f.self_nbr[L].data(), f.xyz[L].data(), f.n[L], config.refine_k_self,
-                   team);
-      if (l < 3)
-        search_share(f.knn(l + 1), f.up_nbr[L].data(), f.xyz[L].data(), f.n[L], config.upconv_k,
-                     team);
-    }
-    if (config.coarse_k_self != config.refine_k_self)
-      search_share(f.knn(2), f.coarse_self_nbr.data(), f.xyz[2].data(), f.n[2],
-                   config.coarse_k_self, team);
-    // Decision 12: level 3's own groups when they are the same kNN search.
-    if (config.levels[3].grouping != Grouping::kKnn || config.levels[3].k != config.coarse_sa_k)
-      search_share(f.knn(2), f.coarse_sa_groups.data(), f.xyz[3].data(), f.n[3], config.coarse_sa_k,
-                   team);
+    // The source's neighbour tables in blocks, claimed by whichever thread is free; item 0 is
+    // level 3's own table and then the level-3 job, which reads every level's features: so with
+    // a job the level-3 set abstraction must be complete first (and the arena free).
+    if (level3 != nullptr) team.barrier();
+    team.for_each_claimed(next_table_item, 1 + table_blocks, [&](int item) {
+      if (item == 0) {
+        const NeighbourTable& t = tables[0];
+        t.grid->search(t.out, t.queries, t.m, t.k, 1);
+        if (level3 != nullptr) {
+          Stopwatch clock;
+          PairForward pair(f, *level3->reference, weights, config, ws, trace, 1);
+          level3->pose =
+              pair.level3(level3->init, level3->state_in, level3->relay, *level3->state_out);
+          level3->ms = clock.lap();
+        }
+        return;
+      }
+      int b = item - 1, t = 1;
+      while (b >= (tables[sz(t)].m + kTableBlock - 1) / kTableBlock)
+        b -= (tables[sz(t++)].m + kTableBlock - 1) / kTableBlock;
+      const NeighbourTable& table = tables[sz(t)];
+      const int q0 = b * kTableBlock, count = std::min(kTableBlock, table.m - q0);
+      table.grid->search(table.out + sz(q0) * sz(table.k), table.queries + 3 * sz(q0), count,
+                         table.k, 1);
+    });
   });
   f.has_source_neighbourhoods = source_neighbourhoods;
   if (source_neighbourhoods) {
@@ -525,7 +565,7 @@ kernels::Pose run_pair(const FramePyramid& S, const FramePyramid& R, const kerne
                        const ModelConfig& config, PairState& state_out, Workspace& ws,
                        PairTimings& timings, const Tap* tap) {
   const Tracer trace(tap);
-  PairForward pair(S, R, w, config, ws, trace);
+  PairForward pair(S, R, w, config, ws, trace, ws.num_threads);
   Stopwatch clock;
   // docs/network.md "Initial pose": the coarse estimate, or (q0, t0) from sequential
   // initialisation.
@@ -533,6 +573,17 @@ kernels::Pose run_pair(const FramePyramid& S, const FramePyramid& R, const kerne
   timings.coarse = init == nullptr ? clock.lap() : (clock.lap(), 0.0);
   pose = pair.level3(pose, state_in, relay, state_out);
   timings.level3 = clock.lap();
+  return run_levels(S, R, pose, w, config, ws, timings, tap);
+}
+
+kernels::Pose run_levels(const FramePyramid& S, const FramePyramid& R,
+                         const kernels::Pose& pose_level3, const NetworkWeights& w,
+                         const ModelConfig& config, Workspace& ws, PairTimings& timings,
+                         const Tap* tap) {
+  const Tracer trace(tap);
+  PairForward pair(S, R, w, config, ws, trace, ws.num_threads);
+  Stopwatch clock;
+  kernels::Pose pose = pose_level3;
   for (const int l : {2, 1, 0}) {
     pose = pair.refine_level(l, pose);
     (l == 2 ? timings.level2 : l == 1 ? timings.level1 : timings.level0) = clock.lap();

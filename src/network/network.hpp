@@ -1,9 +1,11 @@
 #pragma once
 // The DSLO forward pass (docs/network.md), split the way the stream uses it:
-//   build_pyramid()  one frame's point feature pyramid and its own neighbourhoods;
+//   build_pyramid()  one frame's point feature pyramid and its own neighbourhoods, and, when
+//                    asked (Level3Job), level 3 of its pair beside those neighbourhoods;
 //   run_pair()       one pair (S = frame t, R = frame t-1): coarse estimate or a given initial
 //                    pose, level-3 refinement with relay and LSTM, gated refinement of levels
-//                    2, 1, 0, the five pose heads.
+//                    2, 1, 0, the five pose heads;
+//   run_levels()     levels 2, 1, 0 of a pair whose level 3 a Level3Job ran.
 // Both work only in caller-owned buffers (FramePyramid, PairState, Workspace), allocated once.
 #include <array>
 #include <cstdint>
@@ -64,11 +66,30 @@ struct PairTimings {
   double coarse = 0, level3 = 0, level2 = 0, level1 = 0, level0 = 0;
 };
 
+/// Level 3 of a pair (docs/network.md "Level 3") from a given initial pose, run by
+/// build_pyramid() while it builds the pair's source: on one thread of the pyramid's region,
+/// while the other threads search the source's neighbour tables of levels 0-2, which level 3
+/// does not read (it needs the source's levels, its level-3 self neighbours and the reference).
+/// The same results as run_pair() with `init`, bit for bit (every stage is thread-count
+/// independent). The caller fills the inputs; build_pyramid() the outputs.
+struct Level3Job {
+  const FramePyramid* reference = nullptr;  ///< R, built (the previous frame's pyramid)
+  kernels::Pose init;                       ///< (q0, t0): sequential initialisation
+  const PairState* state_in = nullptr;      ///< as run_pair()'s
+  RelayMode relay = RelayMode::kLearned;
+  PairState* state_out = nullptr;  ///< written: the LSTM state for the next pair
+  kernels::Pose pose;              ///< out: the level-3 pose of S in R
+  double ms = 0;                   ///< out: wall time of the job [ms], inside the pyramid's
+};
+
 /// Builds `frame`'s pyramid from frame.points (already filled: (N, 3) camera-frame points).
 /// With `source_neighbourhoods` the frame's own neighbour tables for its pair as the source are
-/// also found (self neighbours, upconv neighbours, coarse groups).
+/// also found (self neighbours, upconv neighbours, coarse groups), and `level3`, when not null,
+/// runs beside them (`frame` is its source; it needs `source_neighbourhoods`, else
+/// std::invalid_argument).
 void build_pyramid(FramePyramid& frame, const NetworkWeights& weights, const ModelConfig& config,
-                   bool source_neighbourhoods, Workspace& ws, const Tap* tap);
+                   bool source_neighbourhoods, Workspace& ws, const Tap* tap,
+                   Level3Job* level3 = nullptr);
 
 /// One pair. `init` null: run the coarse estimate (docs/network.md "Initial pose"); else (q0, t0).
 /// `state_in` null or invalid: c' = E' = 0. Writes the LSTM state for the next pair into
@@ -77,5 +98,12 @@ kernels::Pose run_pair(const FramePyramid& source, const FramePyramid& reference
                        const kernels::Pose* init, const PairState* state_in, RelayMode relay,
                        const NetworkWeights& weights, const ModelConfig& config,
                        PairState& state_out, Workspace& ws, PairTimings& timings, const Tap* tap);
+
+/// Levels 2, 1, 0 of a pair from its level-3 pose (a Level3Job's): the rest of run_pair(), the
+/// same results. Fills timings.level2-0 and returns the level-0 pose of S in R.
+kernels::Pose run_levels(const FramePyramid& source, const FramePyramid& reference,
+                         const kernels::Pose& pose_level3, const NetworkWeights& weights,
+                         const ModelConfig& config, Workspace& ws, PairTimings& timings,
+                         const Tap* tap);
 
 }  // namespace dslo::network

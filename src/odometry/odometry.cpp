@@ -297,10 +297,39 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
     return done(FrameStatus::kDegenerate);
   if (hook != nullptr) (*hook)("preprocessed", cur.points.data(), nullptr, config.num_points, 3);
 
-  // Point feature pyramid of frame t (spatial reuse: it serves as the reference of the next pair).
+  // The pair's initial pose (before the pyramid: with sequential initialisation level 3 can
+  // then run inside the pyramid's region, network::Level3Job).
   const bool first = !prev.valid;
+  const bool sequential = !first && options_.sequential_init && have_prev_pose_;
+  const double pair_interval = first ? 0.0 : interval(timestamp);
+  kernels::Pose init = prev_pose_;
+  InitSource init_source = sequential ? InitSource::kSequential : InitSource::kCoarse;
+  if (sequential && options_.scale_init && prev_interval_ > 0) {
+    const double ratio = pair_interval / prev_interval_;
+    if (ratio > 1.25 || ratio < 0.8) {
+      init = kernels::scale_motion(prev_pose_, std::clamp(ratio, 0.125, 8.0));
+      init_source = InitSource::kSequentialScaled;
+    }
+  }
+  const network::PairState* state_in =
+      options_.temporal ? &states_[static_cast<std::size_t>(state_)] : nullptr;
+  network::PairState& state_out = states_[static_cast<std::size_t>(1 - state_)];
+  // Level 3 beside the source's neighbour tables: it needs the reference built before this
+  // frame (pyramid reuse) and a given initial pose (the coarse estimate reads those tables).
+  network::Level3Job level3;
+  const bool level3_in_pyramid = sequential && options_.reuse_pyramid;
+  if (level3_in_pyramid) {
+    level3.reference = &prev;
+    level3.init = init;
+    level3.state_in = state_in;
+    level3.relay = options_.relay;
+    level3.state_out = &state_out;
+  }
+
+  // Point feature pyramid of frame t (spatial reuse: it serves as the reference of the next pair).
   clock = std::chrono::steady_clock::now();
-  network::build_pyramid(cur, weights, config, /*source_neighbourhoods=*/!first, ws_, hook);
+  network::build_pyramid(cur, weights, config, /*source_neighbourhoods=*/!first, ws_, hook,
+                         level3_in_pyramid ? &level3 : nullptr);
   if (!first && !options_.reuse_pyramid)
     network::build_pyramid(prev, weights, config, /*source_neighbourhoods=*/false, ws_, nullptr);
   result.timings.pyramid = ms_since(clock);
@@ -313,24 +342,16 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
     result.status = FrameStatus::kFirstFrame;
     T_world_ref_ = T_world_last_ = Isometry3::Identity();
   } else {
-    const bool sequential = options_.sequential_init && have_prev_pose_;
-    const network::PairState* state_in =
-        options_.temporal ? &states_[static_cast<std::size_t>(state_)] : nullptr;
-    network::PairState& state_out = states_[static_cast<std::size_t>(1 - state_)];
+    result.init = init_source;
     network::PairTimings pair_timings;
-    const double pair_interval = interval(timestamp);
-    kernels::Pose init = prev_pose_;
-    result.init = sequential ? InitSource::kSequential : InitSource::kCoarse;
-    if (sequential && options_.scale_init && prev_interval_ > 0) {
-      const double ratio = pair_interval / prev_interval_;
-      if (ratio > 1.25 || ratio < 0.8) {
-        init = kernels::scale_motion(prev_pose_, std::clamp(ratio, 0.125, 8.0));
-        result.init = InitSource::kSequentialScaled;
-      }
+    kernels::Pose pose;
+    if (level3_in_pyramid) {
+      pair_timings.level3 = level3.ms;
+      pose = network::run_levels(cur, prev, level3.pose, weights, config, ws_, pair_timings, hook);
+    } else {
+      pose = network::run_pair(cur, prev, sequential ? &init : nullptr, state_in, options_.relay,
+                               weights, config, state_out, ws_, pair_timings, hook);
     }
-    const kernels::Pose pose =
-        network::run_pair(cur, prev, sequential ? &init : nullptr, state_in, options_.relay,
-                          weights, config, state_out, ws_, pair_timings, hook);
     result.timings.coarse = pair_timings.coarse;
     result.timings.level3 = pair_timings.level3;
     result.timings.level2 = pair_timings.level2;
