@@ -1,8 +1,13 @@
 // Compiled with -ffp-contract=off (kernels/CMakeLists.txt): the distances select neighbours.
 #include "kernels/knn.hpp"
 
+#if defined(__AVX2__)
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -30,7 +35,7 @@ inline double cell_gap(double qa, double origin, double cell, int index) {
 void GridKnn::reserve(int max_n) {
   const auto n = static_cast<std::size_t>(std::max(1, max_n));
   xyz_.reserve(3 * n);
-  sorted_xyz_.reserve(3 * n);
+  sorted_coords_.reserve(3 * (n + kScanPad));
   sorted_idx_.reserve(n);
   cell_of_.reserve(n);
   cell_start_.reserve(static_cast<std::size_t>(kMaxCells) + 1);
@@ -113,14 +118,20 @@ void GridKnn::set_points(const float* xyz, int n) {
   const auto cells = static_cast<std::size_t>(g_[0]) * static_cast<std::size_t>(g_[1]) *
                      static_cast<std::size_t>(g_[2]);
   for (std::size_t c = 0; c < cells; ++c) cell_start_[c + 1] += cell_start_[c];
-  sorted_xyz_.resize(3 * un);
+  coord_stride_ = un + kScanPad;
+  sorted_coords_.assign(3 * coord_stride_, 0.f);  // within the reserved capacity
+  float* sorted_x = sorted_coords_.data();
+  float* sorted_y = sorted_x + coord_stride_;
+  float* sorted_z = sorted_y + coord_stride_;
   sorted_idx_.resize(un);
   // cell_start_[c] is advanced as the write cursor of cell c, then shifted back.
   for (std::size_t i = 0; i < un; ++i) {
     const auto slot =
         static_cast<std::size_t>(cell_start_[static_cast<std::size_t>(cell_of_[i])]++);
     sorted_idx_[slot] = static_cast<std::int32_t>(i);
-    std::copy(xyz + 3 * i, xyz + 3 * i + 3, sorted_xyz_.data() + 3 * slot);
+    sorted_x[slot] = xyz[3 * i];
+    sorted_y[slot] = xyz[3 * i + 1];
+    sorted_z[slot] = xyz[3 * i + 2];
   }
   for (std::size_t c = cells; c > 0; --c) cell_start_[c] = cell_start_[c - 1];
   cell_start_[0] = 0;
@@ -135,25 +146,71 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k) const {
     return;
   }
   const int kk = std::min(k, n_);
-  float d2[kMaxK];
+  // The kk best so far, sorted, as 64-bit keys: the bits of d2 above the index. A squared
+  // distance is >= 0 (or +inf), and the bits of such floats order as the values do, so the keys
+  // order as (d2, index) with one integer comparison (a NaN distance, from a NaN point, which the
+  // engine's sets never hold, counts as +inf).
+  std::uint64_t best[kMaxK];
   int count = 0;
-  // Insert (d, i) into the sorted list of the kk best by (d2, index).
+  auto key_of = [](float d, std::int32_t i) {
+    if (std::isnan(d)) d = std::numeric_limits<float>::infinity();
+    std::uint32_t bits;
+    std::memcpy(&bits, &d, sizeof bits);
+    return (static_cast<std::uint64_t>(bits) << 32) | static_cast<std::uint32_t>(i);
+  };
+  auto kth_d2 = [&] {
+    const auto bits = static_cast<std::uint32_t>(best[kk - 1] >> 32);
+    float d;
+    std::memcpy(&d, &bits, sizeof d);
+    return d;
+  };
+  auto insert = [&](std::uint64_t key) {
+    if (count == kk && !(key < best[kk - 1])) return;
+    int at = count < kk ? count++ : kk - 1;
+    for (; at > 0 && key < best[at - 1]; --at) best[at] = best[at - 1];
+    best[at] = key;
+  };
+  const float* sorted_x = sorted_coords_.data();
+  const float* sorted_y = sorted_x + coord_stride_;
+  const float* sorted_z = sorted_y + coord_stride_;
+  const std::int32_t* sorted_idx = sorted_idx_.data();
+  // The sorted points [s0, s1), in order. Each distance is kernels::squared_distance's formula
+  // (query minus point, (dx*dx + dy*dy) + dz*dz; no FMA in this file), so both paths give the
+  // same d2, bit for bit.
+#if defined(__AVX2__)
+  // Eight at a time; a lane goes on to insert() unless its d2 exceeds the kk-th best at the
+  // vector's start. The kk-th best only falls within the vector, so a lane dropped here is one
+  // insert() would drop too, and the lanes that pass go through it in order: the same list as
+  // one at a time. (NaN passes the filter, as it reached insert() one at a time.)
+  const __m256 qx = _mm256_set1_ps(q[0]), qy = _mm256_set1_ps(q[1]), qz = _mm256_set1_ps(q[2]);
   auto scan = [&](std::int32_t s0, std::int32_t s1) {
-    const float* p = sorted_xyz_.data();
-    for (std::int32_t s = s0; s < s1; ++s) {
-      const float d = kernels::squared_distance(q, p + 3 * static_cast<std::size_t>(s));
-      const std::int32_t i = sorted_idx_[static_cast<std::size_t>(s)];
-      if (count == kk && !(d < d2[kk - 1] || (d == d2[kk - 1] && i < out_idx[kk - 1]))) continue;
-      int at = count < kk ? count++ : kk - 1;
-      while (at > 0 && (d < d2[at - 1] || (d == d2[at - 1] && i < out_idx[at - 1]))) {
-        d2[at] = d2[at - 1];
-        out_idx[at] = out_idx[at - 1];
-        --at;
+    for (std::int32_t s = s0; s < s1; s += 8) {
+      const __m256 dx = _mm256_sub_ps(qx, _mm256_loadu_ps(sorted_x + s));
+      const __m256 dy = _mm256_sub_ps(qy, _mm256_loadu_ps(sorted_y + s));
+      const __m256 dz = _mm256_sub_ps(qz, _mm256_loadu_ps(sorted_z + s));
+      const __m256 d = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+                                     _mm256_mul_ps(dz, dz));
+      const float limit = count == kk ? kth_d2() : std::numeric_limits<float>::infinity();
+      auto lanes = static_cast<unsigned>(
+          _mm256_movemask_ps(_mm256_cmp_ps(d, _mm256_set1_ps(limit), _CMP_NGT_UQ)));
+      if (s1 - s < 8) lanes &= (1u << static_cast<unsigned>(s1 - s)) - 1u;  // past the range
+      if (lanes == 0) continue;
+      alignas(32) float dv[8];
+      _mm256_store_ps(dv, d);
+      for (; lanes != 0; lanes &= lanes - 1) {
+        const int lane = __builtin_ctz(lanes);
+        insert(key_of(dv[lane], sorted_idx[s + lane]));
       }
-      d2[at] = d;
-      out_idx[at] = i;
     }
   };
+#else
+  auto scan = [&](std::int32_t s0, std::int32_t s1) {
+    for (std::int32_t s = s0; s < s1; ++s) {
+      const float dx = q[0] - sorted_x[s], dy = q[1] - sorted_y[s], dz = q[2] - sorted_z[s];
+      insert(key_of((dx * dx + dy * dy) + dz * dz, sorted_idx[s]));
+    }
+  };
+#endif
   const auto gx = static_cast<std::size_t>(g_[0]), gy = static_cast<std::size_t>(g_[1]);
   auto cell_index = [&](int x, int y, int z) {
     return (static_cast<std::size_t>(z) * gy + static_cast<std::size_t>(y)) * gx +
@@ -167,7 +224,7 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k) const {
     if (count < kk) return false;
     const double gap_y = cell_gap(q[1], min_[1], cell_, y);
     const double gap_z = cell_gap(q[2], min_[2], cell_, z);
-    return (gap_y * gap_y + gap_z * gap_z) * (1.0 - 1e-5) > static_cast<double>(d2[kk - 1]);
+    return (gap_y * gap_y + gap_z * gap_z) * (1.0 - 1e-5) > static_cast<double>(kth_d2());
   };
   const int c[3] = {bin(q, 0), bin(q, 1), bin(q, 2)};
   const double inf = std::numeric_limits<double>::infinity();
@@ -209,9 +266,10 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k) const {
     // float arithmetic, so a cell boundary is known to ~1e-5 m only: shrink the bound by 1e-4 m,
     // and keep a relative margin on d2 (>> a few ulp) so equal-distance ties cannot hide outside.
     const double safe = bound - 1e-4;
-    if (count == kk && safe > 0 && static_cast<double>(d2[kk - 1]) < safe * safe * (1.0 - 1e-5))
+    if (count == kk && safe > 0 && static_cast<double>(kth_d2()) < safe * safe * (1.0 - 1e-5))
       break;
   }
+  for (int j = 0; j < kk; ++j) out_idx[j] = static_cast<std::int32_t>(best[j] & 0xffffffffu);
   for (int j = kk; j < k; ++j) out_idx[j] = out_idx[0];  // k > n: pad with the nearest
 }
 

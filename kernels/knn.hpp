@@ -49,11 +49,16 @@ class GridKnn {
 
  private:
   int n_ = 0;
-  int g_[3] = {1, 1, 1};                  // cells along x, y, z
-  float min_[3] = {0, 0, 0};              // grid origin [m]
-  float cell_ = 1;                        // cell edge [m]
-  std::vector<float> xyz_;                // (n, 3) the points as given
-  std::vector<float> sorted_xyz_;         // (n, 3) points in cell order
+  int g_[3] = {1, 1, 1};      // cells along x, y, z
+  float min_[3] = {0, 0, 0};  // grid origin [m]
+  float cell_ = 1;            // cell edge [m]
+  std::vector<float> xyz_;    // (n, 3) the points as given
+  // The points in cell order, by coordinate: x of every point, then y, then z, each run
+  // followed by kScanPad floats, so that a scan reads whole 8-lane vectors (a structure of
+  // arrays: a scan computes 8 distances at once).
+  static constexpr int kScanPad = 8;
+  std::vector<float> sorted_coords_;
+  std::size_t coord_stride_ = 0;          // n + kScanPad
   std::vector<std::int32_t> sorted_idx_;  // (n) original index of each sorted point
   std::vector<std::int32_t> cell_start_;  // (cells + 1) first sorted point of each cell
   std::vector<std::int32_t> cell_of_;     // (n) cell of each point
