@@ -150,7 +150,7 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k) const {
   // distance is >= 0 (or +inf), and the bits of such floats order as the values do, so the keys
   // order as (d2, index) with one integer comparison (a NaN distance, from a NaN point, which the
   // engine's sets never hold, counts as +inf).
-  std::uint64_t best[kMaxK];
+  alignas(32) std::uint64_t best[kMaxK];
   int count = 0;
   auto key_of = [](float d, std::int32_t i) {
     if (std::isnan(d)) d = std::numeric_limits<float>::infinity();
@@ -164,8 +164,37 @@ void GridKnn::search_one(std::int32_t* out_idx, const float* q, int k) const {
     std::memcpy(&d, &bits, sizeof d);
     return d;
   };
+#if defined(__AVX2__)
+  // Up to 32 keys (8 vectors of 4) the insertion has no data-dependent branch: every vector
+  // up to the list's end is rewritten as blend(L, blend(S, key, S > key), L > key), where S is
+  // L moved up one slot (its first slot the previous vector's last), so that every key above
+  // the new one moves up and the new one lands at its rank. Slots past count hold kEmpty (every
+  // key ranks before it). The element-by-element loop below mispredicted its exit on most of
+  // the ~60 insertions a query at k = 32.
+  constexpr std::uint64_t kEmpty = ~std::uint64_t{0} >> 1;  // above every key, signed-positive
+  const bool vector_insert = kk <= 32;
+  if (vector_insert)
+    for (int j = 0; j < (kk + 3) / 4 * 4; ++j) best[j] = kEmpty;
+#endif
   auto insert = [&](std::uint64_t key) {
     if (count == kk && !(key < best[kk - 1])) return;
+#if defined(__AVX2__)
+    if (vector_insert) {
+      const __m256i vk = _mm256_set1_epi64x(static_cast<long long>(key));
+      const int vectors = (std::min(count + 1, kk) + 3) / 4;  // the list after it
+      __m256i carry = _mm256_set1_epi64x(-1);  // below every key: slot 0 takes the new key
+      for (int v = 0; v < vectors; ++v) {
+        auto* slot = reinterpret_cast<__m256i*>(best + 4 * v);
+        const __m256i list = _mm256_loadu_si256(slot);
+        const __m256i up = _mm256_blend_epi32(_mm256_permute4x64_epi64(list, 0x90), carry, 0x03);
+        const __m256i moved = _mm256_blendv_epi8(vk, up, _mm256_cmpgt_epi64(up, vk));
+        _mm256_storeu_si256(slot, _mm256_blendv_epi8(list, moved, _mm256_cmpgt_epi64(list, vk)));
+        carry = _mm256_permute4x64_epi64(list, 0xff);
+      }
+      if (count < kk) ++count;
+      return;
+    }
+#endif
     int at = count < kk ? count++ : kk - 1;
     for (; at > 0 && key < best[at - 1]; --at) best[at] = best[at - 1];
     best[at] = key;

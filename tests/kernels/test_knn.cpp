@@ -119,6 +119,14 @@ TEST_CASE("GridKnn with many exact duplicates orders ties by index") {
   for (const int kk : {1, 7, 200, k::GridKnn::kMaxK}) check_grid(pq, pile, kk);
 }
 
+TEST_CASE("GridKnn at every k up to 33 (the vectorised list's widths), with ties") {
+  // The sorted list moves in vectors of 4 keys up to k = 32 (a partial last vector when k is
+  // not a multiple of 4) and element by element above: every width, on duplicated points.
+  const auto xyz = k::test::points_with_duplicates(1500, 200, 31u);
+  const auto q = k::test::points_with_duplicates(150, 200, 31u);
+  for (int kk = 1; kk <= 33; ++kk) check_grid(q, xyz, kk);
+}
+
 TEST_CASE("GridKnn on an integer grid (points on cell boundaries, many equal distances)") {
   const auto xyz = k::test::grid_points(12, 9u);  // 1728 points
   check_grid(xyz, xyz, 27);
