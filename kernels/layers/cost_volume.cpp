@@ -77,11 +77,11 @@ CostVolumeSteps::CostVolumeSteps(float* out, float* out_e, const PointSet& sourc
       scratch_(scratch),
       thread_floats_(thread_floats) {
   const int n = source.n, H = embed_hidden(w), H2 = self_hidden(w);
-  f_part_ = points;                               // (n, H)  W_f f_i
-  g_part_ = f_part_ + sz(n) * sz(H);              // (m, H)  W_g g_j + b
-  e_att_ = g_part_ + sz(reference.n) * sz(H);     // (n, 64) e_i
-  pf_part_ = e_att_ + sz(n) * kWidth;             // (n, H2) W_f f_i + b of self_attn.0
-  pe_part_ = pf_part_ + sz(n) * sz(H2);           // (n, H2) W_e e_k of self_attn.0
+  f_part_ = points;                            // (n, H)  W_f f_i
+  g_part_ = f_part_ + sz(n) * sz(H);           // (m, H)  W_g g_j + b
+  e_att_ = g_part_ + sz(reference.n) * sz(H);  // (n, 64) e_i
+  pf_part_ = e_att_ + sz(n) * kWidth;          // (n, H2) W_f f_i + b of self_attn.0
+  pe_part_ = pf_part_ + sz(n) * sz(H2);        // (n, H2) W_e e_k of self_attn.0
 }
 
 void CostVolumeSteps::point_parts(kernels::Team& team) const {
@@ -98,11 +98,10 @@ void CostVolumeSteps::point_parts(kernels::Team& team) const {
   const Dense& s0 = w_.self_attn.layer[0];
   Dense f_cols = s0.columns(kWidth, c);
   f_cols.bias = s0.bias;
-  kernels::dense_parallel(pf_part_, H2, source_.feat, c, n, f_cols, Activation::kNone, false,
-                          team);
+  kernels::dense_parallel(pf_part_, H2, source_.feat, c, n, f_cols, Activation::kNone, false, team);
 }
 
-void CostVolumeSteps::attend(kernels::Team& team) const {
+void CostVolumeSteps::attend(kernels::Team& team, std::atomic<int>* next) const {
   const int n = source_.n, kq = query_.k, H = embed_hidden(w_), A = w_.query_attn.layer[0].out;
   const int per_block = queries_per_block(kq), rows_max = per_block * kq;
   const Dense geo_cols = w_.embed.layer[0].columns(0, kGeometryWidth);
@@ -112,7 +111,7 @@ void CostVolumeSteps::attend(kernels::Team& team) const {
   float* attn_in = h2 + sz(rows_max) * kWidth;
   float* a1 = attn_in + sz(rows_max) * 2 * kWidth;
   float* a = a1 + sz(rows_max) * sz(A);
-  team.for_each(block_count(n, per_block), [&](int b) {
+  auto block = [&](int b) {
     const int i0 = b * per_block, count = std::min(per_block, n - i0), rows = count * kq;
     kernels::pair_geometry(geo, source_.xyz + 3 * sz(i0), reference_.xyz, query_.row(i0), count,
                            kq);
@@ -129,7 +128,11 @@ void CostVolumeSteps::attend(kernels::Team& team) const {
     kernels::dense(a, kWidth, a1, A, rows, w_.query_attn.layer[1], Activation::kRelu);  // a_ij
     kernels::softmax_weighted_sum(e_att_ + sz(i0) * kWidth, kWidth, a, kWidth, attn_in + kWidth,
                                   2 * kWidth, nullptr, count, kq, kWidth);
-  });
+  };
+  if (next != nullptr)
+    team.for_each_claimed(*next, block_count(n, per_block), block);
+  else
+    team.for_each(block_count(n, per_block), block);
 }
 
 void CostVolumeSteps::attended_parts(kernels::Team& team) const {
@@ -173,10 +176,11 @@ void cost_volume(float* out, float* out_e, const PointSet& source, const PointSe
                               per_thread);
   // Small volumes stay on the calling thread (as the dense kernels' single-block products).
   const bool parallel = source.n > kernels::kRowBlock || reference.n > kernels::kRowBlock;
+  std::atomic<int> next_attend_block{0};
   kernels::parallel_region(parallel ? num_threads : 1, [&](kernels::Team& team) {
     steps.point_parts(team);
     team.barrier();
-    steps.attend(team);
+    steps.attend(team, &next_attend_block);
     team.barrier();
     steps.attended_parts(team);
     team.barrier();

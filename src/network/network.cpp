@@ -215,6 +215,7 @@ class PairForward {
     // The cost volume's last step and the GRU blocks share their items when its query blocks
     // are the GRU's row blocks (k_s = 4): then each thread's CV_i rows are its own.
     const bool same_blocks = layers::queries_per_block(self.k) == kernels::kRowBlock;
+    std::atomic<int> next_attend_block{0};
     kernels::parallel_region(stage_threads(n, threads_), [&](kernels::Team& team) {
       team.for_share(n, [&](int i0, int i1) {
         float* p = ws_.warped.data() + 3 * sz(i0);
@@ -225,7 +226,7 @@ class PairForward {
       up_e.coarse_parts(team);
       up_m.coarse_parts(team);
       team.barrier();
-      cv.attend(team);
+      cv.attend(team, &next_attend_block);
       up_e.pairs(team);
       up_m.pairs(team);
       team.barrier();
