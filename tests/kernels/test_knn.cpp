@@ -109,8 +109,8 @@ TEST_CASE("GridKnn with many exact duplicates orders ties by index") {
       for (int rep = 0; rep < 3; ++rep) lattice.insert(lattice.end(), {0.5f * x, 0.f, 0.5f * z});
   const std::vector<float> lq = {1.25f, 0.f, 1.25f, 0.f, 0.f, 0.f, 2.5f, 0.f, 2.5f, -1.f, 0.f, 7.f};
   for (const int kk : {1, 3, 5, 16, 40}) check_grid(lq, lattice, kk);
-  // More equal candidates in one cell than the kernel's candidate buffer holds (4 kMaxK): it is
-  // cut to the k best (by d2, then index) every time it fills, so the lowest indices must win.
+  // 3000 equal points in one cell, more than any k: every tie at the k-th distance must go to
+  // the lowest indices.
   std::vector<float> pile;
   for (int i = 0; i < 3000; ++i) pile.insert(pile.end(), {1.f, 2.f, 3.f});
   const auto around = k::test::random_points(500, 22u, 5.f);
