@@ -101,7 +101,7 @@ void CostVolumeSteps::point_parts(kernels::Team& team) const {
   kernels::dense_parallel(pf_part_, H2, source_.feat, c, n, f_cols, Activation::kNone, false, team);
 }
 
-void CostVolumeSteps::attend(kernels::Team& team, std::atomic<int>* next) const {
+void CostVolumeSteps::attend(kernels::Team& team, std::atomic<int>& next) const {
   const int n = source_.n, kq = query_.k, H = embed_hidden(w_), A = w_.query_attn.layer[0].out;
   const int per_block = queries_per_block(kq), rows_max = per_block * kq;
   const Dense geo_cols = w_.embed.layer[0].columns(0, kGeometryWidth);
@@ -111,7 +111,7 @@ void CostVolumeSteps::attend(kernels::Team& team, std::atomic<int>* next) const 
   float* attn_in = h2 + sz(rows_max) * kWidth;
   float* a1 = attn_in + sz(rows_max) * 2 * kWidth;
   float* a = a1 + sz(rows_max) * sz(A);
-  auto block = [&](int b) {
+  team.for_each_claimed(next, block_count(n, per_block), [&](int b) {
     const int i0 = b * per_block, count = std::min(per_block, n - i0), rows = count * kq;
     kernels::pair_geometry(geo, source_.xyz + 3 * sz(i0), reference_.xyz, query_.row(i0), count,
                            kq);
@@ -128,11 +128,7 @@ void CostVolumeSteps::attend(kernels::Team& team, std::atomic<int>* next) const 
     kernels::dense(a, kWidth, a1, A, rows, w_.query_attn.layer[1], Activation::kRelu);  // a_ij
     kernels::softmax_weighted_sum(e_att_ + sz(i0) * kWidth, kWidth, a, kWidth, attn_in + kWidth,
                                   2 * kWidth, nullptr, count, kq, kWidth);
-  };
-  if (next != nullptr)
-    team.for_each_claimed(*next, block_count(n, per_block), block);
-  else
-    team.for_each(block_count(n, per_block), block);
+  });
 }
 
 void CostVolumeSteps::attended_parts(kernels::Team& team) const {
@@ -180,7 +176,7 @@ void cost_volume(float* out, float* out_e, const PointSet& source, const PointSe
   kernels::parallel_region(parallel ? num_threads : 1, [&](kernels::Team& team) {
     steps.point_parts(team);
     team.barrier();
-    steps.attend(team, &next_attend_block);
+    steps.attend(team, next_attend_block);
     team.barrier();
     steps.attended_parts(team);
     team.barrier();

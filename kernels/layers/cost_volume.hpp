@@ -50,12 +50,12 @@ class CostVolumeSteps {
   /// W_f f_i and W_g g_j + b of embed.0, W_f f_i + b of self_attn.0 (fixed row blocks).
   void point_parts(kernels::Team& team) const;
   /// Step 1 per pair: e_ij, a_ij, e_i = sum_j softmax_j(a_ij) e_ij (fixed query blocks).
-  /// `next` (the team's counter, 0 before the step): the blocks are claimed one at a time
-  /// (Team::for_each_claimed) instead of split statically, because queries_per_block(k_q) rarely
+  /// The blocks are claimed one at a time from `next` (the team's counter, 0 before the step;
+  /// Team::for_each_claimed), not split statically, because queries_per_block(k_q) rarely
   /// divides n: at k_q = 6 a block holds 85 queries, and a static split of 2048 queries (25
-  /// blocks) gives one thread 1105 of them and the other 943. Either way a block's result
-  /// depends on the block alone.
-  void attend(kernels::Team& team, std::atomic<int>* next = nullptr) const;
+  /// blocks) gave one thread 1105 of them and the other 943. A block's result depends on the
+  /// block alone.
+  void attend(kernels::Team& team, std::atomic<int>& next) const;
   /// W_e e_k of self_attn.0 (fixed row blocks).
   void attended_parts(kernels::Team& team) const;
   /// Step 2 per pair: b_ik, CV_i = sum_k softmax_k(b_ik) e_k (blocks of queries_per_block(k_s)

@@ -226,7 +226,7 @@ class PairForward {
       up_e.coarse_parts(team);
       up_m.coarse_parts(team);
       team.barrier();
-      cv.attend(team, &next_attend_block);
+      cv.attend(team, next_attend_block);
       up_e.pairs(team);
       up_m.pairs(team);
       team.barrier();
@@ -473,7 +473,7 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
   if (config.levels[3].grouping != Grouping::kKnn || config.levels[3].k != config.coarse_sa_k)
     add_table(f.knn(2), f.coarse_sa_groups, 3, config.coarse_sa_k);
   for (int t = 1; t < table_count; ++t)
-    table_blocks += (tables[sz(t)].m + kTableBlock - 1) / kTableBlock;
+    table_blocks += layers::block_count(tables[sz(t)].m, kTableBlock);
   std::atomic<int> level0_picked{0}, grid0_ready{0}, next_level0_block{0}, next_table_item{0};
   kernels::parallel_region(stage_threads(f.n[0], ws.num_threads), [&](kernels::Team& team) {
     team.single(0, [&] {
@@ -535,8 +535,8 @@ void build_pyramid(FramePyramid& f, const NetworkWeights& weights, const ModelCo
         return;
       }
       int b = item - 1, t = 1;
-      while (b >= (tables[sz(t)].m + kTableBlock - 1) / kTableBlock)
-        b -= (tables[sz(t++)].m + kTableBlock - 1) / kTableBlock;
+      while (b >= layers::block_count(tables[sz(t)].m, kTableBlock))
+        b -= layers::block_count(tables[sz(t++)].m, kTableBlock);
       const NeighbourTable& table = tables[sz(t)];
       const int q0 = b * kTableBlock, count = std::min(kTableBlock, table.m - q0);
       table.grid->search(table.out + sz(q0) * sz(table.k), table.queries + 3 * sz(q0), count,
