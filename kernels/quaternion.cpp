@@ -3,6 +3,7 @@
 #include "kernels/quaternion.hpp"
 
 #include <cmath>
+#include <cstddef>
 
 namespace dslo::kernels {
 
@@ -82,6 +83,46 @@ Pose scale_motion(const Pose& pose, double ratio) {
   out.q = Quaternion{static_cast<float>(scaled[0]), static_cast<float>(scaled[1]),
                      static_cast<float>(scaled[2]), static_cast<float>(scaled[3])};
   for (int i = 0; i < 3; ++i) out.t[i] = static_cast<float>(ratio * static_cast<double>(pose.t[i]));
+  return out;
+}
+
+void mirror_points(float* out, const float* in, int n) {
+  for (std::size_t i = 0; i < 3 * static_cast<std::size_t>(n); i += 3) {
+    out[i] = -in[i];
+    out[i + 1] = in[i + 1];
+    out[i + 2] = in[i + 2];
+  }
+}
+
+Pose mirror_pose(const Pose& pose) {
+  Pose out;
+  out.q = Quaternion{pose.q.w, pose.q.x, -pose.q.y, -pose.q.z};
+  out.t[0] = -pose.t[0];
+  out.t[1] = pose.t[1];
+  out.t[2] = pose.t[2];
+  return out;
+}
+
+Pose pose_midpoint(const Pose& a, const Pose& b) {
+  const double qa[4] = {a.q.w, a.q.x, a.q.y, a.q.z};
+  double qb[4] = {b.q.w, b.q.x, b.q.y, b.q.z};
+  // The dot product's terms in (w, x, y, z) order either way round: the same sign for (a, b)
+  // and (b, a), and for their mirrors (y and z change sign in both factors).
+  const double dot = ((qa[0] * qb[0] + qa[1] * qb[1]) + qa[2] * qb[2]) + qa[3] * qb[3];
+  const double sign = dot < 0 ? -1.0 : 1.0;  // the same rotation, on the nearer hemisphere
+  double sum[4];
+  for (int i = 0; i < 4; ++i) sum[i] = qa[i] + sign * qb[i];
+  // a - b for (a, b) is -(b - a) for (b, a): the sign fix below makes them equal.
+  if (sum[0] < 0)
+    for (double& c : sum) c = -c;
+  const double norm =
+      std::sqrt((sum[0] * sum[0] + sum[1] * sum[1]) + (sum[2] * sum[2] + sum[3] * sum[3]));
+  Pose out;
+  out.q = Quaternion{static_cast<float>(sum[0] / norm), static_cast<float>(sum[1] / norm),
+                     static_cast<float>(sum[2] / norm), static_cast<float>(sum[3] / norm)};
+  for (int i = 0; i < 3; ++i)
+    out.t[i] =
+        static_cast<float>(0.5 * (static_cast<double>(a.t[i]) + static_cast<double>(b.t[i])));
   return out;
 }
 

@@ -43,4 +43,18 @@ Pose compose_pose(const Pose& residual, const Pose& current);
 /// poses. ratio 2 of a rotation is q * q; ratio 1 is q normalised (sign-fixed), not q itself.
 Pose scale_motion(const Pose& pose, double ratio);
 
+/// The left-right mirror of camera-frame points (n, 3): x -> -x (M = diag(-1, 1, 1), its own
+/// inverse; the world seen by a car driving the mirrored road). Exact; out may equal in.
+void mirror_points(float* out, const float* in, int n);
+
+/// The same mirror of a pose, M T M: the rotation (w, x, -y, -z), the translation (-t_x, t_y, t_z).
+/// Exact (signs only), so a pose estimated on mirrored points maps back without rounding.
+Pose mirror_pose(const Pose& pose);
+
+/// The average of two poses: the rotations' geodesic midpoint (the slerp at 1/2: normalize(q_a +
+/// q_b), q_b's sign chosen so that q_a . q_b >= 0) and the translations' mean. In double inside;
+/// the result's w >= 0. Bit for bit symmetric in a and b, and mirror_pose of the average is the
+/// average of the mirrored poses, bit for bit.
+Pose pose_midpoint(const Pose& a, const Pose& b);
+
 }  // namespace dslo::kernels

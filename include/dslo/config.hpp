@@ -46,6 +46,14 @@ struct OdometryOptions {
   bool scale_init = true;
   bool temporal = true;  ///< off: no relay, zero LSTM state every pair
   RelayMode relay = RelayMode::kLearned;
+  /// Test-time mirror averaging (docs/network.md, "Mirror averaging"): the network also runs on
+  /// every scan mirrored left-right (camera x -> -x), with its own cached frames, LSTM state and
+  /// sequential initialisation, and a frame's pose is the average of its estimate and the
+  /// mirrored view's estimate mirrored back (rotations: the geodesic midpoint; translations: the
+  /// mean). A bias of the weights towards one side (a yaw or roll drift) cancels; the stream is
+  /// then exactly left-right symmetric. Twice the network's time and frame memory. Off: the
+  /// paper's single pass.
+  bool mirror_average = false;
   /// OpenMP threads inside push(); 0 = omp_get_max_threads() read once at construction. Passed to
   /// every parallel region as a num_threads clause: no process-wide OpenMP setting is changed.
   /// Results are bit-identical for any value.

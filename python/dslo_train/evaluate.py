@@ -13,6 +13,9 @@ Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
   lagged_gt  the floor: each frame moves as the previous frame truly moved
   dslo_no_temporal, dslo_relay_nearest, dslo_no_seq
              the engine with one of the paper's switches changed (C++ engine only)
+  dslo_mirror  the engine with test-time mirror averaging (dslo_run --mirror-average: the network
+             also on the scans mirrored left-right, the two poses averaged; C++ engine only);
+             dslo_refine_mirror: and the refinement after it (as dslo_refine)
   dslo_refine  the engine with the scan-to-map refinement after the network (dslo_run --refine,
              docs/refinement.md); dslo_refine_seed: and the network's next pair starts from the
              refined pose; cv_refine: the same refinement from constant velocity, the network
@@ -113,6 +116,8 @@ def engine_agrees(binary: str, seq_dir: Path, weights: str, frames: int = 6, tol
 DSLO_VARIANTS = {"dslo": ["--no-refine"], "dslo_no_temporal": ["--no-refine", "--no-temporal"],
                  "dslo_relay_nearest": ["--no-refine", "--relay", "nearest"],
                  "dslo_no_seq": ["--no-refine", "--no-sequential-init"],
+                 "dslo_mirror": ["--no-refine", "--mirror-average"],
+                 "dslo_refine_mirror": ["--refine", "--no-deskew", "--mirror-average"],
                  "dslo_refine": ["--refine", "--no-deskew"],
                  "dslo_refine_default": ["--refine"],
                  "dslo_refine_seed": ["--refine", "--refine-seed", "--no-deskew"],

@@ -116,8 +116,11 @@ OdometryImpl::OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& 
   min_points_ = options_.min_points > 0 ? static_cast<std::size_t>(options_.min_points) : level0;
   min_distinct_ = std::min(min_points_, level0);  // what FPS of level 0 needs, at most
   distinct_.reserve(min_distinct_);
-  for (auto& f : frames_) f.allocate(config);
-  for (auto& s : states_) s.allocate(config);
+  num_views_ = options_.mirror_average ? 2 : 1;
+  for (int v = 0; v < num_views_; ++v) {
+    for (auto& f : views_[static_cast<std::size_t>(v)].frames) f.allocate(config);
+    for (auto& s : views_[static_cast<std::size_t>(v)].states) s.allocate(config);
+  }
   ws_.allocate(config, model_->impl().weights(), threads_);
   if (options_.refine.enabled) {
     Tr_ = T_cam_lidar;
@@ -132,14 +135,16 @@ OdometryImpl::OdometryImpl(std::shared_ptr<const Model> model, const Isometry3& 
 void OdometryImpl::reset() {
   frames_since_reset_ = 0;
   have_prev_pose_ = false;
-  prev_pose_ = kernels::Pose{};
   prev_interval_ = 0;
   T_world_ref_ = T_world_last_ = motion_ = Isometry3::Identity();
   ref_timestamp_ = 0;
   gap_ = 1;
   rejections_ = 0;
-  for (auto& f : frames_) f.valid = false;
-  for (auto& s : states_) s.valid = false;
+  for (View& view : views_) {
+    for (auto& f : view.frames) f.valid = false;
+    for (auto& s : view.states) s.valid = false;
+    view.prev_pose = kernels::Pose{};
+  }
   if (refiner_) refiner_->reset();
   world_prev_ = refined_world_ref_ = Isometry3::Identity();
   refine_timestamp_ = 0;
@@ -226,13 +231,16 @@ void OdometryImpl::refine(FrameResult& result, const float* points, std::size_t 
                               : Isometry3(Tr_ * r.T_world_cur * Tr_inv_);
   if (network && cached && options_.refine.seed_network && result.status == FrameStatus::kOk &&
       r.status == RefineStatus::kApplied) {
-    // The next pair starts from the refined pose of this pair (its reference to this frame).
+    // The next pair starts from the refined pose of this pair (its reference to this frame),
+    // in every view (the mirrored view from its mirror).
     const Isometry3 T = refined_world_ref_.inverse() * world;
     Eigen::Quaterniond q(Eigen::Matrix3d(T.linear()));
     if (q.w() < 0) q.coeffs() = -q.coeffs();  // w >= 0, as the training labels
-    prev_pose_.q = kernels::Quaternion{static_cast<float>(q.w()), static_cast<float>(q.x()),
-                                       static_cast<float>(q.y()), static_cast<float>(q.z())};
-    for (int i = 0; i < 3; ++i) prev_pose_.t[i] = static_cast<float>(T.translation()(i));
+    kernels::Pose& seeded = views_[0].prev_pose;
+    seeded.q = kernels::Quaternion{static_cast<float>(q.w()), static_cast<float>(q.x()),
+                                   static_cast<float>(q.y()), static_cast<float>(q.z())};
+    for (int i = 0; i < 3; ++i) seeded.t[i] = static_cast<float>(T.translation()(i));
+    views_[1].prev_pose = kernels::mirror_pose(seeded);
   }
   if (cached) refined_world_ref_ = world;
   result.T_prev_cur = world_prev_.inverse() * world;
@@ -271,8 +279,10 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
   const network::Tap* hook = tap ? &tap : nullptr;  // null unless a test set one
 
   // docs/network.md "Preprocessing", into the slot of the frame that is not cached.
-  network::FramePyramid& cur = frames_[static_cast<std::size_t>(1 - newest_)];
-  network::FramePyramid& prev = frames_[static_cast<std::size_t>(newest_)];
+  const auto slot_cur = static_cast<std::size_t>(1 - newest_);
+  const auto slot_prev = static_cast<std::size_t>(newest_);
+  network::FramePyramid& cur = views_[0].frames[slot_cur];
+  network::FramePyramid& prev = views_[0].frames[slot_prev];
   auto clock = std::chrono::steady_clock::now();
   const std::size_t kept =
       count == 0 ? 0
@@ -286,7 +296,7 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
     return result;
   };
   // Frame health, the frame's own part (include/dslo/odometry.hpp "Frame health"): before the
-  // pyramid, so a frame that fails costs little.
+  // pyramid, so a frame that fails costs little. The mirror changes none of these figures.
   if (kept == 0) return done(FrameStatus::kEmptyFrame);
   if (kept < min_points_) return done(FrameStatus::kTooFewPoints);
   const auto n_sampled = static_cast<std::size_t>(config.num_points);
@@ -296,46 +306,87 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
       distinct_.count(cur.points.data(), n_sampled, min_distinct_) < min_distinct_)
     return done(FrameStatus::kDegenerate);
   if (hook != nullptr) (*hook)("preprocessed", cur.points.data(), nullptr, config.num_points, 3);
+  // The mirrored view's points: the same sample, x -> -x. FPS, kNN and ball queries see the
+  // same distances, so they pick the same indices; only the features differ.
+  if (num_views_ == 2)
+    kernels::mirror_points(views_[1].frames[slot_cur].points.data(), cur.points.data(),
+                           config.num_points);
 
   // The pair's initial pose (before the pyramid: with sequential initialisation level 3 can
   // then run inside the pyramid's region, network::Level3Job).
   const bool first = !prev.valid;
   const bool sequential = !first && options_.sequential_init && have_prev_pose_;
   const double pair_interval = first ? 0.0 : interval(timestamp);
-  kernels::Pose init = prev_pose_;
+  double init_ratio = 1.0;
   InitSource init_source = sequential ? InitSource::kSequential : InitSource::kCoarse;
   if (sequential && options_.scale_init && prev_interval_ > 0) {
     const double ratio = pair_interval / prev_interval_;
     if (ratio > 1.25 || ratio < 0.8) {
-      init = kernels::scale_motion(prev_pose_, std::clamp(ratio, 0.125, 8.0));
+      init_ratio = std::clamp(ratio, 0.125, 8.0);
       init_source = InitSource::kSequentialScaled;
     }
   }
-  const network::PairState* state_in =
-      options_.temporal ? &states_[static_cast<std::size_t>(state_)] : nullptr;
-  network::PairState& state_out = states_[static_cast<std::size_t>(1 - state_)];
   // Level 3 beside the source's neighbour tables: it needs the reference built before this
   // frame (pyramid reuse) and a given initial pose (the coarse estimate reads those tables).
-  network::Level3Job level3;
   const bool level3_in_pyramid = sequential && options_.reuse_pyramid;
-  if (level3_in_pyramid) {
-    level3.reference = &prev;
-    level3.init = init;
-    level3.state_in = state_in;
-    level3.relay = options_.relay;
-    level3.state_out = &state_out;
-  }
+  std::array<kernels::Pose, 2> init, pose;
+  std::array<network::Level3Job, 2> level3;
 
-  // Point feature pyramid of frame t (spatial reuse: it serves as the reference of the next pair).
-  clock = std::chrono::steady_clock::now();
-  network::build_pyramid(cur, weights, config, /*source_neighbourhoods=*/!first, ws_, hook,
-                         level3_in_pyramid ? &level3 : nullptr);
-  if (!first && !options_.reuse_pyramid)
-    network::build_pyramid(prev, weights, config, /*source_neighbourhoods=*/false, ws_, nullptr);
-  result.timings.pyramid = ms_since(clock);
-  for (std::size_t l = 0; l < 4; ++l)
-    if (!health::all_finite(cur.feat[l].data(), cur.feat[l].size()))
-      return done(FrameStatus::kNonFinite);  // never cached: it would poison every later pair
+  // Each view in turn: the point feature pyramid of frame t (spatial reuse: it serves as the
+  // reference of the next pair), then the pair. One view after the other, because they share
+  // the workspace and level 3 (network::Level3Job) leaves E3 and M3 there for run_levels(). A
+  // view whose features are not finite fails the frame: never cached, it would poison every
+  // later pair.
+  bool states_finite = true;
+  for (std::size_t v = 0; v < static_cast<std::size_t>(num_views_); ++v) {
+    View& view = views_[v];
+    const network::Tap* view_hook = v == 0 ? hook : nullptr;
+    network::FramePyramid& frame = view.frames[slot_cur];
+    network::FramePyramid& reference = view.frames[slot_prev];
+    const network::PairState* state_in =
+        options_.temporal ? &view.states[static_cast<std::size_t>(state_)] : nullptr;
+    network::PairState& state_out = view.states[static_cast<std::size_t>(1 - state_)];
+    init[v] = init_source == InitSource::kSequentialScaled
+                  ? kernels::scale_motion(view.prev_pose, init_ratio)
+                  : view.prev_pose;
+    if (level3_in_pyramid) {
+      level3[v].reference = &reference;
+      level3[v].init = init[v];
+      level3[v].state_in = state_in;
+      level3[v].relay = options_.relay;
+      level3[v].state_out = &state_out;
+    }
+    clock = std::chrono::steady_clock::now();
+    network::build_pyramid(frame, weights, config, /*source_neighbourhoods=*/!first, ws_, view_hook,
+                           level3_in_pyramid ? &level3[v] : nullptr);
+    if (!first && !options_.reuse_pyramid)
+      network::build_pyramid(reference, weights, config, /*source_neighbourhoods=*/false, ws_,
+                             nullptr);
+    result.timings.pyramid += ms_since(clock);
+    for (std::size_t l = 0; l < 4; ++l)
+      if (!health::all_finite(frame.feat[l].data(), frame.feat[l].size()))
+        return done(FrameStatus::kNonFinite);
+    if (first) continue;
+
+    network::PairTimings pair_timings;
+    if (level3_in_pyramid) {
+      pair_timings.level3 = level3[v].ms;
+      pose[v] = network::run_levels(frame, reference, level3[v].pose, weights, config, ws_,
+                                    pair_timings, view_hook);
+    } else {
+      pose[v] = network::run_pair(frame, reference, sequential ? &init[v] : nullptr, state_in,
+                                  options_.relay, weights, config, state_out, ws_, pair_timings,
+                                  view_hook);
+    }
+    result.timings.coarse += pair_timings.coarse;
+    result.timings.level3 += pair_timings.level3;
+    result.timings.level2 += pair_timings.level2;
+    result.timings.level1 += pair_timings.level1;
+    result.timings.level0 += pair_timings.level0;
+    states_finite = states_finite &&
+                    health::all_finite(state_out.cell.data(), state_out.cell.size()) &&
+                    health::all_finite(state_out.hidden.data(), state_out.hidden.size());
+  }
 
   if (first) {
     // First frame after a reset: it only fills the cache; P_0 = I.
@@ -343,27 +394,15 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
     T_world_ref_ = T_world_last_ = Isometry3::Identity();
   } else {
     result.init = init_source;
-    network::PairTimings pair_timings;
-    kernels::Pose pose;
-    if (level3_in_pyramid) {
-      pair_timings.level3 = level3.ms;
-      pose = network::run_levels(cur, prev, level3.pose, weights, config, ws_, pair_timings, hook);
-    } else {
-      pose = network::run_pair(cur, prev, sequential ? &init : nullptr, state_in, options_.relay,
-                               weights, config, state_out, ws_, pair_timings, hook);
-    }
-    result.timings.coarse = pair_timings.coarse;
-    result.timings.level3 = pair_timings.level3;
-    result.timings.level2 = pair_timings.level2;
-    result.timings.level1 = pair_timings.level1;
-    result.timings.level0 = pair_timings.level0;
+    // With the mirrored view: the average of the pose and the mirrored view's pose mapped back,
+    // so that a left-right bias of the weights cancels (OdometryOptions::mirror_average).
+    const kernels::Pose estimate =
+        num_views_ == 2 ? kernels::pose_midpoint(pose[0], kernels::mirror_pose(pose[1])) : pose[0];
 
-    // Frame health, the pair's part: the pose and the state that would seed the next pair.
-    const Isometry3 T = to_isometry(pose);
+    // Frame health, the pair's part: the pose and the states that would seed the next pair.
+    const Isometry3 T = to_isometry(estimate);
     FrameStatus verdict = FrameStatus::kOk;
-    if (!T.matrix().allFinite() ||
-        !health::all_finite(state_out.cell.data(), state_out.cell.size()) ||
-        !health::all_finite(state_out.hidden.data(), state_out.hidden.size()))
+    if (!T.matrix().allFinite() || !states_finite)
       verdict = FrameStatus::kNonFinite;
     else if (!plausible(T, timestamp))
       verdict = FrameStatus::kImplausibleMotion;
@@ -377,13 +416,16 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
       gap_ = 1;
       rejections_ = 0;
       have_prev_pose_ = false;
-      states_[static_cast<std::size_t>(state_)].valid = false;
+      for (View& view : views_) view.states[static_cast<std::size_t>(state_)].valid = false;
       newest_ = 1 - newest_;
       ++frames_since_reset_;
       return result;
     }
     state_ = 1 - state_;
-    prev_pose_ = pose;
+    // Each view goes on from its own estimate: two streams that see the scans as given and
+    // mirrored, averaged frame by frame (what models/MODEL_CARD.md measured).
+    for (std::size_t v = 0; v < static_cast<std::size_t>(num_views_); ++v)
+      views_[v].prev_pose = pose[v];
     prev_interval_ = pair_interval;
     have_prev_pose_ = true;
     if (gap_ == 1) motion_ = T;  // the guess is a one-frame motion

@@ -36,10 +36,19 @@ class OdometryImpl {
   int threads_ = 1;
   float T_cam_lidar_[12];  ///< (3, 4) row-major, float32 as the preprocessing uses it [m]
 
+  /// What the network keeps of the stream as one view of its scans sees it: view 0 the scans as
+  /// given, view 1 (OdometryOptions::mirror_average) the same points mirrored left-right. Both
+  /// views accept or reject a frame together, so the slots flip together (newest_, state_).
+  struct View {
+    std::array<network::FramePyramid, 2> frames;  ///< [newest_] = frame t-1 once one is cached
+    std::array<network::PairState, 2> states;     ///< [state_] = the previous pair's (c, E3)
+    kernels::Pose prev_pose;  ///< the last accepted pair's level-0 pose in this view (seq. init)
+  };
+
   // Run state, sized at construction; a steady-state push() allocates nothing.
-  std::array<network::FramePyramid, 2> frames_;  ///< [newest_] = frame t-1 once a frame is cached
+  std::array<View, 2> views_;
+  int num_views_ = 1;  ///< 2 with mirror_average (view 1 is then allocated)
   int newest_ = 0;
-  std::array<network::PairState, 2> states_;  ///< [state_] = the previous pair's (c, E3)
   int state_ = 0;
   network::Workspace ws_;
   network::PreprocessScratch preprocess_;
@@ -50,9 +59,9 @@ class OdometryImpl {
 
   // Stream state. A frame that fails the health check changes only the last three.
   std::size_t frames_since_reset_ = 0;  ///< frames cached since reset (seeds the sampling)
-  bool have_prev_pose_ = false;
-  kernels::Pose prev_pose_;   ///< the last accepted pair's level-0 pose (sequential init)
-  double prev_interval_ = 0;  ///< ... and that pair's interval [s] (OdometryOptions::scale_init)
+  bool have_prev_pose_ = false;         ///< views_[v].prev_pose is set
+  double prev_interval_ =
+      0;  ///< the last accepted pair's interval [s] (OdometryOptions::scale_init)
   Isometry3 T_world_ref_ = Isometry3::Identity();  ///< the cached (reference) frame's global pose
   double ref_timestamp_ = 0;                       ///< ... and its timestamp [s]
   Isometry3 motion_ = Isometry3::Identity();  ///< the last accepted one-frame motion (the guess)

@@ -268,3 +268,65 @@ TEST_CASE("sequential init is scaled to the pair's interval only when a frame is
   // ... and the next pair, (3, 4), is back to one interval after two: scaled by 1/2.
   CHECK(scaled[3].init == dslo::InitSource::kSequentialScaled);
 }
+
+TEST_CASE("mirror_average makes the stream exactly left-right symmetric", "[stream][mirror]") {
+  // A mounting without lever arm or tilt, so that mirroring the sensor's y mirrors the camera
+  // frame's x exactly (camera x = -sensor y) and the preprocessed points are exact mirrors.
+  Eigen::Isometry3d Tr = Eigen::Isometry3d::Identity();
+  Tr.linear() << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  const Eigen::Matrix4d M = Eigen::Vector4d(-1, 1, 1, 1).asDiagonal();
+  const auto m = model("small");
+  const auto in = scans(6);
+  auto mirrored = in;
+  for (auto& s : mirrored)
+    for (std::size_t i = 1; i < s.size(); i += 4) s[i] = -s[i];
+  auto stream = [&](const std::vector<std::vector<float>>& scans_in, bool mirror, int nt) {
+    dslo::OdometryOptions o = threads(nt);
+    o.mirror_average = mirror;
+    dslo::Odometry odom(m, Tr, o);
+    std::vector<Eigen::Matrix4d> out;
+    for (std::size_t t = 0; t < scans_in.size(); ++t) {
+      const auto& s = scans_in[t];
+      const dslo::FrameResult r =
+          odom.push(s.data(), s.size() / 4, 4, 0.1 * static_cast<double>(t));
+      REQUIRE(r.status == (t == 0 ? dslo::FrameStatus::kFirstFrame : dslo::FrameStatus::kOk));
+      out.push_back(r.T_prev_cur.matrix());
+    }
+    return out;
+  };
+  const auto plain = stream(in, false, 1), plain_mirrored = stream(mirrored, false, 1);
+  const auto avg = stream(in, true, 1), avg_mirrored = stream(mirrored, true, 2);
+  int asymmetric = 0;
+  for (std::size_t t = 1; t < in.size(); ++t) {
+    INFO("frame " << t);
+    // The mirrored scans give the mirrored motion, bit for bit, at any thread count.
+    CHECK(avg_mirrored[t] == M * avg[t] * M);
+    CHECK(stream(in, true, 2)[t] == avg[t]);
+    // The weights alone are not symmetric (else this test could not fail) ...
+    asymmetric += plain_mirrored[t] != M * plain[t] * M;
+    // ... and the average lies between the single pass and its mirrored view.
+    CHECK(avg[t] != plain[t]);
+    const double d_avg = (avg[t].topRightCorner<3, 1>() - plain[t].topRightCorner<3, 1>()).norm();
+    const Eigen::Vector3d back = (M * plain_mirrored[t] * M).topRightCorner<3, 1>();
+    CHECK(d_avg == Approx(0.5 * (back - plain[t].topRightCorner<3, 1>()).norm()).epsilon(1e-3));
+  }
+  CHECK(asymmetric == static_cast<int>(in.size()) - 1);
+}
+
+TEST_CASE("mirror_average runs allocation-free", "[stream][mirror]") {
+  const auto m = model("full");
+  const auto in = scans(7);
+  dslo::OdometryOptions o = threads(2);
+  o.mirror_average = true;
+  dslo::Odometry odom(m, kTr, o);
+  for (std::size_t t = 0; t < 3; ++t)
+    REQUIRE(odom.push(in[t].data(), in[t].size() / 4, 4, 0.1 * static_cast<double>(t)).status !=
+            dslo::FrameStatus::kInvalidInput);
+  dslo::test::start_counting_allocations();
+  int ok = 0;
+  for (std::size_t t = 3; t < in.size(); ++t)
+    ok += odom.push(in[t].data(), in[t].size() / 4, 4, 0.1 * static_cast<double>(t)).ok();
+  const long allocations = dslo::test::stop_counting_allocations();
+  CHECK(ok == 4);
+  CHECK(allocations == 0);
+}

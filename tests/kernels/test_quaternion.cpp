@@ -165,3 +165,78 @@ TEST_CASE("scale_motion: the rotation's angle and the translation times the rati
   const k::Pose id = k::scale_motion(k::Pose{}, 4.0);
   CHECK((id.q.w == 1.f && id.q.x == 0.f && id.q.y == 0.f && id.q.z == 0.f));
 }
+
+namespace {
+bool same(const k::Pose& a, const k::Pose& b) {
+  return a.q.w == b.q.w && a.q.x == b.q.x && a.q.y == b.q.y && a.q.z == b.q.z && a.t[0] == b.t[0] &&
+         a.t[1] == b.t[1] && a.t[2] == b.t[2];
+}
+}  // namespace
+
+TEST_CASE("mirror_pose is M T M, and warping commutes with the mirror bit for bit") {
+  const Eigen::Matrix3d M = Eigen::Vector3d(-1, 1, 1).asDiagonal();
+  for (std::uint32_t seed = 1; seed <= 20; ++seed) {
+    INFO("seed " << seed);
+    const k::Pose p = random_pose(seed);
+    const k::Pose m = k::mirror_pose(p);
+    float R[9], Rm[9];
+    k::quat_to_rotation(R, p.q);
+    k::quat_to_rotation(Rm, m.q);
+    Eigen::Matrix3d want;
+    for (int i = 0; i < 9; ++i) want(i / 3, i % 3) = R[i];
+    want = M * want * M;
+    for (int i = 0; i < 9; ++i) CHECK(static_cast<double>(Rm[i]) == want(i / 3, i % 3));
+    CHECK((m.t[0] == -p.t[0] && m.t[1] == p.t[1] && m.t[2] == p.t[2]));
+    CHECK(same(k::mirror_pose(m), p));  // its own inverse
+
+    // warp(mirror(x); mirror(pose)) == mirror(warp(x; pose)): the network's warps of a mirrored
+    // frame are the mirrored warps, without rounding.
+    const auto pts = k::test::random_values(3 * 50, seed + 200, 20.f);
+    std::vector<float> mirrored(pts.size()), warped(pts.size()), warped_mirrored(pts.size());
+    k::mirror_points(mirrored.data(), pts.data(), 50);
+    k::warp_points(warped.data(), pts.data(), 50, p);
+    k::warp_points(warped_mirrored.data(), mirrored.data(), 50, m);
+    k::mirror_points(warped.data(), warped.data(), 50);  // in place
+    for (std::size_t i = 0; i < pts.size(); ++i) CHECK(warped_mirrored[i] == warped[i]);
+  }
+}
+
+TEST_CASE(
+    "pose_midpoint is the slerp at 1/2 and the mean translation, symmetric and mirror-exact") {
+  for (std::uint32_t seed = 1; seed <= 20; ++seed) {
+    INFO("seed " << seed);
+    k::Pose a = random_pose(seed);
+    // b: a turned by up to ~20 deg more, so the pair is as close as two estimates of a frame.
+    const auto v = k::test::random_values(3, seed + 300, 0.17f);
+    k::Pose b = random_pose(seed + 1000);
+    b.q = k::quat_normalize(k::quat_multiply(k::quat_normalize({1.f, v[0], v[1], v[2]}), a.q));
+    const k::Pose mid = k::pose_midpoint(a, b);
+    Eigen::Quaterniond qa(a.q.w, a.q.x, a.q.y, a.q.z), qb(b.q.w, b.q.x, b.q.y, b.q.z);
+    Eigen::Quaterniond want = qa.slerp(0.5, qb);
+    if (want.w() < 0) want.coeffs() = -want.coeffs();
+    CHECK(std::abs(static_cast<double>(mid.q.w) - want.w()) < 1e-6);
+    CHECK(std::abs(static_cast<double>(mid.q.x) - want.x()) < 1e-6);
+    CHECK(std::abs(static_cast<double>(mid.q.y) - want.y()) < 1e-6);
+    CHECK(std::abs(static_cast<double>(mid.q.z) - want.z()) < 1e-6);
+    CHECK(mid.q.w >= 0.f);
+    for (int c = 0; c < 3; ++c)
+      CHECK(mid.t[c] ==
+            static_cast<float>((static_cast<double>(a.t[c]) + static_cast<double>(b.t[c])) / 2));
+    CHECK(same(k::pose_midpoint(b, a), mid));
+    // -q_b is the same rotation: the same midpoint.
+    k::Pose neg = b;
+    neg.q = {-b.q.w, -b.q.x, -b.q.y, -b.q.z};
+    CHECK(same(k::pose_midpoint(a, neg), mid));
+    CHECK(same(k::pose_midpoint(neg, a), mid));
+    // The stream averages a view with the mirror of the mirrored view: swapping the views
+    // (mirrored input) must give the mirrored average exactly.
+    CHECK(same(k::pose_midpoint(k::mirror_pose(b), k::mirror_pose(a)), k::mirror_pose(mid)));
+    const k::Pose self = k::pose_midpoint(a, a);  // a pose's average with itself is itself
+    const float sign = a.q.w < 0 ? -1.f : 1.f;
+    CHECK(std::abs(self.q.w - sign * a.q.w) < 1e-6f);
+    CHECK(std::abs(self.q.x - sign * a.q.x) < 1e-6f);
+    CHECK(std::abs(self.q.y - sign * a.q.y) < 1e-6f);
+    CHECK(std::abs(self.q.z - sign * a.q.z) < 1e-6f);
+    for (int c = 0; c < 3; ++c) CHECK(self.t[c] == a.t[c]);
+  }
+}

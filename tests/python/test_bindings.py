@@ -121,6 +121,7 @@ def test_result_object(model, seq):
     opts = dslo.OdometryOptions(num_threads=1, temporal=False)
     assert not opts.temporal and opts.reuse_pyramid and opts.num_threads == 1
     assert opts.scale_init and not dslo.OdometryOptions(scale_init=False).scale_init
+    assert not opts.mirror_average and dslo.OdometryOptions(mirror_average=True).mirror_average
     odo = dslo.Odometry(model, T_cam_lidar=np.vstack([seq.Tr, [0, 0, 0, 1]]), options=opts)
     assert odo.options.temporal is False and odo.frames_since_reset == 0
     first = odo.push(seq.scans[0], timestamp=seq.times[0])

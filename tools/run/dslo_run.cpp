@@ -71,6 +71,9 @@ options:
                      from the previous pair's by more than 25 % (dropped frames; the paper's)
   --no-temporal      no motion-information relay: zero LSTM state every pair
   --relay M          learned (default) or nearest (copy the nearest point's state)
+  --mirror-average   also run the network on every scan mirrored left-right and average the
+                     two poses (a left-right bias of the weights cancels; twice the network's
+                     time: docs/network.md, "Mirror averaging")
   --refine           scan-to-map refinement after the network (the default, docs/refinement.md):
                      the poses written are the refined ones
   --no-refine        the network alone (the paper's method, the library's default)
@@ -98,7 +101,7 @@ struct RunArgs {
   std::string sequence_dir, weights, out, format = "kitti", threads = "0", first = "0", last, gt;
   std::string relay = "learned", refine_prior = "network", results, sensor_to_body, calib;
   bool quiet = false, no_reuse = false, no_sequential_init = false, no_scale_init = false,
-       no_temporal = false;
+       no_temporal = false, mirror_average = false;
   bool refine = false, no_refine = false, refine_seed = false, no_deskew = false, deskew = false;
 };
 
@@ -330,6 +333,7 @@ int run_main(int argc, char** argv) {
   parser.flag("--no-scale-init", &a.no_scale_init);
   parser.flag("--no-temporal", &a.no_temporal);
   parser.option("--relay", &a.relay);
+  parser.flag("--mirror-average", &a.mirror_average);
   parser.flag("--refine", &a.refine);
   parser.flag("--no-refine", &a.no_refine);
   parser.option("--refine-prior", &a.refine_prior);
@@ -351,6 +355,7 @@ int run_main(int argc, char** argv) {
   options.sequential_init = !a.no_sequential_init;
   options.scale_init = !a.no_scale_init;
   options.temporal = !a.no_temporal;
+  options.mirror_average = a.mirror_average;
   if (a.relay == "learned") {
     options.relay = dslo::RelayMode::kLearned;
   } else if (a.relay == "nearest") {
@@ -462,6 +467,7 @@ int run_main(int argc, char** argv) {
                            {"scale_init", options.scale_init},
                            {"temporal", options.temporal},
                            {"relay", a.relay},
+                           {"mirror_average", options.mirror_average},
                            {"refine",
                             {{"enabled", options.refine.enabled},
                              {"prior", a.refine_prior},

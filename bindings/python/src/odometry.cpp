@@ -256,6 +256,7 @@ void bind_options(nb::module_& m) {
       .def_rw("scale_init", &OdometryOptions::scale_init)
       .def_rw("temporal", &OdometryOptions::temporal)
       .def_rw("relay", &OdometryOptions::relay)
+      .def_rw("mirror_average", &OdometryOptions::mirror_average)
       .def_rw("num_threads", &OdometryOptions::num_threads)
       .def_rw("max_speed", &OdometryOptions::max_speed)
       .def_rw("max_turn_rate", &OdometryOptions::max_turn_rate)
