@@ -44,14 +44,16 @@ Schedules (the DSLO paper's ablations, same weights):
   no-reuse-seq  without pyramid reuse and without sequential initialisation
   refine        full, then the scan-to-map refinement (docs/refinement.md; stage "refine")
   cv-refine     the refinement alone, from constant velocity (the network not run)
+  mirror        full with test-time mirror averaging (OdometryOptions::mirror_average: the
+                network on every scan and on its mirror; not in the default list)
 
 options:
   --weights FILE     model file (default: as dslo_run)
   --frames N         timed frames per schedule (default 100)
   --warmup W         warm-up frames per schedule, >= 2 (default 5)
   --threads LIST     comma-separated thread counts (default 1,2)
-  --schedules LIST   comma-separated subset of full,no-seq,no-reuse-seq,refine,cv-refine
-                     (default all)
+  --schedules LIST   comma-separated subset of full,no-seq,no-reuse-seq,refine,cv-refine,mirror
+                     (default: all but mirror)
   --points LIST      comma-separated input sizes N (e.g. 2048,4096,8192,16384): the model's
                      config with every level's size scaled by N / its own N (rounded; every k
                      unchanged), refused with the rule it breaks where the engine cannot run it
@@ -84,13 +86,14 @@ exit codes: 0 ok, 1 runtime error, 2 usage error
 struct Schedule {
   std::string name;
   bool reuse_pyramid, sequential_init;
-  bool refine = false, network = true;
+  bool refine = false, network = true, mirror = false;
 };
 const std::vector<Schedule> kSchedules = {{"full", true, true},
                                           {"no-seq", true, false},
                                           {"no-reuse-seq", false, false},
                                           {"refine", true, true, true, true},
-                                          {"cv-refine", true, true, true, false}};
+                                          {"cv-refine", true, true, true, false},
+                                          {"mirror", true, true, false, true, true}};
 
 struct Scan {
   std::vector<float> points;  // 4 floats a point
@@ -202,6 +205,7 @@ CaseResult run_case(const std::shared_ptr<const dslo::Model>& model,
   options.num_threads = threads;
   options.refine.enabled = schedule.refine;
   options.refine.deskew = deskew;
+  options.mirror_average = schedule.mirror;
   if (!schedule.network) options.refine.prior = dslo::RefinePrior::kConstantVelocity;
   dslo::Odometry odometry(model, T_cam_lidar, options);
   CaseResult r;

@@ -147,9 +147,11 @@ const char* stage_name(Stage stage) {
   return "?";
 }
 
-std::vector<Gemm> frame_gemms(const ModelConfig& c, const OdometryOptions& options, FrameKind kind,
-                              bool split) {
-  network::validate_config(c);
+namespace {
+
+// The products of one view of the stream (the scans as given).
+std::vector<Gemm> view_gemms(const ModelConfig& c, const OdometryOptions& options, FrameKind kind,
+                             bool split) {
   static const LayerTable table;  // the widths do not depend on the config
   const network::NetworkWeights& w = table.w;
   std::vector<Gemm> gemms;
@@ -198,6 +200,20 @@ std::vector<Gemm> frame_gemms(const ModelConfig& c, const OdometryOptions& optio
       list.product(*gate, points(l), kRowBlock, true);
     list.mlp_parallel(w.mask[L], points(l));
     list.pose_head(w.head[L]);
+  }
+  return gemms;
+}
+
+}  // namespace
+
+std::vector<Gemm> frame_gemms(const ModelConfig& c, const OdometryOptions& options, FrameKind kind,
+                              bool split) {
+  network::validate_config(c);
+  std::vector<Gemm> gemms = view_gemms(c, options, kind, split);
+  // OdometryOptions::mirror_average: the mirrored view runs every product again.
+  if (options.mirror_average) {
+    const std::size_t one_view = gemms.size();
+    for (std::size_t i = 0; i < one_view; ++i) gemms.push_back(gemms[i]);
   }
   return gemms;
 }
