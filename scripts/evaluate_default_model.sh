@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # The accuracy table of README.md and models/MODEL_CARD.md: DSLO (the C++ engine, after a parity
-# gate against the PyTorch reference; also with its temporal switch off), KISS-ICP and the
+# gate against the PyTorch reference; also with the paper's temporal relay on), KISS-ICP and the
 # lagged-ground-truth floor on simulated KITTI 07-10, every frame of each sequence (7 964 frames,
 # ~15 GB of scans in data/sim_full).
 #   scripts/evaluate_default_model.sh                  simulate (once), run every method
 #   WEIGHTS=x.safetensors scripts/evaluate_default_model.sh
 #   REUSE=kiss_icp scripts/evaluate_default_model.sh   score KISS-ICP's earlier poses and timing again
-#   METHODS=dslo,lagged_gt scripts/evaluate_default_model.sh   a subset (default: dslo, dslo_no_temporal,
+#   METHODS=dslo,lagged_gt scripts/evaluate_default_model.sh   a subset (default: dslo, dslo_temporal,
 #                                                        kiss_icp, lagged_gt; see dslo_train.evaluate)
 #   METHODS=dslo,dslo_refine,cv_refine,kiss_icp,lagged_gt ...  the scan-to-map refinement
 #                                                        (docs/refinement.md), with the network and alone
@@ -43,7 +43,7 @@ done
 out=$out${DROP:+_$DROP}
 mkdir -p "$out"
 $py -m dslo_train.evaluate --root "$sim" --seqs 07,08,09,10 --out "$out" \
-  --methods "${METHODS:-dslo,dslo_no_temporal,kiss_icp,lagged_gt}" --drop "${DROP:-}" \
+  --methods "${METHODS:-dslo,dslo_temporal,kiss_icp,lagged_gt}" --drop "${DROP:-}" \
   --threads "${THREADS:-1}" \
   ${DSLO_RUN:+--dslo-run "$DSLO_RUN"} \
   --weights "${WEIGHTS:-models/dslo_default.safetensors}" --reuse "${REUSE:-}" --json "$out/rows.json"

@@ -44,7 +44,12 @@ struct OdometryOptions {
   /// motion is scaled to it (rotation angle and translation times the ratio, the ratio held to
   /// [1/8, 8]). Off: the paper's unscaled initialisation. A regular stream is the same either way.
   bool scale_init = true;
-  bool temporal = true;  ///< off: no relay, zero LSTM state every pair
+  /// The motion-information relay (docs/network.md, "Motion information relay"): the previous
+  /// pair's LSTM state (c, E3) carried to this pair. Off by default: with the shipped model the
+  /// relayed state measured worse than none on every world it was checked on but one sequence
+  /// (models/MODEL_CARD.md, "The relayed state"): c' = E' = 0 every pair, as for a first pair.
+  /// On: the paper's method (the PyTorch reference's default), for weights whose relay helps.
+  bool temporal = false;
   RelayMode relay = RelayMode::kLearned;
   /// Test-time mirror averaging (docs/network.md, "Mirror averaging"): the network also runs on
   /// every scan mirrored left-right (camera x -> -x), with its own cached frames, LSTM state and

@@ -11,8 +11,10 @@ Methods, each writing OUT/NN/METHOD.txt (KITTI poses):
   kiss_icp   KISS-ICP's Python API on the same Velodyne scans (defaults, no de-skewing since the
              simulated scans are instantaneous, --threads), poses moved into camera 0 with Tr
   lagged_gt  the floor: each frame moves as the previous frame truly moved
-  dslo_no_temporal, dslo_relay_nearest, dslo_no_seq
-             the engine with one of the paper's switches changed (C++ engine only)
+  dslo_temporal, dslo_relay_nearest, dslo_no_seq
+             the engine with one of the paper's switches changed (C++ engine only); dslo runs
+             the library's defaults, whose relay is off (OdometryOptions::temporal; dslo_temporal
+             is the paper's method, dslo_no_temporal the default spelt out)
   dslo_mirror  the engine with test-time mirror averaging (dslo_run --mirror-average: the network
              also on the scans mirrored left-right, the two poses averaged; C++ engine only);
              dslo_refine_mirror: and the refinement after it (as dslo_refine)
@@ -114,6 +116,7 @@ def engine_agrees(binary: str, seq_dir: Path, weights: str, frames: int = 6, tol
 # The engine's ablation switches (docs/network.md "Switches") as extra methods: C++ engine only.
 # dslo_run refines by default (docs/refinement.md): the network's methods switch it off.
 DSLO_VARIANTS = {"dslo": ["--no-refine"], "dslo_no_temporal": ["--no-refine", "--no-temporal"],
+                 "dslo_temporal": ["--no-refine", "--temporal"],
                  "dslo_relay_nearest": ["--no-refine", "--relay", "nearest"],
                  "dslo_no_seq": ["--no-refine", "--no-sequential-init"],
                  "dslo_mirror": ["--no-refine", "--mirror-average"],
@@ -175,10 +178,11 @@ def run_dslo_cpp(binary: str, seq_dir: Path, weights: str, out: Path, n: int, ex
 
 def _python_poses(seq: KittiSequence, weights: str, frames: int | None = None, times: list | None = None):
     import torch
-    from dslo_ref.odometry import ReferenceOdometry
+    from dslo_ref.odometry import ReferenceOdometry, StreamOptions
     from dslo_ref.weights import load_folded_model
     torch.set_num_threads(1)
-    odo = ReferenceOdometry(load_folded_model(weights), seq.Tr[:3, :4])
+    # The library's default stream: the relay off (include/dslo/config.hpp, OdometryOptions::temporal).
+    odo = ReferenceOdometry(load_folded_model(weights), seq.Tr[:3, :4], StreamOptions(temporal=False))
     poses, stamps = [], seq.timestamps()
     for i in range(len(seq) if frames is None else frames):
         scan = seq.scan(i)

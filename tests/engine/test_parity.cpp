@@ -194,6 +194,7 @@ std::map<std::string, Tensor> load_golden(const std::string& config) {
 dslo::OdometryOptions variant_options(const std::string& variant) {
   dslo::OdometryOptions o;
   o.num_threads = 2;
+  o.temporal = true;  // the golden vectors' default: the reference's, the paper's method
   if (variant == "reuse_off") o.reuse_pyramid = false;
   if (variant == "seqinit_off") o.sequential_init = false;
   if (variant == "temporal_off") o.temporal = false;

@@ -118,12 +118,13 @@ def test_push_matches_dslo_run(model, seq, tmp_path, mode):
 
 
 def test_result_object(model, seq):
-    opts = dslo.OdometryOptions(num_threads=1, temporal=False)
-    assert not opts.temporal and opts.reuse_pyramid and opts.num_threads == 1
+    assert not dslo.OdometryOptions().temporal  # the relay is off by default (config.hpp)
+    opts = dslo.OdometryOptions(num_threads=1, temporal=True)
+    assert opts.temporal and opts.reuse_pyramid and opts.num_threads == 1
     assert opts.scale_init and not dslo.OdometryOptions(scale_init=False).scale_init
     assert not opts.mirror_average and dslo.OdometryOptions(mirror_average=True).mirror_average
     odo = dslo.Odometry(model, T_cam_lidar=np.vstack([seq.Tr, [0, 0, 0, 1]]), options=opts)
-    assert odo.options.temporal is False and odo.frames_since_reset == 0
+    assert odo.options.temporal is True and odo.frames_since_reset == 0
     first = odo.push(seq.scans[0], timestamp=seq.times[0])
     r = odo.push(seq.scans[1], timestamp=seq.times[1])
     assert first.init == dslo.InitSource.none and r.init == dslo.InitSource.coarse
@@ -390,8 +391,9 @@ def test_a_missing_frame_scales_the_start_as_the_reference_does(model, seq):
     expect = {True: ["none", "coarse", "sequential", "sequential_scaled", "sequential_scaled"],
               False: ["none", "coarse", "sequential", "sequential", "sequential"]}
     for scale, inits in expect.items():
+        # The relay on in both: the reference's default, the paper's method.
         odo = dslo.Odometry(model, T_cam_lidar=seq.Tr,
-                            options=dslo.OdometryOptions(num_threads=1, scale_init=scale))
+                            options=dslo.OdometryOptions(num_threads=1, scale_init=scale, temporal=True))
         ref = ReferenceOdometry(load_folded_model(str(WEIGHTS)), seq.Tr, StreamOptions(scale_init=scale))
         got_inits, want_inits = [], []
         for i in frames:

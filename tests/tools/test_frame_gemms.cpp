@@ -136,6 +136,8 @@ TEST_CASE("bench: executed FLOPs of a frame equal the count by hand", "[tools][b
   for (const auto& c : {full_config(), small_config()}) {
     CAPTURE(c.num_points);
     dslo::OdometryOptions full, no_seq, no_reuse, no_temporal, nearest;
+    // The paper's relay on (the library's default is off): every schedule but no_temporal.
+    full.temporal = no_seq.temporal = no_reuse.temporal = nearest.temporal = true;
     no_seq.sequential_init = false;
     no_reuse.reuse_pyramid = false;
     no_reuse.sequential_init = false;
@@ -154,9 +156,13 @@ TEST_CASE("bench: executed FLOPs of a frame equal the count by hand", "[tools][b
   // The full config, full schedule, steady state: 3 770 726 400 FLOPs executed (the figure
   // dslo_bench prints as 3.771 GFLOP), 5 065 717 760 nominal
   // (computed separately in Python from the same widths).
+  // With the library's default (the relay off) the relay's 8 585 216 are not executed.
   const auto c = full_config();
-  CHECK(sum_flops(frame_gemms(c, {}, FrameKind::kSteady)).total() == 3770726400.0);
-  CHECK(sum_flops(frame_gemms(c, {}, FrameKind::kSteady, false)).total() == 5065717760.0);
+  dslo::OdometryOptions paper;
+  paper.temporal = true;
+  CHECK(sum_flops(frame_gemms(c, paper, FrameKind::kSteady)).total() == 3770726400.0);
+  CHECK(sum_flops(frame_gemms(c, paper, FrameKind::kSteady, false)).total() == 5065717760.0);
+  CHECK(sum_flops(frame_gemms(c, {}, FrameKind::kSteady)).total() == 3770726400.0 - 8585216.0);
 }
 
 TEST_CASE("bench: FLOPs of single layers and parts, by hand", "[tools][bench][flops]") {
@@ -167,6 +173,7 @@ TEST_CASE("bench: FLOPs of single layers and parts, by hand", "[tools][bench][fl
   //   l3:   64*16 x (67*64 + 64*64 + 64*128 = 16576) x 2 = 33 947 648   sum 170 000 384
   const auto c = full_config();
   dslo::OdometryOptions full, no_reuse, no_temporal, nearest;
+  full.temporal = no_reuse.temporal = nearest.temporal = true;  // the paper's relay on
   no_reuse.reuse_pyramid = false;
   no_temporal.temporal = false;
   nearest.relay = dslo::RelayMode::kNearest;
@@ -208,6 +215,7 @@ TEST_CASE("bench: the products cover every layer of the layer table, split parts
   const auto c = full_config();
   dslo::OdometryOptions no_seq;  // coarse estimate and learned relay: every layer runs
   no_seq.sequential_init = false;
+  no_seq.temporal = true;
   const std::vector<Gemm> gemms = frame_gemms(c, no_seq, FrameKind::kSteady);
   std::map<std::string, std::pair<int, int>> shape;  // layer -> (out, in) as the table says
   for (const auto& spec : dslo::network::layer_specs(c)) shape[spec.name] = {spec.out, spec.in};

@@ -69,7 +69,10 @@ options:
   --no-sequential-init  coarse estimate every pair instead of starting from the previous pose
   --no-scale-init    start from the previous pose unscaled when a pair's interval differs
                      from the previous pair's by more than 25 % (dropped frames; the paper's)
-  --no-temporal      no motion-information relay: zero LSTM state every pair
+  --temporal         the paper's motion-information relay: the previous pair's LSTM state
+                     carried to the next (off by default: with the shipped model it measured
+                     worse, models/MODEL_CARD.md)
+  --no-temporal      no relay, zero LSTM state every pair (the default)
   --relay M          learned (default) or nearest (copy the nearest point's state)
   --mirror-average   also run the network on every scan mirrored left-right and average the
                      two poses (a left-right bias of the weights cancels; twice the network's
@@ -101,7 +104,7 @@ struct RunArgs {
   std::string sequence_dir, weights, out, format = "kitti", threads = "0", first = "0", last, gt;
   std::string relay = "learned", refine_prior = "network", results, sensor_to_body, calib;
   bool quiet = false, no_reuse = false, no_sequential_init = false, no_scale_init = false,
-       no_temporal = false, mirror_average = false;
+       temporal = false, no_temporal = false, mirror_average = false;
   bool refine = false, no_refine = false, refine_seed = false, no_deskew = false, deskew = false;
 };
 
@@ -331,6 +334,7 @@ int run_main(int argc, char** argv) {
   parser.flag("--no-reuse", &a.no_reuse);
   parser.flag("--no-sequential-init", &a.no_sequential_init);
   parser.flag("--no-scale-init", &a.no_scale_init);
+  parser.flag("--temporal", &a.temporal);
   parser.flag("--no-temporal", &a.no_temporal);
   parser.option("--relay", &a.relay);
   parser.flag("--mirror-average", &a.mirror_average);
@@ -354,7 +358,9 @@ int run_main(int argc, char** argv) {
   options.reuse_pyramid = !a.no_reuse;
   options.sequential_init = !a.no_sequential_init;
   options.scale_init = !a.no_scale_init;
-  options.temporal = !a.no_temporal;
+  if (a.temporal && a.no_temporal)
+    throw UsageError("--temporal and --no-temporal exclude each other");
+  options.temporal = a.temporal;
   options.mirror_average = a.mirror_average;
   if (a.relay == "learned") {
     options.relay = dslo::RelayMode::kLearned;
