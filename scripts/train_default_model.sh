@@ -24,6 +24,8 @@
 #   LR=1e-4 CHAIN=6 NPROC=2                        learning rate, pairs a sample (the state relayed
 #                                                  through them), processes (torchrun, one thread
 #                                                  and a batch of 4 each)
+#   TEMPORAL=0                                     relay no state along the chains (the stream the
+#                                                  engine runs by default; --no-temporal)
 #   MIRROR=0.5                                     probability a sample is mirrored left-right
 #                                                  (dslo_train.data.Augmentation.mirror)
 #   EMA=0.998                                      keep a moving average of the weights (decay a
@@ -109,7 +111,8 @@ if [[ -z ${AVERAGE:-} ]]; then
     --ckpt-every "${CKPT_EVERY:-1200}" --val-batches 8 --val-stream "$val_stream" --best-by drift \
     --skip-missing --resume --keep-checkpoints --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
     --chain "${CHAIN:-6}" --epoch-samples "${EPOCH_SAMPLES:-4000}" --lr-decay-epochs "${LR_DECAY_EPOCHS:-8}" \
-    --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" --ema "${EMA:-0}" "${init[@]}"
+    --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" --ema "${EMA:-0}" "${init[@]}" \
+    $([[ ${TEMPORAL:-1} == 0 ]] && echo --no-temporal)
 fi
 if [[ -n ${AVERAGE:-} ]]; then
   ckpts=()

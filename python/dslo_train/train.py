@@ -123,15 +123,19 @@ class ChainForward(nn.Module):
     estimate, zero state), each later one with sequential initialisation from the previous
     pair's output and its relayed LSTM state; then the skip pair (0, 2) as a first pair.
     chain = 2 is docs/network.md's three-frame sample. bptt > 0 cuts the gradient through the
-    relayed state after that many relays (truncated backpropagation through time)."""
+    relayed state after that many relays (truncated backpropagation through time). temporal
+    False: nothing is relayed (every pair's state zero, the engine's default stream,
+    OdometryOptions::temporal); the later pairs still start from the previous pair's output."""
 
-    def __init__(self, model: DSLO, loss: PoseLoss, chain: int = 2, bptt: int = 0):
+    def __init__(self, model: DSLO, loss: PoseLoss, chain: int = 2, bptt: int = 0,
+                 temporal: bool = True):
         super().__init__()
         self.model = model
         self.loss = loss
         chain_pairs(chain)   # rejects a chain < 2 with a clear error
         self.chain = chain
         self.bptt = bptt
+        self.temporal = temporal
 
     def forward(self, points: torch.Tensor, q_gt: torch.Tensor, t_gt: torch.Tensor):
         """points (B, chain+1, N, 3); q_gt (B, P, 4), t_gt (B, P, 3) in chain_pairs order.
@@ -143,8 +147,8 @@ class ChainForward(nn.Module):
             # Sequential initialisation starts from the previous pair's output as a given input
             # (as at inference); the relayed state stays in the graph so the relay learns.
             init = tuple(x.detach() for x in prev.pose)
-            state = prev.state
-            if self.bptt and j % self.bptt == 0:
+            state = prev.state if self.temporal else None
+            if state is not None and self.bptt and j % self.bptt == 0:
                 state = tuple(x.detach() for x in state)
             outs.append(self.model.forward_pair(pyr[j + 1], pyr[j], init=init, state=state))
         outs.append(self.model.forward_pair(pyr[2], pyr[0]))
@@ -309,6 +313,9 @@ def parse_args(argv=None):
     ap.add_argument("--chain", type=int, default=2,
                     help="consecutive pairs a sample, the state relayed through them (2: docs/network.md's "
                          "three frames; more: layer_graph.md A10)")
+    ap.add_argument("--no-temporal", action="store_true",
+                    help="relay no state along a chain (every pair's LSTM state zero): train the stream the "
+                         "engine runs by default (OdometryOptions::temporal off)")
     ap.add_argument("--bptt", type=int, default=0,
                     help="cut the gradient through the relayed state every this many relays (0: never)")
     ap.add_argument("--epochs", type=int, default=1000)
@@ -425,7 +432,7 @@ def main(argv=None) -> int:
                                 batch_size=args.batch_size, shuffle=False)
     epoch_samples = args.epoch_samples or len(train_set)
 
-    net = ChainForward(model, loss_fn, args.chain, args.bptt)
+    net = ChainForward(model, loss_fn, args.chain, args.bptt, temporal=not args.no_temporal)
     if args.init_weights and not resumed:
         from torch.utils.data import default_collate
         from .warm_start import unfold_into
@@ -466,7 +473,8 @@ def main(argv=None) -> int:
          "params": sum(p.numel() for p in model.parameters()), "args": vars(args), **paths})
 
     last_ckpt = time.perf_counter()
-    description = (f"dslo_train: config {args.config}, chain {args.chain}, train {args.train_seqs} "
+    description = (f"dslo_train: config {args.config}, chain {args.chain}"
+                   f"{', relay off' if args.no_temporal else ''}, train {args.train_seqs} "
                    f"({'cache ' + args.cache if args.cache else 'live ' + args.kitti_root})")
 
     def checkpoint(final=False):

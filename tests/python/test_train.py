@@ -300,6 +300,34 @@ def test_chain_forward_runs_its_pairs_as_a_stream():
             torch.testing.assert_close(b, c)
 
 
+def test_chain_forward_without_the_relay_runs_the_engines_default_stream():
+    """temporal=False (--no-temporal): every later pair starts from the previous pose with a zero
+    state, as the engine's default stream runs it (OdometryOptions::temporal off), and differs
+    from the relayed chain."""
+    from dslo_ref.loss import PoseLoss
+    from dslo_ref.model import DSLO
+    from dslo_train.train import ChainForward
+    torch.manual_seed(0)
+    model = DSLO(TINY_CONFIG).eval()
+    g = torch.Generator().manual_seed(4)
+    pts = torch.randn(2, 4, TINY_CONFIG["num_points"], 3, generator=g) * 10
+    q = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(2, 4, 4).clone()
+    t = torch.zeros(2, 4, 3)
+    with torch.no_grad():
+        _, _, poses = ChainForward(model, PoseLoss(), chain=3, temporal=False)(pts, q, t)
+        _, _, relayed = ChainForward(model, PoseLoss(), chain=3)(pts, q, t)
+        pyr = [model.build_pyramid(pts[:, j]) for j in range(4)]
+        out = model.forward_pair(pyr[1], pyr[0])
+        want = [out.pose]
+        for j in (1, 2):
+            out = model.forward_pair(pyr[j + 1], pyr[j], init=out.pose, state=None)
+            want.append(out.pose)
+    for got, ref in zip(poses[:3], want):
+        for a, c in zip(got, ref):
+            torch.testing.assert_close(a, c)
+    assert not torch.equal(poses[2][1], relayed[2][1])   # the relayed state changed the third pair
+
+
 def _live_tensor_bytes() -> int:
     import gc
     gc.collect()
