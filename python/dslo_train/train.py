@@ -441,8 +441,11 @@ def main(argv=None) -> int:
         stride = max(1, len(train_set) // args.batch_size)
         calib = default_collate([train_set[i] for i in range(0, len(train_set), stride)][:args.batch_size])
         pts, q, t = (calib[k].to(device) for k in ("points", "q_gt", "t_gt"))
-        net.eval()   # no dropout: every layer calibrated on the folded network's own activations
-        done = unfold_into(model, args.init_weights, lambda: net(pts, q, t))
+        # With the relay: every BatchNorm layer must run once, the relay's too (--no-temporal
+        # then leaves them as the file has them).
+        calib_net = ChainForward(model, loss_fn, args.chain, args.bptt, temporal=True)
+        calib_net.eval()   # no dropout: every layer calibrated on the folded network's own activations
+        done = unfold_into(model, args.init_weights, lambda: calib_net(pts, q, t))
         net.train()
         log({"event": "init_weights", "file": args.init_weights, "batchnorm_layers_calibrated": done["layers"],
              "calibration_samples": len(pts)})
