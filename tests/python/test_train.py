@@ -269,19 +269,24 @@ def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
     assert "head.l0.translation.weight" in tensors
 
 
-def test_chain_forward_runs_its_pairs_as_a_stream():
-    """ChainForward's consecutive pairs are exactly the stream's: the first a first pair, each
-    later one from the previous pose and relayed state; the skip pair last, as a first pair.
-    Truncating the gradient (bptt) changes no value."""
-    from dslo_ref.loss import PoseLoss
+def _tiny_chain_inputs():
+    """A tiny untrained model and a batch of two random 4-frame chains (identity ground truth)."""
     from dslo_ref.model import DSLO
-    from dslo_train.train import ChainForward
     torch.manual_seed(0)
     model = DSLO(TINY_CONFIG).eval()
     g = torch.Generator().manual_seed(4)
     pts = torch.randn(2, 4, TINY_CONFIG["num_points"], 3, generator=g) * 10
     q = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(2, 4, 4).clone()
-    t = torch.zeros(2, 4, 3)
+    return model, pts, q, torch.zeros(2, 4, 3)
+
+
+def test_chain_forward_runs_its_pairs_as_a_stream():
+    """ChainForward's consecutive pairs are exactly the stream's: the first a first pair, each
+    later one from the previous pose and relayed state; the skip pair last, as a first pair.
+    Truncating the gradient (bptt) changes no value."""
+    from dslo_ref.loss import PoseLoss
+    from dslo_train.train import ChainForward
+    model, pts, q, t = _tiny_chain_inputs()
     with torch.no_grad():
         _, losses, poses = ChainForward(model, PoseLoss(), chain=3)(pts, q, t)
         _, losses_cut, poses_cut = ChainForward(model, PoseLoss(), chain=3, bptt=1)(pts, q, t)
@@ -305,14 +310,8 @@ def test_chain_forward_without_the_relay_runs_the_engines_default_stream():
     state, as the engine's default stream runs it (OdometryOptions::temporal off), and differs
     from the relayed chain."""
     from dslo_ref.loss import PoseLoss
-    from dslo_ref.model import DSLO
     from dslo_train.train import ChainForward
-    torch.manual_seed(0)
-    model = DSLO(TINY_CONFIG).eval()
-    g = torch.Generator().manual_seed(4)
-    pts = torch.randn(2, 4, TINY_CONFIG["num_points"], 3, generator=g) * 10
-    q = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(2, 4, 4).clone()
-    t = torch.zeros(2, 4, 3)
+    model, pts, q, t = _tiny_chain_inputs()
     with torch.no_grad():
         _, _, poses = ChainForward(model, PoseLoss(), chain=3, temporal=False)(pts, q, t)
         _, _, relayed = ChainForward(model, PoseLoss(), chain=3)(pts, q, t)
