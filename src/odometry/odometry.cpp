@@ -329,8 +329,7 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
   // Level 3 beside the source's neighbour tables: it needs the reference built before this
   // frame (pyramid reuse) and a given initial pose (the coarse estimate reads those tables).
   const bool level3_in_pyramid = sequential && options_.reuse_pyramid;
-  std::array<kernels::Pose, 2> init, pose;
-  std::array<network::Level3Job, 2> level3;
+  std::array<kernels::Pose, 2> pose;  // each view's level-0 pose of the pair
 
   // Each view in turn: the point feature pyramid of frame t (spatial reuse: it serves as the
   // reference of the next pair), then the pair. One view after the other, because they share
@@ -346,19 +345,20 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
     const network::PairState* state_in =
         options_.temporal ? &view.states[static_cast<std::size_t>(state_)] : nullptr;
     network::PairState& state_out = view.states[static_cast<std::size_t>(1 - state_)];
-    init[v] = init_source == InitSource::kSequentialScaled
-                  ? kernels::scale_motion(view.prev_pose, init_ratio)
-                  : view.prev_pose;
+    const kernels::Pose init = init_source == InitSource::kSequentialScaled
+                                   ? kernels::scale_motion(view.prev_pose, init_ratio)
+                                   : view.prev_pose;
+    network::Level3Job level3;
     if (level3_in_pyramid) {
-      level3[v].reference = &reference;
-      level3[v].init = init[v];
-      level3[v].state_in = state_in;
-      level3[v].relay = options_.relay;
-      level3[v].state_out = &state_out;
+      level3.reference = &reference;
+      level3.init = init;
+      level3.state_in = state_in;
+      level3.relay = options_.relay;
+      level3.state_out = &state_out;
     }
     clock = std::chrono::steady_clock::now();
     network::build_pyramid(frame, weights, config, /*source_neighbourhoods=*/!first, ws_, view_hook,
-                           level3_in_pyramid ? &level3[v] : nullptr);
+                           level3_in_pyramid ? &level3 : nullptr);
     if (!first && !options_.reuse_pyramid)
       network::build_pyramid(reference, weights, config, /*source_neighbourhoods=*/false, ws_,
                              nullptr);
@@ -370,11 +370,11 @@ FrameResult OdometryImpl::push_network(const float* points, std::size_t count, s
 
     network::PairTimings pair_timings;
     if (level3_in_pyramid) {
-      pair_timings.level3 = level3[v].ms;
-      pose[v] = network::run_levels(frame, reference, level3[v].pose, weights, config, ws_,
+      pair_timings.level3 = level3.ms;
+      pose[v] = network::run_levels(frame, reference, level3.pose, weights, config, ws_,
                                     pair_timings, view_hook);
     } else {
-      pose[v] = network::run_pair(frame, reference, sequential ? &init[v] : nullptr, state_in,
+      pose[v] = network::run_pair(frame, reference, sequential ? &init : nullptr, state_in,
                                   options_.relay, weights, config, state_out, ws_, pair_timings,
                                   view_hook);
     }

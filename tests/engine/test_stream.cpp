@@ -295,13 +295,14 @@ TEST_CASE("mirror_average makes the stream exactly left-right symmetric", "[stre
     return out;
   };
   const auto plain = stream(in, false, 1), plain_mirrored = stream(mirrored, false, 1);
-  const auto avg = stream(in, true, 1), avg_mirrored = stream(mirrored, true, 2);
+  const auto avg = stream(in, true, 1), avg_two = stream(in, true, 2),
+             avg_mirrored = stream(mirrored, true, 2);
   int asymmetric = 0;
   for (std::size_t t = 1; t < in.size(); ++t) {
     INFO("frame " << t);
     // The mirrored scans give the mirrored motion, bit for bit, at any thread count.
     CHECK(avg_mirrored[t] == M * avg[t] * M);
-    CHECK(stream(in, true, 2)[t] == avg[t]);
+    CHECK(avg_two[t] == avg[t]);
     // The weights alone are not symmetric (else this test could not fail) ...
     asymmetric += plain_mirrored[t] != M * plain[t] * M;
     // ... and the average lies between the single pass and its mirrored view.
