@@ -145,8 +145,11 @@ struct RefineOptions {
   /// only if it has more than this many times the first's inliers (points within 5 cm of their
   /// plane).
   double prefer_inliers = 1.1;
-  /// A fallback takes the prior's pose unless the prior departs from constant velocity by more
-  /// than these over the interval (0.5 a dt^2; at 10 Hz 0.1 m and 2.9 deg): constant velocity then.
+  /// The prior departs from constant velocity by more than these over the interval (0.5 a dt^2;
+  /// at 10 Hz 0.1 m and 2.9 deg): it is implausible, constant velocity is the first start and a
+  /// fallback's pose. A fallback takes constant velocity too when the two differ by more than
+  /// their recent errors allow (3 sigma: the threshold and constant velocity's own, tracked on
+  /// the applied frames; docs/refinement.md, "Faults").
   double max_acceleration = 20.0;          ///< [m/s^2]
   double max_angular_acceleration = 10.0;  ///< [rad/s^2]
 };

@@ -59,6 +59,13 @@ Eigen::Isometry3d scale_motion(const Eigen::Isometry3d& M, double f) {
   return se3_exp(f * se3_log(M));
 }
 
+// How constant velocity's error grows with the interval (in revolutions): as elapsed^1.5. Over
+// the 11 KITTI ground-truth trajectories its RMS as a displacement at 30 m, predicting e frames
+// from the e before, is 0.128, 0.353, 0.610, 0.900 m for e = 1..4 (docs/refinement.md,
+// "Faults"): between the linear growth of a velocity error and the quadratic of an
+// acceleration.
+double cv_error_scale(double elapsed) { return elapsed * std::sqrt(elapsed); }
+
 void check(const RefineOptions& o) {
   auto positive = [](double v) { return std::isfinite(v) && v > 0; };
   if (!(o.min_range >= 0) || !positive(o.max_range) || !(o.max_range > o.min_range))
@@ -131,6 +138,7 @@ void Refiner::reset() {
   have_motion_ = false;
   const double sigma = options_.initial_threshold / 3.0;
   error2_ = sigma * sigma;
+  cv_error2_ = sigma * sigma;
   fallbacks_ = 0;
   first_points_ = 0;
   forget_inliers();
@@ -247,11 +255,20 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
       !given_is_cv && have_motion_ &&
       (cv_vs_prior.translation().norm() > 0.5 * options_.max_acceleration * dt * dt ||
        rotation_angle(cv_vs_prior) > 0.5 * options_.max_angular_acceleration * dt * dt);
+  // A frame no start registered keeps the prior's pose only while the prior and constant
+  // velocity agree within their recent errors (3 sigma: the threshold, which tracks the prior's
+  // corrections, and constant velocity's own, tracked per elapsed^1.5). Farther apart, one of
+  // them is off, and the one that saw this scan is the suspect: registration failed on it, and
+  // the network may have too (a scene unlike any it was trained on).
+  const double cv_sigma = std::sqrt(cv_error2_) * cv_error_scale(elapsed);
+  const bool prior_departs = !given_is_cv && have_motion_ &&
+                             displacement_at(cv_vs_prior, options_.reference_range) >
+                                 std::hypot(r.threshold, 3.0 * cv_sigma);
   auto fallback = [&](RefineStatus status) {
     r.status = status;
-    // The prior's pose, unless it is implausible: constant velocity then.
-    Eigen::Isometry3d pose = implausible ? T_world_last_ * cv : prior;
-    r.constant_velocity = given_is_cv || implausible;
+    const bool use_cv = implausible || prior_departs;
+    Eigen::Isometry3d pose = use_cv ? T_world_last_ * cv : prior;
+    r.constant_velocity = given_is_cv || use_cv;
     if (++fallbacks_ >= options_.max_fallbacks && m >= options_.min_points) {
       // The map has not matched for a while (or its matches were not trusted): restart it here.
       clock = std::chrono::steady_clock::now();
@@ -373,6 +390,12 @@ RefineResult Refiner::process(const float* points, std::size_t count, std::size_
     r.condition = o.reg.condition;
     const double error = displacement_at(o.correction, options_.reference_range);
     error2_ += (error * error - error2_) / options_.threshold_window;
+    if (have_motion_) {
+      const double cv_error = displacement_at(cv.inverse() * T_world_last_.inverse() * o.reg.T,
+                                              options_.reference_range) /
+                              cv_error_scale(elapsed);
+      cv_error2_ += (cv_error * cv_error - cv_error2_) / options_.threshold_window;
+    }
     // The inliers' mean: a plain mean over the map's first frames, then exponential.
     ++inlier_frames_;
     inlier_mean_ += (inlier_fraction(o.reg.inliers, o.source_points) - inlier_mean_) /

@@ -100,6 +100,10 @@ class Refiner {
   Eigen::Isometry3d last_motion_ = Eigen::Isometry3d::Identity();  ///< per revolution
   bool have_motion_ = false;
   double error2_ = 0;  ///< exponential mean of the squared corrections [m^2]
+  /// Exponential mean of constant velocity's squared error on the applied frames, as a
+  /// displacement at reference_range over elapsed^1.5 [m^2]: how well constant velocity has been
+  /// predicting (the fallback's choice between the prior and constant velocity).
+  double cv_error2_ = 0;
   int fallbacks_ = 0;  ///< in a row
   /// The inlier fraction's mean over the applied frames since the map started, and their count
   /// (RefineOptions::min_inlier_ratio).

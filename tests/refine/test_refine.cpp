@@ -409,8 +409,9 @@ struct Drive {
 };
 
 // Speed 10-20 m/s and a weaving heading (up to 5 deg a revolution), so that the skew of a
-// sweep changes from frame to frame; `distorted` false: instantaneous scans (as simulated ones).
-Drive drive(int frames, bool distorted = true) {
+// sweep changes from frame to frame; `distorted` false: instantaneous scans (as simulated ones);
+// `weave` scales the changes of speed and heading (0: a straight drive at 15 m/s).
+Drive drive(int frames, bool distorted = true, double weave = 1.0) {
   Drive d;
   const rt::Scene scene = rt::street();
   rt::SensorModel sensor;
@@ -419,7 +420,8 @@ Drive drive(int frames, bool distorted = true) {
   const Eigen::Isometry3d start = Pk;
   for (int k = 0; k < frames; ++k) {
     // The motion of revolution k (a revolution = a frame).
-    const Vector6d xi = twist(0, 0, 0.05 * std::sin(0.2 * k), 1.5 + 0.3 * std::sin(0.2 * k), 0, 0);
+    const Vector6d xi =
+        twist(0, 0, weave * 0.05 * std::sin(0.2 * k), 1.5 + weave * 0.3 * std::sin(0.2 * k), 0, 0);
     if (k > 0) Pk = Pk * dslo::refine::se3_exp(xi);
     d.truth.push_back(start.inverse() * Pk);
     d.scans.push_back(rt::scan(
@@ -566,6 +568,36 @@ TEST_CASE("a prior that fails over a gap is retried from constant velocity", "[r
   // widest threshold is a little less precise).
   CHECK(translation_error(r.T_world_cur, d.truth[6]) <
         translation_error(before.T_world_cur, d.truth[4]) + 0.05);
+}
+
+TEST_CASE("a fallback keeps a prior near constant velocity, not one that departs from it",
+          "[refine][stage]") {
+  // A scan that does not register (here: empty) on a straight drive, where constant velocity has
+  // been predicting within centimetres. A network that failed on the same scan can be degrees
+  // off and still within what a vehicle can do over a revolution (2.9 deg at 10 Hz): such a
+  // prior departs from constant velocity by more than either's recent error, and the fallback
+  // takes constant velocity; a prior within those errors is kept.
+  const Drive d = drive(41, false, 0.0);
+  RefineOptions o;
+  o.enabled = true;
+  o.deskew = false;
+  for (const double deg : {0.05, 2.0, -2.5}) {
+    dslo::refine::Refiner refiner(o, 1);
+    dslo::refine::RefineResult before;
+    for (int k = 0; k < 40; ++k)
+      before = refiner.process(d.scans[k].data(), d.scans[k].size() / 4, 4, d.prior[k], 1.0);
+    REQUIRE(before.status == RefineStatus::kApplied);
+    const Eigen::Isometry3d cv = refiner.constant_velocity(1.0);
+    const Eigen::Isometry3d prior =
+        cv * dslo::refine::se3_exp(twist(0, 0, deg * kPi / 180, 0, 0, 0));
+    const auto r = refiner.process(nullptr, 0, 4, prior, 1.0);
+    INFO("the prior " << deg << " deg from constant velocity; threshold " << r.threshold << " m");
+    CHECK(r.status == RefineStatus::kTooFewPoints);
+    const bool departs = std::abs(deg) > 1.0;
+    CHECK(r.constant_velocity == departs);
+    CHECK(rotation_error_deg(r.T_prev_cur, departs ? cv : prior) < 1e-4);
+    CHECK(translation_error(r.T_prev_cur, departs ? cv : prior) < 1e-6);
+  }
 }
 
 TEST_CASE("de-skew decided from the data: on for skewed scans, off for instantaneous ones",
