@@ -59,18 +59,21 @@ export PYTHONPATH="$root/python"
 cache=${CACHE:-data/cache_random}
 run=${RUN:-data/run_x1}
 
-[[ -f $cache/02.npy ]] ||
+# A cache is rebuilt when missing or of a world before heights-v2 (dslo_sim.simulate.WORLD_VERSION:
+# 00, 02, 05, 08 and 09 changed; the shipped model was trained on the earlier one).
+cached() { [[ -f $1.npy ]] && grep -q heights-v2 "$1.json" 2>/dev/null; }
+cached "$cache/02" ||
   $py -m dslo_train.cache "$cache" --seqs 04,03,01,06,05,00,02 --seed 0 --realism random --kitti "$kitti"
-[[ -f $cache/10.npy ]] ||
+cached "$cache/10" ||
   $py -m dslo_train.cache "$cache" --seqs 07,08,09,10 --seed 1 --realism random --frames 0:400 --kitti "$kitti"
 train_seqs=00,01,02,03,04,05,06
 train_cache=$cache
 if [[ ${CLEAN:-1} == 1 ]]; then
   clean=${CLEAN_CACHE:-data/cache_clean}
   mix=${MIX:-data/cache_mix}
-  [[ -f $clean/02.npy ]] ||
+  cached "$clean/02" ||
     $py -m dslo_train.cache "$clean" --seqs 00,02 --frames 0:2000 --seed 0 --realism none --kitti "$kitti"
-  [[ -f $clean/05.npy ]] ||
+  cached "$clean/05" ||
     $py -m dslo_train.cache "$clean" --seqs 05 --frames 0:1000 --seed 0 --realism none --kitti "$kitti"
   mkdir -p "$mix"
   # Links, not copies (the caches are ~4 GB); the instantaneous 00 becomes sequence 20, etc.
@@ -87,11 +90,13 @@ fi
 # (seed 1, random realism, variant = sequence), and the same frames without realism.
 val_random=${VAL_RANDOM:-data/sim_val/sequences}
 val_clean=${VAL_CLEAN:-data/sim_val_clean/sequences}
+# (Re-simulated when incomplete or of a world before heights-v2, dslo_sim.simulate.WORLD_VERSION.)
+current() { [[ $(ls "$1/velodyne" 2>/dev/null | wc -l) -eq 400 ]] && grep -q heights-v2 "$1/realism.txt" 2>/dev/null; }
 for s in 07 08 09 10; do
-  [[ $(ls "$val_random/$s/velodyne" 2>/dev/null | wc -l) -eq 400 ]] ||
+  current "$val_random/$s" ||
     $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$val_random/$s" \
       --frames 0:400 --seed 1 --realism random --variant $((10#$s))
-  [[ $(ls "$val_clean/$s/velodyne" 2>/dev/null | wc -l) -eq 400 ]] ||
+  current "$val_clean/$s" ||
     $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$val_clean/$s" \
       --frames 0:400 --seed 1 --realism none
 done

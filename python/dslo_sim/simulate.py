@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import shutil
+import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Iterator
@@ -12,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from .kitti_io import read_calib_tr, read_poses, write_poses, write_velodyne_bin
 from .sensor import LaserUnit, RayCaster, SensorModel, scan
 from .traffic import Traffic
-from .world import TiledWorld, WorldParams, merge_tiles
+from .world import TiledWorld, Trajectory, WorldParams, consistent_heights, merge_tiles
 
 REALISM = ("none", "kitti", "random")
 
@@ -45,7 +46,10 @@ class Simulator:
     def __init__(self, poses_cam: np.ndarray, Tr_cam_velo: np.ndarray, seed: int = 0,
                  sensor: SensorModel = SensorModel(), params: WorldParams = WorldParams(),
                  times: np.ndarray | None = None, vary_distortion: bool = False):
-        self.poses_cam = poses_cam
+        # The path's heights made consistent where it drives a street twice (world.consistent_heights:
+        # KITTI's ground-truth altitude drifts); these are the poses simulated and written.
+        self.poses_cam = consistent_heights(poses_cam)
+        poses_cam = self.poses_cam
         self.Tr = Tr_cam_velo
         self.seed = int(seed)
         self.sensor = sensor
@@ -161,6 +165,31 @@ def iter_scans(poses_path, calib_path, frames: range | None = None, seed: int = 
         yield i, sim.scan(i)
 
 
+# Written into realism.txt: scans of an earlier world version (before consistent_heights) differ
+# on KITTI 00, 02, 05, 08 and 09, so scripts re-simulate a folder without it.
+WORLD_VERSION = "heights-v2"
+
+
+def warn_ground_defects(poses: np.ndarray, frames, realism: str = "none", seed: int = 0,
+                        variant: int = 0) -> np.ndarray:
+    """The frames (of ``frames``) whose sensor the ground model puts far off its road
+    (Trajectory.ground_defects), with a warning on stderr when there are any; returns them.
+    ``poses``: the poses simulated (consistent_heights()'s)."""
+    _, params = realism_models(realism, seed, variant)
+    traj = Trajectory(poses[:, :3, 3], params.camera_height)
+    chosen = np.asarray(list(frames), np.int64)
+    bad = chosen[np.isin(chosen, traj.ground_defects(poses[:, :3, 3], params.camera_height))]
+    if len(bad):
+        starts = np.flatnonzero(np.diff(bad, prepend=bad[0] - 2) != 1)
+        runs = [f"{bad[a]}-{bad[b - 1]}" if b - a > 1 else f"{bad[a]}"
+                for a, b in zip(starts, list(starts[1:]) + [len(bad)])]
+        print(f"dslo_sim: warning: at {len(bad)} frames the ground under the sensor is more than 0.65 m "
+              f"off its road (the trajectory passes another part of itself at another height; the "
+              f"ground is one height field), so their scans are not realistic: frames "
+              f"{', '.join(runs[:8])}{' ...' if len(runs) > 8 else ''}", file=sys.stderr)
+    return bad
+
+
 def simulate_sequence(poses_path, calib_path, outdir, frames: range | None = None, seed: int = 0,
                       times_path=None, log=None, realism: str = "none", variant: int = 0) -> None:
     """Write a KITTI-layout sequence: velodyne/NNNNNN.bin, calib.txt, times.txt, poses.txt.
@@ -179,10 +208,12 @@ def simulate_sequence(poses_path, calib_path, outdir, frames: range | None = Non
     else:  # KITTI's Velodyne spins at 10 Hz
         times = 0.1 * np.arange(len(frames))
     np.savetxt(outdir / "times.txt", times - times[0] if len(times) else times, fmt="%.6e")
+    poses = consistent_heights(poses)   # what the simulator drives (Simulator.poses_cam)
     first_inv = np.linalg.inv(poses[frames[0]])
     write_poses(outdir / "poses.txt", first_inv @ poses[list(frames)])
     np.savetxt(outdir / "source_frames.txt", np.asarray(list(frames)), fmt="%d")
-    (outdir / "realism.txt").write_text(f"{realism} seed {seed} variant {variant}\n")
+    (outdir / "realism.txt").write_text(f"{realism} seed {seed} variant {variant} {WORLD_VERSION}\n")
+    warn_ground_defects(poses, frames, realism, seed, variant)
     for k, (i, pts) in enumerate(iter_scans(poses_path, calib_path, frames, seed, realism, times_path, variant)):
         write_velodyne_bin(outdir / "velodyne" / f"{k:06d}.bin", pts)
         if log and (k % 100 == 0 or k == len(frames) - 1):

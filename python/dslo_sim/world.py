@@ -68,6 +68,72 @@ def _hash_uniform(seed: int, salt: int, a: np.ndarray, b: np.ndarray) -> np.ndar
     return (z >> np.uint64(11)).astype(np.float64) / float(1 << 53)
 
 
+# Where a trajectory drives the same street again (consistent_heights): frames within this
+# horizontal distance [m] of each other, this far apart along the path [m], heading the same way
+# or the opposite one (|cos| above this); corrected only where such frames disagree in height by
+# more than HEIGHT_TOLERANCE [m].
+SAME_STREET_RADIUS, SAME_STREET_MIN_ARC, SAME_STREET_MIN_COS = 2.0, 50.0, 0.9
+HEIGHT_TOLERANCE = 0.5
+# A frame-to-frame height change is at most MAX_GRADE times the horizontal step plus STEP_SLACK
+# [m] (a road's grade, and the ground truth's jitter); paths that exceed it by more than
+# STEP_TOLERANCE [m] somewhere are corrected.
+MAX_GRADE, STEP_SLACK, STEP_TOLERANCE = 0.15, 0.03, 0.05
+
+
+def consistent_heights(poses_cam: np.ndarray) -> np.ndarray:
+    """The camera poses the simulator drives (and writes as the ground truth): ``poses_cam``
+    (n, 4, 4), camera 0 in the world, with the heights changed so that where the path drives the
+    same street again both passes are at one height.
+
+    KITTI's ground-truth altitude drifts by metres over a loop (08 passes its frames 79-118 again at
+    frames 1760-1795, 0.2-0.7 m to the side and 6 m lower); the world's ground is one height field,
+    so there the ground under the sensor took the other pass's height and the sensor rode metres
+    above it or under it (Trajectory.ground_defects). KITTI 08's ground truth also climbs 0.18 m
+    a frame from its first frame on, through a crawl at 0.02-0.1 m a frame (frames 24-50: 5 m up
+    for 1.5 m forward), then climbs and falls at 13-24 % with the camera pitched 3-4 deg down: no
+    road does that. The new heights h' keep each frame-to-frame height change, clipped to
+    MAX_GRADE of the horizontal step (+ STEP_SLACK), in the least-squares sense, with h'_i = h'_j
+    (10x the weight) for every pair of frames on the same street (SAME_STREET_*) and the mean
+    height kept: the drift is spread along the loop. Rotations and horizontal positions are kept.
+    A path whose passes agree within HEIGHT_TOLERANCE and whose steps stay within the grade (of
+    KITTI 00-10: 01, 03, 04, 06, 07, 10) comes back unchanged, so its world is the one of earlier
+    versions."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.linalg import spsolve
+
+    poses = np.asarray(poses_cam, np.float64)
+    out = poses.copy()
+    n = len(poses)
+    if n < 3:
+        return out
+    height = -poses[:, 1, 3]                       # world y is down
+    xz = poses[:, [0, 2], 3]
+    forward = poses[:, [0, 2], 2]                  # camera z axis, horizontal part
+    forward = forward / np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xz, axis=0), axis=1))])
+    pairs = np.array(sorted(cKDTree(xz).query_pairs(SAME_STREET_RADIUS)), np.int64).reshape(-1, 2)
+    i, j = pairs[:, 0], pairs[:, 1]
+    same_street = (np.abs(arc[i] - arc[j]) > SAME_STREET_MIN_ARC) & \
+                  (np.abs((forward[i] * forward[j]).sum(1)) > SAME_STREET_MIN_COS)
+    i, j = i[same_street], j[same_street]
+    step = np.diff(height)
+    limit = MAX_GRADE * np.diff(arc) + STEP_SLACK
+    mismatch = np.abs(height[i] - height[j]).max() if len(i) else 0.0
+    if mismatch <= HEIGHT_TOLERANCE and (np.abs(step) - limit).max() <= STEP_TOLERANCE:
+        return out
+    weight, m = 10.0, len(i)
+    steps = np.arange(n - 1)
+    rows = np.concatenate([steps, steps, n - 1 + np.arange(m), n - 1 + np.arange(m),
+                           np.full(n, n - 1 + m)])
+    cols = np.concatenate([steps + 1, steps, i, j, np.arange(n)])
+    vals = np.concatenate([np.ones(n - 1), -np.ones(n - 1), np.full(m, weight), np.full(m, -weight),
+                           np.full(n, 1.0 / n)])
+    rhs = np.concatenate([np.clip(step, -limit, limit), np.zeros(m), [height.mean()]])
+    A = coo_matrix((vals, (rows, cols)), shape=(n + m, n)).tocsr()
+    out[:, 1, 3] = -spsolve((A.T @ A).tocsc(), A.T @ rhs)
+    return out
+
+
 class Trajectory:
     """The driven centre line: horizontal (x, z) resampled every 0.5 m, with road height."""
 
@@ -101,6 +167,22 @@ class Trajectory:
         w = 1.0 / (d + 1.0)
         h = (w * self.road_height[i]).sum(1) / w.sum(1)
         return h.reshape(np.shape(x))
+
+    def ground_defects(self, camera_positions_world: np.ndarray, camera_height: float,
+                       tolerance: float = 0.65) -> np.ndarray:
+        """Indices of the camera positions whose height above ground_height() is off
+        camera_height by more than ``tolerance`` [m].
+
+        The ground is one height field, mixed from the nearest centre-line samples; where the
+        trajectory passes within a few metres of another part of itself at another height (a
+        crossing in KITTI's ground truth, whose altitude drifts by metres over a loop), the mix
+        under the sensor takes the other pass's height: the sensor rides metres above the ground
+        or below it (KITTI's own poses: 08 frames 1760-1785 and 1833-1837, 02 frames 927-1028). Their
+        scans are not realistic. The simulator drives consistent_heights()'s poses, which have
+        none on KITTI 00-10 (it warns about any: simulate_sequence)."""
+        p = np.asarray(camera_positions_world, np.float64).reshape(-1, 3)
+        clearance = -p[:, 1] - self.ground_height(p[:, 0], p[:, 2])   # world y is down
+        return np.flatnonzero(np.abs(clearance - camera_height) > tolerance)
 
 
 @dataclass

@@ -17,7 +17,8 @@ from pathlib import Path
 
 from dslo_ref.config import get_config
 from dslo_sim.kitti_io import read_calib_tr, read_poses
-from dslo_sim.simulate import REALISM, iter_scans, parse_frames
+from dslo_sim.simulate import REALISM, WORLD_VERSION, iter_scans, parse_frames
+from dslo_sim.world import consistent_heights
 
 from .data import KittiSequence, build_cache
 
@@ -54,12 +55,12 @@ def main(argv=None) -> int:
         else:
             poses_path = root / "poses" / f"{name}.txt"
             calib = root / "sequences" / name / "calib.txt"
-            poses = read_poses(poses_path)
+            poses = consistent_heights(read_poses(poses_path))   # the poses the simulator drives
             frames = parse_frames(args.frames, len(poses))
             variant = int(name) if name.isdigit() else zlib.crc32(name.encode())
             build_cache(iter_scans(poses_path, calib, frames, args.seed, args.realism, variant=variant), len(frames),
                         read_calib_tr(calib), poses, cfg,
-                        Path(args.outdir) / name, log)
+                        Path(args.outdir) / name, log, meta={"world": WORLD_VERSION})
         n = len(frames)
         dt = time.perf_counter() - t0
         log(f"{name}: {n} frames cached in {dt:.0f} s ({1e3 * dt / max(n, 1):.0f} ms/frame)")

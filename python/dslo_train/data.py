@@ -58,9 +58,10 @@ class KittiSequence:
 
 
 def build_cache(frames, n: int, Tr: np.ndarray, poses: np.ndarray, cfg: dict, out_stem: str | Path,
-                log=None) -> None:
+                log=None, meta: dict | None = None) -> None:
     """Preprocess n (frame index, Velodyne scan) pairs (an iterator: scans are not kept) into
-    ``out_stem.npy`` / ``.poses.npy`` / ``.frames.npy`` / ``.json``.
+    ``out_stem.npy`` / ``.poses.npy`` / ``.frames.npy`` / ``.json`` (with ``meta``'s entries:
+    the simulator's world version of simulated scans, say).
 
     Written to a temporary name and renamed at the end, so a cache file is always complete."""
     out_stem = Path(out_stem)
@@ -83,7 +84,7 @@ def build_cache(frames, n: int, Tr: np.ndarray, poses: np.ndarray, cfg: dict, ou
     np.save(out_stem.with_name(out_stem.name + ".frames.npy"), frame_ids)
     (out_stem.with_name(out_stem.name + ".json")).write_text(json.dumps(
         {"num_points": cfg["num_points"], "sample_seed": cfg["sample_seed"], "preprocess": cfg["preprocess"],
-         "min_survivors": int(min(s for _, s in index))}))
+         "min_survivors": int(min(s for _, s in index)), **(meta or {})}))
     tmp.rename(out_stem.with_name(out_stem.name + ".npy"))
 
 

@@ -219,3 +219,39 @@ def test_traffic_is_cast_where_it_can_be_seen(calib_path, tmp_path):
     assert seen >= 3
     t0, t1 = sim.traffic.s0 + sim.traffic.speed * 0.0, sim.traffic.s0 + sim.traffic.speed * 1.0
     assert np.all(np.abs(t1 - t0) >= 4.0)           # every car moves 4-15 m a second
+
+
+def test_a_street_driven_twice_at_two_heights_gets_one_ground():
+    """Where the trajectory drives the same street again 4 m higher (0.3 m to the side; KITTI 08's
+    ground truth does so, its altitude drifted), the one height field puts the ground metres off
+    the sensor: those frames are flagged. consistent_heights() brings both passes to one height,
+    keeping the steps of each pass, and leaves none; a path at one height comes back as it was."""
+    from dslo_sim.simulate import warn_ground_defects
+    from dslo_sim.world import Trajectory, consistent_heights
+
+    out = straight_poses(120, step_m=1.0, yaw_rate=0.0)           # 120 m along +z
+    back = straight_poses(120, step_m=1.0, yaw_rate=0.0)
+    back[:, :3, :3] = np.diag([-1.0, 1.0, -1.0])                   # turned round
+    back[:, 0, 3] = 0.3                                            # 0.3 m to the side
+    back[:, 2, 3] = 119.0 - np.arange(120)                         # coming back along -z
+    flat = np.concatenate([out, back])
+    raised = flat.copy()
+    raised[120:, 1, 3] -= 4.0                                      # world y is down: 4 m higher
+    raised[110:120, 1, 3] -= np.linspace(0.4, 4.0, 10)             # the turn climbs (at 40 %)
+
+    def defects(poses):
+        return Trajectory(poses[:, :3, 3], 1.65).ground_defects(poses[:, :3, 3], 1.65)
+
+    assert len(defects(flat)) == 0
+    np.testing.assert_array_equal(consistent_heights(flat), flat)
+    assert len(defects(raised)) > 200                              # both passes, most frames
+    fixed = consistent_heights(raised)
+    assert len(defects(fixed)) == 0
+    assert np.array_equal(warn_ground_defects(raised, range(240)), defects(raised))
+    assert len(warn_ground_defects(fixed, range(240))) == 0
+    np.testing.assert_array_equal(fixed[:, :3, :3], raised[:, :3, :3])       # rotations kept
+    np.testing.assert_array_equal(fixed[:, [0, 2], 3], raised[:, [0, 2], 3])  # and x, z
+    # Where the passes are 50 m of path apart or more (frames 0-93 and their partners), one height;
+    # each pass stays level there (its steps were zero).
+    assert np.abs(fixed[:90, 1, 3] - fixed[150:, 1, 3][::-1]).max() < 0.05
+    assert np.abs(np.diff(fixed[:90, 1, 3])).max() < 0.01
