@@ -165,9 +165,9 @@ def iter_scans(poses_path, calib_path, frames: range | None = None, seed: int = 
         yield i, sim.scan(i)
 
 
-# Written into realism.txt: scans of an earlier world version (before consistent_heights) differ
-# on KITTI 00, 02, 05, 08 and 09, so scripts re-simulate a folder without it.
-WORLD_VERSION = "heights-v2"
+# Written into realism.txt: scans of an earlier world version (before consistent_heights, or of
+# its heights-v2) differ on KITTI 00, 02, 05, 08 and 09, so scripts re-simulate a folder without it.
+WORLD_VERSION = "heights-v3"
 
 
 def warn_ground_defects(poses: np.ndarray, frames, realism: str = "none", seed: int = 0,

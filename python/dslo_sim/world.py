@@ -78,23 +78,46 @@ HEIGHT_TOLERANCE = 0.5
 # [m] (a road's grade, and the ground truth's jitter); paths that exceed it by more than
 # STEP_TOLERANCE [m] somewhere are corrected.
 MAX_GRADE, STEP_SLACK, STEP_TOLERANCE = 0.15, 0.03, 0.05
+# A corrected path keeps a ground-truth height step where it agrees with the grade the camera's
+# pitch implies within ATTITUDE_GRADE_TOLERANCE of the horizontal step + ATTITUDE_STEP_SLACK [m];
+# elsewhere the step is the attitude's.
+ATTITUDE_GRADE_TOLERANCE, ATTITUDE_STEP_SLACK = 0.03, 0.01
+# Frames moving less than this [m] do not enter the camera's mount pitch (a median).
+MOVING_STEP = 0.3
+
+
+def attitude_grade(poses_cam: np.ndarray) -> np.ndarray:
+    """(n,) the grade [rise / run] along which each camera points: the upward part of its
+    optical axis (camera z) over the horizontal part (world y is down)."""
+    up = -np.asarray(poses_cam, np.float64)[:, 1, 2]
+    return up / np.sqrt(np.maximum(1.0 - up * up, 1e-12))
 
 
 def consistent_heights(poses_cam: np.ndarray) -> np.ndarray:
     """The camera poses the simulator drives (and writes as the ground truth): ``poses_cam``
     (n, 4, 4), camera 0 in the world, with the heights changed so that where the path drives the
-    same street again both passes are at one height.
+    same street again both passes are on one ground, and every height step agrees with the
+    camera's attitude.
 
     KITTI's ground-truth altitude drifts by metres over a loop (08 passes its frames 79-118 again at
     frames 1760-1795, 0.2-0.7 m to the side and 6 m lower); the world's ground is one height field,
     so there the ground under the sensor took the other pass's height and the sensor rode metres
     above it or under it (Trajectory.ground_defects). KITTI 08's ground truth also climbs 0.18 m
     a frame from its first frame on, through a crawl at 0.02-0.1 m a frame (frames 24-50: 5 m up
-    for 1.5 m forward), then climbs and falls at 13-24 % with the camera pitched 3-4 deg down: no
-    road does that. The new heights h' keep each frame-to-frame height change, clipped to
-    MAX_GRADE of the horizontal step (+ STEP_SLACK), in the least-squares sense, with h'_i = h'_j
-    (10x the weight) for every pair of frames on the same street (SAME_STREET_*) and the mean
-    height kept: the drift is spread along the loop. Rotations and horizontal positions are kept.
+    for 1.5 m forward) with the camera level: no road does that. A car moves along its own
+    forward axis, so a height step is the horizontal step times the grade the camera's pitch
+    gives, plus the camera's mount pitch (the sequence's median difference, ~1 deg on KITTI).
+    The new heights h' keep each ground-truth step that agrees with that within
+    ATTITUDE_GRADE_TOLERANCE, take the attitude's step elsewhere, and meet, in the
+    least-squares sense, one constraint for each pair of frames on the same street
+    (SAME_STREET_*; 10x the weight): their height difference is the attitude's grade times how far
+    one is ahead of the other along the street (not zero: two passes 2 m apart on a 6 % slope
+    differ by 12 cm). Each step's weight falls with its length (1 / sqrt(step + 5 cm)), so a
+    loop's mismatch is spread along the path by distance and a standing car does not move up or
+    down; the mean height is kept. Rotations and horizontal positions are kept.
+    (heights-v2 held the passes at one height and clipped steps to MAX_GRADE: on 00, 02, 05 and
+    08 14-24 % of the frames moving more than MOVING_STEP then climbed or fell more than 3 %
+    against the camera's pitch and mount, against 1-8 % in the ground truth and 1-4 % here.)
     A path whose passes agree within HEIGHT_TOLERANCE and whose steps stay within the grade (of
     KITTI 00-10: 01, 03, 04, 06, 07, 10) comes back unchanged, so its world is the one of earlier
     versions."""
@@ -110,25 +133,35 @@ def consistent_heights(poses_cam: np.ndarray) -> np.ndarray:
     xz = poses[:, [0, 2], 3]
     forward = poses[:, [0, 2], 2]                  # camera z axis, horizontal part
     forward = forward / np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xz, axis=0), axis=1))])
+    run = np.linalg.norm(np.diff(xz, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(run)])
     pairs = np.array(sorted(cKDTree(xz).query_pairs(SAME_STREET_RADIUS)), np.int64).reshape(-1, 2)
     i, j = pairs[:, 0], pairs[:, 1]
     same_street = (np.abs(arc[i] - arc[j]) > SAME_STREET_MIN_ARC) & \
                   (np.abs((forward[i] * forward[j]).sum(1)) > SAME_STREET_MIN_COS)
     i, j = i[same_street], j[same_street]
     step = np.diff(height)
-    limit = MAX_GRADE * np.diff(arc) + STEP_SLACK
+    limit = MAX_GRADE * run + STEP_SLACK
     mismatch = np.abs(height[i] - height[j]).max() if len(i) else 0.0
     if mismatch <= HEIGHT_TOLERANCE and (np.abs(step) - limit).max() <= STEP_TOLERANCE:
         return out
-    weight, m = 10.0, len(i)
+    camera_grade = attitude_grade(poses)
+    step_grade = 0.5 * (camera_grade[:-1] + camera_grade[1:])
+    moving = run > MOVING_STEP
+    mount = float(np.median((step / np.maximum(run, 1e-9) - step_grade)[moving])) if moving.any() else 0.0
+    grade = camera_grade + mount                   # the road's grade under each frame
+    attitude_step = (step_grade + mount) * run
+    target = np.where(np.abs(step - attitude_step) <= ATTITUDE_GRADE_TOLERANCE * run + ATTITUDE_STEP_SLACK,
+                      step, attitude_step)
+    ahead = ((xz[j] - xz[i]) * forward[i]).sum(1)  # how far j is ahead of i along i's heading
+    w_step, w_pair, m = 1.0 / np.sqrt(run + 0.05), 10.0, len(i)
     steps = np.arange(n - 1)
     rows = np.concatenate([steps, steps, n - 1 + np.arange(m), n - 1 + np.arange(m),
                            np.full(n, n - 1 + m)])
     cols = np.concatenate([steps + 1, steps, i, j, np.arange(n)])
-    vals = np.concatenate([np.ones(n - 1), -np.ones(n - 1), np.full(m, weight), np.full(m, -weight),
+    vals = np.concatenate([w_step, -w_step, np.full(m, w_pair), np.full(m, -w_pair),
                            np.full(n, 1.0 / n)])
-    rhs = np.concatenate([np.clip(step, -limit, limit), np.zeros(m), [height.mean()]])
+    rhs = np.concatenate([w_step * target, -w_pair * grade[i] * ahead, [height.mean()]])
     A = coo_matrix((vals, (rows, cols)), shape=(n + m, n)).tocsr()
     out[:, 1, 3] = -spsolve((A.T @ A).tocsc(), A.T @ rhs)
     return out

@@ -255,3 +255,40 @@ def test_a_street_driven_twice_at_two_heights_gets_one_ground():
     # each pass stays level there (its steps were zero).
     assert np.abs(fixed[:90, 1, 3] - fixed[150:, 1, 3][::-1]).max() < 0.05
     assert np.abs(np.diff(fixed[:90, 1, 3])).max() < 0.01
+
+
+def test_a_slope_driven_twice_keeps_the_grade_the_camera_shows():
+    """A 6 % slope driven up, turned round and driven down 3 m higher (the altitude drifted), then
+    on down the slope past the start, 40 frames level in the ground truth though the camera
+    still pitches down: consistent_heights() puts both passes on one ground and gives every step
+    the grade the camera's pitch shows (heights-v2 kept any step under 15 % where no other pass
+    held it, and left those frames level against the pitch)."""
+    from dslo_sim.world import Trajectory, consistent_heights
+
+    def pitched(theta):   # rotation about the camera x axis: the optical axis rises by theta
+        c, s = np.cos(theta), np.sin(theta)
+        return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+
+    grade, n, past = 0.06, 120, 40
+    up = np.tile(np.eye(4), (n, 1, 1))
+    up[:, :3, :3] = pitched(np.arctan(grade))
+    up[:, 2, 3] = np.arange(n)                                      # 1 m a frame along +z
+    up[:, 1, 3] = -grade * np.arange(n)                             # world y is down
+    down = np.tile(np.eye(4), (n + past, 1, 1))
+    down[:, :3, :3] = np.diag([-1.0, 1.0, -1.0]) @ pitched(-np.arctan(grade))
+    down[:, 0, 3] = 0.3                                             # 0.3 m to the side
+    down[:, 2, 3] = n - 1 - np.arange(n + past)                     # back along -z, past z = 0
+    height_down = grade * (n - 1) + 3.0 - grade * np.arange(n + past)   # 3 m too high
+    height_down[n:] = height_down[n - 1]                            # then level, against the pitch
+    down[:, 1, 3] = -height_down
+    poses = np.concatenate([up, down])
+
+    fixed = consistent_heights(poses)
+    np.testing.assert_array_equal(fixed[:, :3, :3], poses[:, :3, :3])
+    np.testing.assert_array_equal(fixed[:, [0, 2], 3], poses[:, [0, 2], 3])
+    assert len(Trajectory(fixed[:, :3, 3], 1.65).ground_defects(fixed[:, :3, 3], 1.65)) == 0
+    h_up, h_down = -fixed[:n, 1, 3], -fixed[n:, 1, 3]
+    inner = slice(5, n - 5)
+    assert np.abs(h_up[inner] - h_down[:n][::-1][inner]).max() < 0.05   # one ground
+    np.testing.assert_allclose(np.diff(h_up[inner]), grade, atol=0.005)
+    np.testing.assert_allclose(np.diff(h_down[5:]), -grade, atol=0.005)  # past the start too
