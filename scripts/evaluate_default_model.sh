@@ -34,11 +34,12 @@ else
   sim=data/sim_$realism/sequences out=data/eval_$realism
 fi
 
+# Re-simulated when incomplete, or of an earlier world version (realism.txt records it).
+world=$($py -c 'from dslo_sim.simulate import WORLD_VERSION; print(WORLD_VERSION)')
 for s in 07 08 09 10; do
   n=$(wc -l < "$kitti/poses/$s.txt")
-  # Re-simulated when incomplete, or of a world before heights-v3 (dslo_sim.simulate.WORLD_VERSION).
   if [[ ! -f $sim/$s/poses.txt || $(ls "$sim/$s/velodyne" | wc -l) -ne $n ]] ||
-    ! grep -q heights-v3 "$sim/$s/realism.txt" 2>/dev/null; then
+    ! grep -qw "$world" "$sim/$s/realism.txt" 2>/dev/null; then
     $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$sim/$s" --seed 0 --realism "$realism"
   fi
 done

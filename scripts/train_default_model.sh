@@ -59,9 +59,10 @@ export PYTHONPATH="$root/python"
 cache=${CACHE:-data/cache_random}
 run=${RUN:-data/run_x1}
 
-# A cache is rebuilt when missing or of a world before heights-v3 (dslo_sim.simulate.WORLD_VERSION:
-# 00, 02, 05, 08 and 09 changed; the shipped model was trained on the earlier one).
-cached() { [[ -f $1.npy ]] && grep -q heights-v3 "$1.json" 2>/dev/null; }
+# A cache is rebuilt when missing or of an earlier world version (dslo_sim.simulate.WORLD_VERSION;
+# heights-v3 changed 00, 02, 05, 08 and 09; the shipped model was trained on the earlier world).
+world=$($py -c 'from dslo_sim.simulate import WORLD_VERSION; print(WORLD_VERSION)')
+cached() { [[ -f $1.npy ]] && grep -q "\"world\": \"$world\"" "$1.json" 2>/dev/null; }
 cached "$cache/02" ||
   $py -m dslo_train.cache "$cache" --seqs 04,03,01,06,05,00,02 --seed 0 --realism random --kitti "$kitti"
 cached "$cache/10" ||
@@ -90,8 +91,8 @@ fi
 # (seed 1, random realism, variant = sequence), and the same frames without realism.
 val_random=${VAL_RANDOM:-data/sim_val/sequences}
 val_clean=${VAL_CLEAN:-data/sim_val_clean/sequences}
-# (Re-simulated when incomplete or of a world before heights-v3, dslo_sim.simulate.WORLD_VERSION.)
-current() { [[ $(ls "$1/velodyne" 2>/dev/null | wc -l) -eq 400 ]] && grep -q heights-v3 "$1/realism.txt" 2>/dev/null; }
+# (Re-simulated when incomplete or of an earlier world version, which realism.txt records.)
+current() { [[ $(ls "$1/velodyne" 2>/dev/null | wc -l) -eq 400 ]] && grep -qw "$world" "$1/realism.txt" 2>/dev/null; }
 for s in 07 08 09 10; do
   current "$val_random/$s" ||
     $py -m dslo_sim "$kitti/poses/$s.txt" "$kitti/sequences/$s/calib.txt" "$val_random/$s" \

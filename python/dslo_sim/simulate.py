@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 from .kitti_io import read_calib_tr, read_poses, write_poses, write_velodyne_bin
 from .sensor import LaserUnit, RayCaster, SensorModel, scan
 from .traffic import Traffic
-from .world import TiledWorld, Trajectory, WorldParams, consistent_heights, merge_tiles
+from .world import (GROUND_DEFECT_TOLERANCE, TiledWorld, Trajectory, WorldParams, consistent_heights,
+                    merge_tiles)
 
 REALISM = ("none", "kitti", "random")
 
@@ -183,7 +184,7 @@ def warn_ground_defects(poses: np.ndarray, frames, realism: str = "none", seed: 
         starts = np.flatnonzero(np.diff(bad, prepend=bad[0] - 2) != 1)
         runs = [f"{bad[a]}-{bad[b - 1]}" if b - a > 1 else f"{bad[a]}"
                 for a, b in zip(starts, list(starts[1:]) + [len(bad)])]
-        print(f"dslo_sim: warning: at {len(bad)} frames the ground under the sensor is more than 0.65 m "
+        print(f"dslo_sim: warning: at {len(bad)} frames the ground under the sensor is more than {GROUND_DEFECT_TOLERANCE} m "
               f"off its road (the trajectory passes another part of itself at another height; the "
               f"ground is one height field), so their scans are not realistic: frames "
               f"{', '.join(runs[:8])}{' ...' if len(runs) > 8 else ''}", file=sys.stderr)
@@ -208,13 +209,15 @@ def simulate_sequence(poses_path, calib_path, outdir, frames: range | None = Non
     else:  # KITTI's Velodyne spins at 10 Hz
         times = 0.1 * np.arange(len(frames))
     np.savetxt(outdir / "times.txt", times - times[0] if len(times) else times, fmt="%.6e")
-    poses = consistent_heights(poses)   # what the simulator drives (Simulator.poses_cam)
+    sim = make_simulator(poses_path, calib_path, seed, realism, times_path, variant)
+    poses = sim.poses_cam   # what the simulator drives (consistent_heights'), and the ground truth
     first_inv = np.linalg.inv(poses[frames[0]])
     write_poses(outdir / "poses.txt", first_inv @ poses[list(frames)])
     np.savetxt(outdir / "source_frames.txt", np.asarray(list(frames)), fmt="%d")
     (outdir / "realism.txt").write_text(f"{realism} seed {seed} variant {variant} {WORLD_VERSION}\n")
     warn_ground_defects(poses, frames, realism, seed, variant)
-    for k, (i, pts) in enumerate(iter_scans(poses_path, calib_path, frames, seed, realism, times_path, variant)):
+    for k, i in enumerate(frames):
+        pts = sim.scan(i)
         write_velodyne_bin(outdir / "velodyne" / f"{k:06d}.bin", pts)
         if log and (k % 100 == 0 or k == len(frames) - 1):
             log(f"frame {i} -> {k:06d}.bin: {len(pts)} points")

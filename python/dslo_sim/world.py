@@ -84,6 +84,8 @@ MAX_GRADE, STEP_SLACK, STEP_TOLERANCE = 0.15, 0.03, 0.05
 ATTITUDE_GRADE_TOLERANCE, ATTITUDE_STEP_SLACK = 0.03, 0.01
 # Frames moving less than this [m] do not enter the camera's mount pitch (a median).
 MOVING_STEP = 0.3
+# Trajectory.ground_defects: the sensor's height above the ground off the camera height by more [m].
+GROUND_DEFECT_TOLERANCE = 0.65
 
 
 def attitude_grade(poses_cam: np.ndarray) -> np.ndarray:
@@ -202,7 +204,7 @@ class Trajectory:
         return h.reshape(np.shape(x))
 
     def ground_defects(self, camera_positions_world: np.ndarray, camera_height: float,
-                       tolerance: float = 0.65) -> np.ndarray:
+                       tolerance: float = GROUND_DEFECT_TOLERANCE) -> np.ndarray:
         """Indices of the camera positions whose height above ground_height() is off
         camera_height by more than ``tolerance`` [m].
 

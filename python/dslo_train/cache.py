@@ -16,9 +16,7 @@ import zlib
 from pathlib import Path
 
 from dslo_ref.config import get_config
-from dslo_sim.kitti_io import read_calib_tr, read_poses
-from dslo_sim.simulate import REALISM, WORLD_VERSION, iter_scans, parse_frames
-from dslo_sim.world import consistent_heights
+from dslo_sim.simulate import REALISM, WORLD_VERSION, make_simulator, parse_frames
 
 from .data import KittiSequence, build_cache
 
@@ -55,11 +53,11 @@ def main(argv=None) -> int:
         else:
             poses_path = root / "poses" / f"{name}.txt"
             calib = root / "sequences" / name / "calib.txt"
-            poses = consistent_heights(read_poses(poses_path))   # the poses the simulator drives
-            frames = parse_frames(args.frames, len(poses))
             variant = int(name) if name.isdigit() else zlib.crc32(name.encode())
-            build_cache(iter_scans(poses_path, calib, frames, args.seed, args.realism, variant=variant), len(frames),
-                        read_calib_tr(calib), poses, cfg,
+            sim = make_simulator(poses_path, calib, args.seed, args.realism, variant=variant)
+            frames = parse_frames(args.frames, len(sim.poses_cam))
+            # The poses the simulator drives (consistent_heights') are the ground truth.
+            build_cache(((i, sim.scan(i)) for i in frames), len(frames), sim.Tr, sim.poses_cam, cfg,
                         Path(args.outdir) / name, log, meta={"world": WORLD_VERSION})
         n = len(frames)
         dt = time.perf_counter() - t0
