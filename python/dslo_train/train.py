@@ -137,6 +137,13 @@ class ChainForward(nn.Module):
         self.bptt = bptt
         self.temporal = temporal
 
+    def unused_parameters(self) -> list:
+        """The model's parameters this chain's loss never reaches: the relay's (relay.*) when
+        nothing is relayed (temporal False). The trainer freezes them, so that they keep the
+        values they started with and DistributedDataParallel, which requires every trainable
+        parameter to get a gradient each step, does not stop at the second one."""
+        return [] if self.temporal else list(self.model.relay.parameters())
+
     def forward(self, points: torch.Tensor, q_gt: torch.Tensor, t_gt: torch.Tensor):
         """points (B, chain+1, N, 3); q_gt (B, P, 4), t_gt (B, P, 3) in chain_pairs order.
         -> (total loss, per-pair losses (P,), level-0 poses of the P pairs)."""
@@ -467,6 +474,12 @@ def main(argv=None) -> int:
             raise SystemExit(f"--val-stream: no scans in {', '.join(missing)}")
     if args.best_by == "drift" and not val_stream_dirs:
         raise SystemExit("--best-by drift needs --val-stream")
+    frozen = net.unused_parameters()
+    for p in frozen:
+        p.requires_grad_(False)
+    if frozen:
+        log({"event": "frozen", "parameters": sum(p.numel() for p in frozen),
+             "why": "--no-temporal: the relay never runs"})
     if is_distributed():
         net = nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
     net.train()

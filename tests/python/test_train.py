@@ -269,6 +269,30 @@ def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
     assert "head.l0.translation.weight" in tensors
 
 
+def test_torchrun_without_the_relay_trains_and_keeps_the_relays_weights(tmp_path):
+    """--no-temporal under torchrun: the relay never runs, so its parameters get no gradient;
+    DistributedDataParallel stopped at the second step ("Expected to have finished reduction in
+    the prior iteration") until the trainer froze them. They stay as they started."""
+    cache, run = tmp_path / "cache", tmp_path / "run"
+    _tiny_cache(cache)
+    (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "python"), OMP_NUM_THREADS="1")
+    common = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
+              "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--backend", "gloo",
+              "--device", "cpu", "--val-batches", "1", "--chain", "3", "--no-temporal"]
+    r = _torchrun(common + ["--max-steps", "2"], env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    assert any(rec["event"] == "frozen" and rec["parameters"] > 0 for rec in recs)
+    first = torch.load(run / "last.pt", weights_only=False)["model"]
+    r = _torchrun(common + ["--max-steps", "3", "--resume"], env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    later = torch.load(run / "last.pt", weights_only=False)["model"]
+    relay = [k for k in first if k.startswith("relay.") and first[k].is_floating_point()]
+    assert relay and all(torch.equal(first[k], later[k]) for k in relay)
+    assert not torch.equal(first["head.l0.translation.weight"], later["head.l0.translation.weight"])
+
+
 def _tiny_chain_inputs():
     """A tiny untrained model and a batch of two random 4-frame chains (identity ground truth)."""
     from dslo_ref.model import DSLO
