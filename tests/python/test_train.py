@@ -220,14 +220,20 @@ def _torchrun(args, env):
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
 
 
-def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
+def _tiny_torchrun_setup(tmp_path: Path, val_batches: int) -> tuple:
+    """The tiny cache and config in tmp_path -> (run folder, environment, common trainer args)."""
     cache, run = tmp_path / "cache", tmp_path / "run"
     _tiny_cache(cache)
     (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
     env = dict(os.environ, PYTHONPATH=str(ROOT / "python"), OMP_NUM_THREADS="1")
     common = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
               "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--backend", "gloo",
-              "--device", "cpu", "--val-batches", "2"]
+              "--device", "cpu", "--val-batches", str(val_batches)]
+    return run, env, common
+
+
+def test_torchrun_gloo_trains_checkpoints_resumes_and_exports(tmp_path):
+    run, env, common = _tiny_torchrun_setup(tmp_path, val_batches=2)
     r = _torchrun(common + ["--max-steps", "2"], env)
     assert r.returncode == 0, r.stderr[-3000:]
     recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
@@ -273,13 +279,8 @@ def test_torchrun_without_the_relay_trains_and_keeps_the_relays_weights(tmp_path
     """--no-temporal under torchrun: the relay never runs, so its parameters get no gradient;
     DistributedDataParallel stopped at the second step ("Expected to have finished reduction in
     the prior iteration") until the trainer froze them. They stay as they started."""
-    cache, run = tmp_path / "cache", tmp_path / "run"
-    _tiny_cache(cache)
-    (tmp_path / "tiny.json").write_text(json.dumps(TINY_CONFIG))
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "python"), OMP_NUM_THREADS="1")
-    common = ["--cache", str(cache), "--train-seqs", "00", "--val-seqs", "07", "--out", str(run),
-              "--config", str(tmp_path / "tiny.json"), "--batch-size", "2", "--backend", "gloo",
-              "--device", "cpu", "--val-batches", "1", "--chain", "3", "--no-temporal"]
+    run, env, common = _tiny_torchrun_setup(tmp_path, val_batches=1)
+    common += ["--chain", "3", "--no-temporal"]
     r = _torchrun(common + ["--max-steps", "2"], env)
     assert r.returncode == 0, r.stderr[-3000:]
     recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
