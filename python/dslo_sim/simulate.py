@@ -5,7 +5,6 @@ import shutil
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -155,15 +154,6 @@ def make_simulator(poses_path, calib_path, seed: int = 0, realism: str = "none",
         times = None
     return Simulator(poses, read_calib_tr(calib_path), seed=seed, sensor=sensor, params=params, times=times,
                      vary_distortion=realism == "random")
-
-
-def iter_scans(poses_path, calib_path, frames: range | None = None, seed: int = 0,
-               realism: str = "none", times_path=None, variant: int = 0) -> Iterator[tuple[int, np.ndarray]]:
-    """(frame index, (n, 4) Velodyne points) for each frame, without writing anything."""
-    sim = make_simulator(poses_path, calib_path, seed, realism, times_path, variant)
-    poses = sim.poses_cam
-    for i in (frames if frames is not None else range(len(poses))):
-        yield i, sim.scan(i)
 
 
 # Written into realism.txt: scans of an earlier world version (before consistent_heights, or of
