@@ -359,6 +359,11 @@ def parse_args(argv=None):
                     help="start a new run from this weights file (folded, e.g. models/dslo_default.safetensors; "
                          "BatchNorm calibrated on the first training batch: dslo_train.warm_start); "
                          "ignored when --resume finds a checkpoint")
+    ap.add_argument("--loss-weights", choices=("equilibrium", "initial"), default="equilibrium",
+                    help="with --init-weights: the loss's learned weights s_t, s_q start where the loss is "
+                         "lowest for the loaded network on the calibration batch (equilibrium; "
+                         "dslo_train.warm_start.equilibrium_loss_weights), or at PoseLoss's initial values "
+                         "(0, -2.5), as for random weights")
     ap.add_argument("--max-rss-mb", type=float, default=0.0,
                     help="stop with a checkpoint when the resident set exceeds this (0: no limit)")
     ap.add_argument("--max-vm-gb", type=float, default=0.0,
@@ -442,7 +447,7 @@ def main(argv=None) -> int:
     net = ChainForward(model, loss_fn, args.chain, args.bptt, temporal=not args.no_temporal)
     if args.init_weights and not resumed:
         from torch.utils.data import default_collate
-        from .warm_start import unfold_into
+        from .warm_start import equilibrium_loss_weights, unfold_into
         # A batch spread over the training set (every sequence's share), without augmentation
         # draws of its own: the dataset's item for epoch 0.
         stride = max(1, len(train_set) // args.batch_size)
@@ -453,9 +458,15 @@ def main(argv=None) -> int:
         calib_net = ChainForward(model, loss_fn, args.chain, args.bptt, temporal=True)
         calib_net.eval()   # no dropout: every layer calibrated on the folded network's own activations
         done = unfold_into(model, args.init_weights, lambda: calib_net(pts, q, t))
-        net.train()
         log({"event": "init_weights", "file": args.init_weights, "batchnorm_layers_calibrated": done["layers"],
              "calibration_samples": len(pts)})
+        if args.loss_weights == "equilibrium":
+            # The chain the run trains (its relay setting), on the same batch, eval mode.
+            eq_net = ChainForward(model, loss_fn, args.chain, args.bptt, temporal=not args.no_temporal)
+            eq_net.eval()
+            eq = equilibrium_loss_weights(loss_fn, lambda: eq_net(pts, q, t)[0])
+            log({"event": "loss_weights", "from": "equilibrium", **{k: round(v, 6) for k, v in eq.items()}})
+        net.train()
     # After the resume and the warm start: a new average starts from the weights the run starts with.
     ema = WeightEMA(model, args.ema) if args.ema else None
     if ema is not None and resumed_ema is not None:

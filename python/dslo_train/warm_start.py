@@ -11,6 +11,8 @@ after every layer before it is already set, in one forward pass.
 """
 from __future__ import annotations
 
+import math
+
 import torch
 
 from dslo_ref.model import DSLO
@@ -75,3 +77,45 @@ def unfold_into(model: DSLO, weights_path: str, calibrate) -> dict:
                          f"e.g. {sorted(set(layers) - done)[:3]} never ran (use a chain with the coarse estimate "
                          "and the relay)")
     return {"layers": len(done)}
+
+
+@torch.no_grad()
+def equilibrium_loss_weights(loss_fn, total_loss) -> dict:
+    """Set the loss's learned weights s_t, s_q (dslo_ref.loss.PoseLoss) to the values that minimise
+    the loss for the network as it is, measured on a batch. -> {"s_t", "s_q", "A", "C", "B"}.
+
+    Why: a file holds the network, not s_t and s_q, so a run started from it would begin at
+    PoseLoss's initial values (0, -2.5), meant for random weights. At Adam's step size (~lr a
+    step) they then barely move in a fine-tune (1e-4 a step: 0.05 in 500 steps), so the fine-tune
+    weighs translation against rotation as those initial values do, not as the run that made
+    the file ended (which had time to settle them).
+
+    The loss is linear in exp(-s) and s: L(s_t, s_q) = A exp(-s_t) + B s_t + C exp(-s_q) + B s_q,
+    A and C the level-weighted sums of the batch-mean translation and rotation errors, B the sum
+    of the level weights (every level term adds s_t and s_q with the same weight). Its minimum
+    in s is s_t = log(A / B), s_q = log(C / B). `total_loss()` (the training graph's summed loss
+    on a fixed batch, deterministic: eval mode) is read at (0, 0), (1, 0) and (0, 1), which
+    gives A, B and C; the loss's own code is the only definition used."""
+    saved = (loss_fn.s_t.item(), loss_fn.s_q.item())
+
+    def at(s_t: float, s_q: float) -> float:
+        loss_fn.s_t.fill_(s_t)
+        loss_fn.s_q.fill_(s_q)
+        return float(total_loss())
+
+    try:
+        l00, l10, l01 = at(0.0, 0.0), at(1.0, 0.0), at(0.0, 1.0)
+    finally:
+        loss_fn.s_t.fill_(saved[0])
+        loss_fn.s_q.fill_(saved[1])
+    shrink = math.exp(-1.0) - 1.0              # exp(-1) - exp(0)
+    a_minus_c = (l10 - l01) / shrink
+    a, c = (l00 + a_minus_c) / 2, (l00 - a_minus_c) / 2
+    b = (l10 - l00) - a * shrink
+    if not (a > 0 and c > 0 and b > 0):
+        raise ValueError(f"equilibrium_loss_weights: the loss is not of the expected form on this batch "
+                         f"(A = {a:.6g}, C = {c:.6g}, B = {b:.6g})")
+    s_t, s_q = math.log(a / b), math.log(c / b)
+    loss_fn.s_t.fill_(s_t)
+    loss_fn.s_q.fill_(s_q)
+    return {"s_t": s_t, "s_q": s_q, "A": a, "C": c, "B": b}

@@ -430,6 +430,56 @@ def test_a_run_starts_from_a_weights_file(tmp_path):
     start = [r for r in recs if r["event"] == "start"][0]
     assert start["layers"] == "fast" and start["selection"] in ("native", "torch")
     assert torch.load(run / "last.pt", weights_only=False)["trainer"]["step"] == 2
+    # The loss's weights started at their equilibrium for the loaded network, not at (0, -2.5).
+    eq = [r for r in recs if r["event"] == "loss_weights"]
+    assert len(eq) == 1 and eq[0]["from"] == "equilibrium"
+    first = torch.load(run / "step_000002.pt", weights_only=False)["loss"]
+    assert abs(float(first["s_t"]) - eq[0]["s_t"]) < 0.01 and abs(float(first["s_q"]) - eq[0]["s_q"]) < 0.01
+    assert abs(eq[0]["s_t"]) > 0.1 and abs(eq[0]["s_q"] + 2.5) > 0.1
+
+
+def test_a_run_from_a_weights_file_can_keep_the_initial_loss_weights(tmp_path):
+    """--loss-weights initial: s_t, s_q start at PoseLoss's (0, -2.5), as for random weights."""
+    from dslo_ref.model import DSLO
+    from dslo_ref.weights import fold_batchnorm, write_weights
+    from dslo_train.train import main
+    torch.manual_seed(4)
+    weights = tmp_path / "w.safetensors"
+    write_weights(str(weights), fold_batchnorm(DSLO(TINY_CONFIG)), TINY_CONFIG, "test")
+    args, run = _tiny_run(tmp_path, "--init-weights", str(weights), "--loss-weights", "initial",
+                          "--lr", "1e-5")
+    with _fast_paths_reset():
+        assert main(args + ["--max-steps", "1"]) == 0
+    recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    assert not [r for r in recs if r["event"] == "loss_weights"]
+    loss = torch.load(run / "last.pt", weights_only=False)["loss"]
+    # (one Adam step at lr 1e-5 moves a parameter by at most ~1e-5)
+    assert abs(float(loss["s_t"])) < 1e-4 and abs(float(loss["s_q"]) + 2.5) < 1e-4
+
+
+def test_the_equilibrium_loss_weights_are_where_the_loss_is_lowest():
+    """equilibrium_loss_weights: at the s_t, s_q it sets, the loss's gradient in both is zero and
+    the loss is below its value a step either way; the loss itself is PoseLoss's."""
+    from dslo_ref.loss import PoseLoss
+    from dslo_train.warm_start import equilibrium_loss_weights
+    torch.manual_seed(0)
+    b = 5
+    q_gt = torch.nn.functional.normalize(torch.randn(b, 4, dtype=torch.float64), dim=-1)
+    t_gt = torch.randn(b, 3, dtype=torch.float64)
+    poses = {name: (torch.nn.functional.normalize(q_gt + 0.003 * torch.randn(b, 4, dtype=torch.float64), dim=-1),
+                    t_gt + 0.05 * torch.randn(b, 3, dtype=torch.float64)) for name in ("l3", "l2", "l1", "l0")}
+    loss_fn = PoseLoss().double()
+    found = equilibrium_loss_weights(loss_fn, lambda: loss_fn(poses, q_gt, t_gt))
+    assert (loss_fn.s_t.item(), loss_fn.s_q.item()) == (found["s_t"], found["s_q"])
+    assert abs(found["B"] - (1.6 + 0.8 + 0.4 + 0.2)) < 1e-9
+    total = loss_fn(poses, q_gt, t_gt)
+    g_t, g_q = torch.autograd.grad(total, [loss_fn.s_t, loss_fn.s_q])
+    assert abs(g_t.item()) < 1e-9 and abs(g_q.item()) < 1e-9
+    with torch.no_grad():
+        for name, delta in (("s_t", 0.1), ("s_t", -0.1), ("s_q", 0.1), ("s_q", -0.1)):
+            getattr(loss_fn, name).add_(delta)
+            assert loss_fn(poses, q_gt, t_gt).item() > total.item()
+            getattr(loss_fn, name).sub_(delta)
 
 
 def _tiny_run(tmp_path: Path, *extra: str) -> tuple:
