@@ -177,6 +177,14 @@ def lr_at_epoch(epoch: int, base: float, decay: float, every: int, floor: float)
     return max(base * decay ** (epoch // every), floor)
 
 
+def warmup_factor(step: int, warmup_steps: int) -> float:
+    """The learning rate's factor at optimizer step `step` (0 = the run's first): a linear ramp
+    (step + 1) / warmup_steps over the first warmup_steps steps, then 1. A run that starts with a
+    fresh Adam state (every run from --init-weights) then moves its weights slowly while Adam's
+    second moments are estimated from a few steps only."""
+    return 1.0 if warmup_steps <= 0 or step >= warmup_steps else (step + 1) / warmup_steps
+
+
 def resume_batch(state: dict, batch_size: int, world: int, log) -> int:
     """Where this process starts in the current epoch's batches.
 
@@ -317,6 +325,9 @@ def parse_args(argv=None):
     ap.add_argument("--lr-decay", type=float, default=0.7)
     ap.add_argument("--lr-decay-epochs", type=int, default=26)
     ap.add_argument("--lr-min", type=float, default=1e-5)
+    ap.add_argument("--warmup-steps", type=int, default=0,
+                    help="ramp the learning rate linearly over the run's first N optimizer steps (0: none); "
+                         "counted by the run's step, so a resume continues the ramp")
     ap.add_argument("--chain", type=int, default=2,
                     help="consecutive pairs a sample, the state relayed through them (2: docs/network.md's "
                          "three frames; more: layer_graph.md A10)")
@@ -573,6 +584,11 @@ def main(argv=None) -> int:
         loader = DataLoader(train_set, batch_sampler=batches[state["batch_in_epoch"]:], num_workers=args.workers)
         for batch in loader:
             t0 = time.perf_counter()
+            if args.warmup_steps:
+                lr = lr_at_epoch(epoch, args.lr, args.lr_decay, args.lr_decay_epochs, args.lr_min) \
+                    * warmup_factor(state["step"], args.warmup_steps)
+                for g in opt.param_groups:
+                    g["lr"] = lr
             loss, pair_losses, samples = train_step(net, opt, batch, device)
             if ema is not None:
                 ema.update(model)

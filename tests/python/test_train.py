@@ -457,6 +457,20 @@ def test_a_run_from_a_weights_file_can_keep_the_initial_loss_weights(tmp_path):
     assert abs(float(loss["s_t"])) < 1e-4 and abs(float(loss["s_q"]) + 2.5) < 1e-4
 
 
+def test_the_warmup_ramps_the_learning_rate_over_the_first_steps(tmp_path):
+    """--warmup-steps N: the logged lr of steps 1..N is lr * step / N, then lr; 0 leaves it."""
+    from dslo_train.train import main, warmup_factor
+    assert [warmup_factor(s, 4) for s in range(6)] == [0.25, 0.5, 0.75, 1.0, 1.0, 1.0]
+    assert warmup_factor(0, 0) == 1.0
+    args, run = _tiny_run(tmp_path, "--lr", "1e-3", "--warmup-steps", "4", "--log-every", "1")
+    with _fast_paths_reset():
+        assert main(args + ["--max-steps", "2"]) == 0
+        assert main(args + ["--max-steps", "5", "--resume"]) == 0   # the ramp goes on after a resume
+    recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    lrs = {r["step"]: r["lr"] for r in recs if r["event"] == "step"}
+    assert [round(lrs[s], 12) for s in range(1, 6)] == [2.5e-4, 5e-4, 7.5e-4, 1e-3, 1e-3]
+
+
 def test_the_equilibrium_loss_weights_are_where_the_loss_is_lowest():
     """equilibrium_loss_weights: at the s_t, s_q it sets, the loss's gradient in both is zero and
     the loss is below its value a step either way; the loss itself is PoseLoss's."""
