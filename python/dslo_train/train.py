@@ -35,6 +35,7 @@ from dslo_ref.config import get_config, validate_config
 from dslo_ref.loss import PoseLoss
 from dslo_ref.model import DSLO
 
+from .chain_loss import chain_rotation_loss
 from .data import Augmentation, CachedSequence, ChainDataset, KittiSequence, LiveSequence, chain_pairs
 from .ema import WeightEMA
 
@@ -128,7 +129,7 @@ class ChainForward(nn.Module):
     OdometryOptions::temporal); the later pairs still start from the previous pair's output."""
 
     def __init__(self, model: DSLO, loss: PoseLoss, chain: int = 2, bptt: int = 0,
-                 temporal: bool = True):
+                 temporal: bool = True, chain_rotation_weight: float = 0.0):
         super().__init__()
         self.model = model
         self.loss = loss
@@ -136,6 +137,8 @@ class ChainForward(nn.Module):
         self.chain = chain
         self.bptt = bptt
         self.temporal = temporal
+        # dslo_train.chain_loss: 0 is the reference's loss alone.
+        self.chain_rotation_weight = chain_rotation_weight
 
     def unused_parameters(self) -> list:
         """The model's parameters this chain's loss never reaches: the relay's (relay.*) when
@@ -160,7 +163,12 @@ class ChainForward(nn.Module):
             outs.append(self.model.forward_pair(pyr[j + 1], pyr[j], init=init, state=state))
         outs.append(self.model.forward_pair(pyr[2], pyr[0]))
         losses = torch.stack([self.loss(out.poses, q_gt[:, j], t_gt[:, j]) for j, out in enumerate(outs)])
-        return losses.sum(), losses.detach(), [out.pose for out in outs]
+        total = losses.sum()
+        if self.chain_rotation_weight:
+            stream = [out.pose[0] for out in outs[:self.chain]]   # the stream pairs, not the skip pair
+            total = total + self.chain_rotation_weight * torch.exp(-self.loss.s_q.detach()) \
+                * chain_rotation_loss(stream, q_gt)
+        return total, losses.detach(), [out.pose for out in outs]
 
 
 def rss_mb() -> float:
@@ -325,6 +333,9 @@ def parse_args(argv=None):
     ap.add_argument("--lr-decay", type=float, default=0.7)
     ap.add_argument("--lr-decay-epochs", type=int, default=26)
     ap.add_argument("--lr-min", type=float, default=1e-5)
+    ap.add_argument("--chain-rotation-weight", type=float, default=0.0,
+                    help="add this times the chain's accumulated rotation error (dslo_train.chain_loss, scaled "
+                         "by exp(-s_q)) to the loss, against the bias a frame; 0: the reference's loss alone")
     ap.add_argument("--warmup-steps", type=int, default=0,
                     help="ramp the learning rate linearly over the run's first N optimizer steps (0: none); "
                          "counted by the run's step, so a resume continues the ramp")
@@ -455,7 +466,8 @@ def main(argv=None) -> int:
                                 batch_size=args.batch_size, shuffle=False)
     epoch_samples = args.epoch_samples or len(train_set)
 
-    net = ChainForward(model, loss_fn, args.chain, args.bptt, temporal=not args.no_temporal)
+    net = ChainForward(model, loss_fn, args.chain, args.bptt, temporal=not args.no_temporal,
+                       chain_rotation_weight=args.chain_rotation_weight)
     if args.init_weights and not resumed:
         from torch.utils.data import default_collate
         from .warm_start import equilibrium_loss_weights, unfold_into

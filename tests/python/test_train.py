@@ -471,6 +471,50 @@ def test_the_warmup_ramps_the_learning_rate_over_the_first_steps(tmp_path):
     assert [round(lrs[s], 12) for s in range(1, 6)] == [2.5e-4, 5e-4, 7.5e-4, 1e-3, 1e-3]
 
 
+def test_the_chain_rotation_error_adds_a_bias_up_over_the_chain():
+    """chain_loss: an exact chain has no error; a constant error rotation d on each of K pairs sums
+    to K vec(d) (first order: d is small), whatever the pairs' own rotations and signs."""
+    from dslo_ref.geometry import quat_mul, quat_normalize
+    from dslo_train.chain_loss import chain_rotation_error, chain_rotation_loss
+    torch.manual_seed(1)
+    k, b = 6, 3
+    q_gt = quat_normalize(torch.randn(b, k + 1, 4, dtype=torch.float64))
+    exact = [q_gt[:, j] * (-1 if j % 2 else 1) for j in range(k)]   # -q is the same rotation
+    assert chain_rotation_error(exact, q_gt).abs().max().item() < 1e-12
+    assert chain_rotation_loss(exact, q_gt).item() < 1e-12
+    d = quat_normalize(torch.tensor([1.0, 1e-4, -2e-4, 3e-4], dtype=torch.float64)).expand(b, 4)
+    biased = [quat_mul(q_gt[:, j], d) for j in range(k)]
+    e = chain_rotation_error(biased, q_gt)
+    assert torch.allclose(e, k * d[:, 1:], atol=1e-10)
+    assert abs(chain_rotation_loss(biased, q_gt).item() - k * d[0, 1:].norm().item()) < 1e-10
+
+
+def test_the_chain_rotation_weight_adds_its_term_to_the_training_loss(tmp_path):
+    """ChainForward(chain_rotation_weight=W): total = the reference's pair losses + W exp(-s_q)
+    chain_rotation_loss of the stream pairs' level-0 rotations; W = 0 is the pair losses alone.
+    And the trainer's flag trains with it."""
+    from dslo_ref.loss import PoseLoss
+    from dslo_ref.model import DSLO
+    from dslo_train.chain_loss import chain_rotation_loss
+    from dslo_train.train import ChainForward, main
+    torch.manual_seed(3)
+    model, loss_fn = DSLO(TINY_CONFIG).eval(), PoseLoss()
+    chain, b = 3, 2
+    pts = torch.randn(b, chain + 1, TINY_CONFIG["num_points"], 3) * 5
+    q = torch.nn.functional.normalize(torch.randn(b, chain + 1, 4) * 0.01 + torch.tensor([1.0, 0, 0, 0]), dim=-1)
+    t = torch.randn(b, chain + 1, 3) * 0.1
+    with torch.no_grad():
+        plain, pairs, poses = ChainForward(model, loss_fn, chain)(pts, q, t)
+        weighted, _, _ = ChainForward(model, loss_fn, chain, chain_rotation_weight=0.5)(pts, q, t)
+    assert abs(plain.item() - pairs.sum().item()) < 1e-4
+    extra = 0.5 * torch.exp(-loss_fn.s_q) * chain_rotation_loss([p[0] for p in poses[:chain]], q)
+    assert extra.item() > 0 and abs(weighted.item() - plain.item() - extra.item()) < 1e-4
+    args, run = _tiny_run(tmp_path, "--chain-rotation-weight", "1.0")
+    with _fast_paths_reset():
+        assert main(args + ["--max-steps", "1"]) == 0
+    assert torch.load(run / "last.pt", weights_only=False)["trainer"]["step"] == 1
+
+
 def test_the_equilibrium_loss_weights_are_where_the_loss_is_lowest():
     """equilibrium_loss_weights: at the s_t, s_q it sets, the loss's gradient in both is zero and
     the loss is below its value a step either way; the loss itself is PoseLoss's."""
