@@ -37,6 +37,9 @@
 #   LOSS_WEIGHTS=initial                           a run from INIT starts the loss's s_t, s_q at
 #                                                  (0, -2.5), as phases 2 and 3 did (--loss-weights;
 #                                                  default equilibrium: where the loss is lowest)
+#   PRODUCTS=library                               the MLPs' products through the library's dense
+#                                                  kernel (--products; default torch: faster on
+#                                                  some machines, python/README.md)
 #   EMA=0.998                                      keep a moving average of the weights (decay a
 #                                                  step; dslo_train.ema), scored and saved as
 #                                                  $RUN/ema.pt (default 0: none, the shipped recipe)
@@ -127,6 +130,7 @@ if [[ -z ${AVERAGE:-} ]]; then
     --skip-missing --resume --keep-checkpoints --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
     --chain "${CHAIN:-6}" --epoch-samples "${EPOCH_SAMPLES:-4000}" --lr-decay-epochs "${LR_DECAY_EPOCHS:-8}" --warmup-steps "${WARMUP:-0}" \
     --chain-rotation-weight "${CHAIN_ROT:-0}" --loss-weights "${LOSS_WEIGHTS:-equilibrium}" \
+    --products "${PRODUCTS:-torch}" \
     --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" --ema "${EMA:-0}" "${init[@]}" \
     $([[ ${TEMPORAL:-1} == 0 ]] && echo --no-temporal)
 fi

@@ -160,17 +160,20 @@ def make_batches(cfg: dict, chain: int, batch: int, count: int, data: str, seed:
 
 # ---- step builders (VARIANTS) --------------------------------------------------------------------
 def build_step(cfg: dict, chain: int, device: torch.device, seed: int = 0, lr: float = 1e-3,
-               native_selection: bool = False, fast_layers: bool = False, fused_batchnorm: bool = True):
+               native_selection: bool = False, fast_layers: bool = False, fused_batchnorm: bool = True,
+               library_products: bool = False):
     """A trainer step: dslo_train/train.py's own build_optimizer and train_step (single process),
     with the library's selection kernels (native_selection) and dslo_train.fast's layers
-    (fast_layers) or the reference's. -> step(batch) -> loss (float); the returned callable has
+    (fast_layers) or the reference's, the MLPs' products through the library's
+    (library_products; dslo_train.fast.use_library_products). -> step(batch) -> loss (float); the returned callable has
     .label_scopes() (a context manager)."""
     from dslo_ref import selection
     from . import fast
     torch.manual_seed(seed)
     model = DSLO(copy.deepcopy(cfg)).to(device)
     chosen = train_mod.speed_up(model, device, "native" if native_selection else "torch",
-                                "fast" if fast_layers else "reference")
+                                "fast" if fast_layers else "reference",
+                                "library" if library_products and fast_layers else "torch")
     fused = chosen["batchnorm"] == "fused" and fused_batchnorm
     loss_fn = PoseLoss().to(device)
     opt = train_mod.build_optimizer(model, loss_fn, lr)
@@ -184,6 +187,7 @@ def build_step(cfg: dict, chain: int, device: torch.device, seed: int = 0, lr: f
     def step(batch) -> float:
         selection.use_native_selection(native_selection)   # process-wide switches: set per step
         fast.use_fused_batchnorm(fused)
+        fast.use_library_products(library_products and fast_layers)
         loss, _, _ = train_mod.train_step(net, opt, batch, device, optimizer_scope)
         return loss.item()
 
@@ -236,7 +240,8 @@ def _variant(**options):
 VARIANTS = {"baseline": _variant(),
             "native_selection": _variant(native_selection=True),
             "split": _variant(native_selection=True, fast_layers=True, fused_batchnorm=False),
-            "fast": _variant(native_selection=True, fast_layers=True)}
+            "fast": _variant(native_selection=True, fast_layers=True),
+            "fast_library": _variant(native_selection=True, fast_layers=True, library_products=True)}
 
 
 # ---- profile grouping ----------------------------------------------------------------------------

@@ -23,6 +23,12 @@ and every parameter's gradient against the reference's autograd):
   never written, only its maximum and the first row reaching it (torch's max picks the first
   too); the backward sends the gradient to that row without building the dense (B, n, k, C)
   gradient of the max. The same values; the gradient sums change order only.
+- Optionally (use_library_products; `train.py --products library`), the MLPs' products x W^T and
+  the backward's dy W through the library's dense product (kernels/dense.hpp: libxsmm JIT kernels,
+  `dslo.linear`), the weight gradient as (x^T dy)^T through torch. Which is faster depends on the
+  machine: on a Zen 5 core torch's MKL products ran at 45-80 GFLOP/s at these shapes and the
+  library's at 94-170; on the earlier Zen 3 machines torch's reached ~95-150 and libxsmm's 75-84
+  (python/README.md, "Trainer throughput"). Off by default. The same sums, in another order.
 
 Only MLP (the 1x1-convolution stacks) changes class; parameters, buffers and names stay, so a
 checkpoint of an accelerated model is a checkpoint of the reference model.
@@ -38,6 +44,8 @@ from dslo_ref.layers import MLP, MLPLayer, Part, parts_k
 
 # The `dslo` module when the fused BatchNorm + ReLU is on (use_fused_batchnorm).
 _kernels = None
+# The `dslo` module when the MLPs' products go through the library (use_library_products).
+_products = None
 
 
 def use_fused_batchnorm(enabled: bool = True) -> bool:
@@ -50,6 +58,92 @@ def use_fused_batchnorm(enabled: bool = True) -> bool:
     else:
         _kernels = None
     return previous
+
+
+def use_library_products(enabled: bool = True) -> bool:
+    """The MLPs' products through the library's dense kernel (needs `import dslo`). -> the
+    previous setting."""
+    global _products
+    previous = _products is not None
+    if enabled:
+        import dslo  # ImportError names the missing module: scripts/install_bindings.sh
+        _products = dslo
+    else:
+        _products = None
+    return previous
+
+
+# The library's product takes weights of at most this many floats (kernels::kMaxProductFloats);
+# larger ones go through torch.
+_MAX_PRODUCT_FLOATS = 32768
+
+
+class _LibraryLinear(torch.autograd.Function):
+    """acc + x W^T + b on x (m, in) float32, W (out, in), b (out) or None, acc (m, out) or None:
+    the forward and the input gradient dy W through the library's product, the weight gradient
+    (x^T dy)^T and the bias gradient through torch. (x^T dy)^T rather than autograd's dy^T x: for
+    the narrow inputs (3-10 channels over 10^4-10^5 rows) torch's MKL ran that layout 4-5x faster
+    on the Zen 5 machine (python/README.md, "Trainer throughput")."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, acc):
+        x = x.contiguous()
+        w = weight.detach().contiguous()
+        wt = w.t().contiguous()
+        b = None if bias is None else bias.detach().contiguous()
+        threads = torch.get_num_threads()
+        if acc is None:
+            y = x.new_empty(x.shape[0], w.shape[0])
+            _products.linear(x.detach(), w, wt, b, y, num_threads=threads)
+        else:
+            y = acc.detach().contiguous().clone()
+            _products.linear(x.detach(), w, wt, b, y, accumulate=True, num_threads=threads)
+        ctx.save_for_backward(x, w, wt)
+        ctx.has_bias, ctx.has_acc = bias is not None, acc is not None
+        return y
+
+    @staticmethod
+    def backward(ctx, dy):
+        x, w, wt = ctx.saved_tensors
+        dy = dy.contiguous()
+        dx = dw = db = dacc = None
+        if ctx.needs_input_grad[0]:
+            # dx = dy W: the same product with W^T as the weight (and W as its transpose).
+            dx = dy.new_empty(dy.shape[0], w.shape[1])
+            _products.linear(dy, wt, w, None, dx, num_threads=torch.get_num_threads())
+        if ctx.needs_input_grad[1]:
+            dw = x.t().mm(dy).t()
+        if ctx.has_bias and ctx.needs_input_grad[2]:
+            db = dy.sum(dim=0)
+        if ctx.has_acc and ctx.needs_input_grad[3]:
+            dacc = dy
+        return dx, dw, db, dacc
+
+
+def _library_applies(x: torch.Tensor, weight: torch.Tensor) -> bool:
+    return (_products is not None and x.dtype == torch.float32 and x.device.type == "cpu"
+            and x.numel() > 0 and weight.numel() <= _MAX_PRODUCT_FLOATS)
+
+
+def _linear(x: torch.Tensor, weight: torch.Tensor, bias=None) -> torch.Tensor:
+    """F.linear(x, weight, bias) on x (..., in): through the library's product where
+    use_library_products is on and applies, else torch's."""
+    if not _library_applies(x, weight):
+        return F.linear(x, weight, bias)
+    y = _LibraryLinear.apply(x.reshape(-1, x.shape[-1]), weight, bias, None)
+    return y.reshape(x.shape[:-1] + (weight.shape[0],))
+
+
+def _add_linear(acc, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """acc + x W^T (acc None: x W^T) on a pair block x (B, n, k, in), as torch.mm / torch.addmm,
+    or through the library's product where use_library_products is on and applies."""
+    x2 = x.reshape(-1, x.shape[-1])
+    out_shape = x.shape[:-1] + (weight.shape[0],)
+    a2 = None if acc is None else acc.reshape(-1, weight.shape[0])
+    if _library_applies(x, weight):
+        return _LibraryLinear.apply(x2, weight, None, a2).reshape(out_shape)
+    y = torch.mm(x2, weight.t()) if a2 is None else torch.addmm(a2, x2, weight.t())
+    return y.reshape(out_shape)
 
 
 class _BatchNormReLU(torch.autograd.Function):
@@ -194,25 +288,23 @@ class FastMLP(MLP):
         point_term = first.conv.bias
         for p, wp in zip(parts, cols):
             if p.kind == "point":
-                y = F.linear(p.x, wp).unsqueeze(2)                 # broadcast over the k pairs
+                y = _linear(p.x, wp).unsqueeze(2)                  # broadcast over the k pairs
                 point_term = y if point_term is None else point_term + y
         acc = None
         for p, wp in zip(parts, cols):
             if p.kind == "gathered":
-                y = _gather_rows(F.linear(p.x, wp), p.idx)
+                y = _gather_rows(_linear(p.x, wp), p.idx)
                 acc = y if acc is None else acc + y
         for p, wp in zip(parts, cols):
             if p.kind == "pair":
-                x2 = p.x.reshape(-1, p.x.shape[-1])
-                y = torch.mm(x2, wp.t()) if acc is None else torch.addmm(acc.reshape(-1, wp.shape[0]), x2, wp.t())
-                acc = y.reshape(p.x.shape[:-1] + (wp.shape[0],))
+                acc = _add_linear(acc, p.x, wp)
         if point_term is not None:
             acc = acc + point_term
         layers = list(self)
         y = acc
         for i, layer in enumerate(layers):
             if i > 0:
-                y = layer.conv(y)
+                y = _linear(y, layer.conv.weight, layer.conv.bias)
             if pool and i == len(layers) - 1:
                 return _bn_relu_max(layer, y)
             y = _bn_relu(layer, y)
@@ -220,7 +312,7 @@ class FastMLP(MLP):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         for layer in self:
-            x = _bn_relu(layer, layer.conv(x))
+            x = _bn_relu(layer, _linear(x, layer.conv.weight, layer.conv.bias))
         return x
 
 

@@ -40,19 +40,26 @@ from .data import Augmentation, CachedSequence, ChainDataset, KittiSequence, Liv
 from .ema import WeightEMA
 
 
-def speed_up(model: DSLO, device, selection: str = "auto", layers: str = "fast") -> dict:
+def speed_up(model: DSLO, device, selection: str = "auto", layers: str = "fast",
+             products: str = "torch") -> dict:
     """The trainer's faster paths, each the same function as the reference (issue 14):
     selection "native": the library's FPS / kNN / ball query kernels (`import dslo`, the same
     indices), "torch": dslo_ref's own, "auto": native when the bindings import and the device is
     the CPU; layers "fast": dslo_train.fast (split first layers, and BatchNorm + ReLU fused in
-    the library's kernels when the bindings import), "reference": dslo_ref's.
-    -> what was chosen, for the log."""
+    the library's kernels when the bindings import), "reference": dslo_ref's; products
+    "library": the fast layers' MLP products through the library's dense kernel
+    (dslo_train.fast.use_library_products; needs the bindings, the fast layers and the CPU),
+    "torch": torch's. -> what was chosen, for the log."""
     from dslo_ref import selection as sel
-    from .fast import accelerate, use_fused_batchnorm
+    from .fast import accelerate, use_fused_batchnorm, use_library_products
     if selection not in ("auto", "native", "torch"):
         raise ValueError(f"--selection must be auto, native or torch, got {selection!r}")
     if layers not in ("fast", "reference"):
         raise ValueError(f"--layers must be fast or reference, got {layers!r}")
+    if products not in ("torch", "library"):
+        raise ValueError(f"--products must be torch or library, got {products!r}")
+    if products == "library" and (layers != "fast" or torch.device(device).type != "cpu"):
+        raise ValueError("--products library needs --layers fast on the CPU")
     native = selection == "native" or (selection == "auto" and torch.device(device).type == "cpu")
     if native:
         try:
@@ -73,8 +80,15 @@ def speed_up(model: DSLO, device, selection: str = "auto", layers: str = "fast")
             pass
     if not fused:
         use_fused_batchnorm(False)
+    if products == "library":
+        try:
+            use_library_products(True)
+        except ImportError:
+            raise ImportError("--products library needs the bindings: bash scripts/install_bindings.sh")
+    else:
+        use_library_products(False)
     return {"selection": "native" if native else "torch", "layers": layers,
-            "batchnorm": "fused" if fused else "torch"}
+            "batchnorm": "fused" if fused else "torch", "products": products}
 
 
 def named_config(name: str) -> dict:
@@ -399,6 +413,10 @@ def parse_args(argv=None):
                          "and the device is the CPU) or dslo_ref's torch code; the same indices")
     ap.add_argument("--layers", default="fast", choices=("fast", "reference"),
                     help="dslo_train.fast's forward (split first layers) or dslo_ref's; the same function")
+    ap.add_argument("--products", default="torch", choices=("torch", "library"),
+                    help="the fast layers' MLP products (forward and input gradient) through torch or the "
+                         "library's dense kernel (dslo_train.fast.use_library_products): which is faster "
+                         "depends on the machine (python/README.md, Trainer throughput); the same function")
     return ap.parse_args(argv)
 
 
@@ -427,7 +445,7 @@ def main(argv=None) -> int:
     cfg = named_config(args.config)
     torch.manual_seed(args.seed + rank)
     model = DSLO(copy.deepcopy(cfg)).to(device)
-    paths = speed_up(model, device, args.selection, args.layers)
+    paths = speed_up(model, device, args.selection, args.layers, args.products)
     loss_fn = PoseLoss().to(device)
     opt = build_optimizer(model, loss_fn, args.lr)
     state = {"epoch": 0, "batch_in_epoch": 0, "samples_in_epoch": 0, "step": 0, "samples": 0,

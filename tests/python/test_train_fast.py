@@ -139,7 +139,7 @@ def test_trainer_speed_up_reports_what_it_chose(selection):
     try:
         chosen = speed_up(model, "cpu", selection, "fast")
         assert chosen == {"selection": selection, "layers": "fast",
-                          "batchnorm": "fused" if HAVE_BINDINGS else "torch"}
+                          "batchnorm": "fused" if HAVE_BINDINGS else "torch", "products": "torch"}
         assert (sel._native is not None) == (selection == "native")
         assert speed_up(model, "cpu", selection, "reference")["batchnorm"] == "torch"
         assert fast._kernels is None and not any(type(m) is FastMLP for m in model.modules())
@@ -148,6 +148,80 @@ def test_trainer_speed_up_reports_what_it_chose(selection):
         fast.use_fused_batchnorm(False)
     with pytest.raises(ValueError, match="--layers"):
         speed_up(model, "cpu", "torch", "quick")
+    with pytest.raises(ValueError, match="--products"):
+        speed_up(model, "cpu", "torch", "fast", "blas")
+    with pytest.raises(ValueError, match="--layers fast"):
+        speed_up(model, "cpu", "torch", "reference", "library")
+
+
+@needs_bindings
+def test_trainer_speed_up_can_take_the_library_products():
+    from dslo_train import fast
+    from dslo_train.train import speed_up
+    model = DSLO(TINY_CONFIG)
+    try:
+        assert speed_up(model, "cpu", "torch", "fast", "library")["products"] == "library"
+        assert fast._products is not None
+        speed_up(model, "cpu", "torch", "fast")
+        assert fast._products is None
+    finally:
+        fast.use_library_products(False)
+        fast.use_fused_batchnorm(False)
+
+
+@needs_bindings
+@pytest.mark.parametrize("bias", [False, True])
+def test_library_products_match_float64(bias):
+    """_linear and _add_linear through the library's product against float64 torch: the output,
+    and the gradients of the input, the weight, the bias and the accumulated term; a weight
+    larger than the kernel takes goes through torch."""
+    from dslo_train import fast
+    g = torch.Generator().manual_seed(int(bias))
+    x = torch.randn(2, 300, 5, 10, generator=g)[..., ::2, :]   # a non-contiguous (2, 300, 3, 10)
+    w = torch.randn(24, 10, generator=g)
+    b = torch.randn(24, generator=g) if bias else None
+    acc = torch.randn(2, 300, 3, 24, generator=g)
+    dy = torch.randn(2, 300, 3, 24, generator=g)
+    previous = fast.use_library_products(True)
+    try:
+        for how in ("linear", "add"):
+            xi, wi, ai = (t.clone().requires_grad_() for t in (x, w, acc))
+            bi = None if b is None else b.clone().requires_grad_()
+            assert fast._library_applies(xi, wi)
+            y = fast._linear(xi, wi, bi) if how == "linear" else fast._add_linear(ai, xi, wi)
+            (y * dy).sum().backward()
+            xd, wd, ad = (t.double().requires_grad_() for t in (x, w, acc))
+            bd = None if b is None or how == "add" else b.double().requires_grad_()
+            yd = torch.nn.functional.linear(xd, wd, bd) + (ad if how == "add" else 0)
+            (yd * dy.double()).sum().backward()
+            torch.testing.assert_close(y.double(), yd, rtol=1e-5, atol=1e-5)
+            torch.testing.assert_close(xi.grad.double(), xd.grad, rtol=1e-5, atol=1e-4)
+            torch.testing.assert_close(wi.grad.double(), wd.grad, rtol=1e-5, atol=1e-3)
+            if bd is not None:
+                torch.testing.assert_close(bi.grad.double(), bd.grad, rtol=1e-5, atol=1e-3)
+            if how == "add":
+                torch.testing.assert_close(ai.grad, dy)
+        big = torch.randn(256, 256, generator=g)      # 65 536 floats: over the kernel's limit
+        assert not fast._library_applies(x, big)
+        xs = torch.randn(7, 256, generator=g)
+        torch.testing.assert_close(fast._linear(xs, big), xs @ big.t())
+    finally:
+        fast.use_library_products(previous)
+
+
+@needs_bindings
+def test_library_linear_names_a_bad_shape():
+    import dslo
+    x, w = torch.randn(5, 3), torch.randn(4, 3)
+    with pytest.raises(ValueError, match="weight_t must be"):
+        dslo.linear(x, w, w, None, torch.empty(5, 4))
+    with pytest.raises(ValueError, match="y must be"):
+        dslo.linear(x, w, w.t().contiguous(), None, torch.empty(5, 3))
+    with pytest.raises(ValueError, match="bias must be"):
+        dslo.linear(x, w, w.t().contiguous(), torch.empty(3), torch.empty(5, 4))
+    with pytest.raises(ValueError, match="exceeds"):
+        dslo.linear(torch.randn(2, 256), torch.randn(256, 256), torch.randn(256, 256), None,
+                    torch.empty(2, 256))
 
 
 @needs_bindings
@@ -184,9 +258,11 @@ def test_fused_batchnorm_relu_matches_float64_and_updates_running_stats():
 
 
 @needs_bindings
-def test_fast_layers_with_fused_batchnorm_train_like_the_reference():
-    """float32 with the fused kernels against the float64 reference: the loss and the gradients
-    agree to float32 BatchNorm's rounding (the float32 reference itself is as far)."""
+@pytest.mark.parametrize("library_products", [False, True])
+def test_fast_layers_with_fused_batchnorm_train_like_the_reference(library_products):
+    """float32 with the fused kernels (and the library's products) against the float64 reference:
+    the loss and the gradients agree to float32 BatchNorm's rounding (the float32 reference
+    itself is as far)."""
     from dslo_train import fast
     torch.manual_seed(3)
     ref = DSLO(TINY_CONFIG).double()
@@ -196,10 +272,12 @@ def test_fast_layers_with_fused_batchnorm_train_like_the_reference():
     ref_loss, ref_grads = _loss_and_grads(ref, PoseLoss().double(), tuple(t.double() for t in batch), seed=11)
     accelerate(model)
     previous = fast.use_fused_batchnorm(True)
+    previous_products = fast.use_library_products(library_products)
     try:
         loss, grads = _loss_and_grads(model, PoseLoss(), batch, seed=11)
     finally:
         fast.use_fused_batchnorm(previous)
+        fast.use_library_products(previous_products)
     assert abs(loss.item() - ref_loss.item()) <= 1e-4 * (1 + abs(ref_loss.item()))
     worst = max(((grads[n].double() - g).abs().max() / (g.abs().max() + 1e-6)).item() for n, g in ref_grads.items())
     print(f"worst relative gradient difference {worst:.2e}")

@@ -39,6 +39,7 @@ from ._dslo import (  # noqa: F401
     batchnorm_relu_max_forward,
     fps,
     knn,
+    linear,
 )
 
 

@@ -1,16 +1,19 @@
-// The trainer's kernels (kernels/batchnorm.hpp: BatchNorm + ReLU, and its fused max over k) on CPU
-// float32 arrays of any DLPack framework (torch tensors pass without a copy), for
+// The trainer's kernels (kernels/batchnorm.hpp: BatchNorm + ReLU, and its fused max over k; the
+// dense layers' product, kernels/dense.hpp) on CPU float32 arrays of any DLPack framework (torch tensors pass without a copy), for
 // python/dslo_train/fast.py. The caller allocates every output; nothing is returned. The GIL is
 // released while they run.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/optional.h>
 
 #include <array>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "bindings.hpp"
 #include "kernels/batchnorm.hpp"
+#include "kernels/dense.hpp"
 #include "kernels/types.hpp"
 
 namespace nb = nanobind;
@@ -143,9 +146,40 @@ void max_backward(const In& dout, const IndexIn& arg, const In& x, const In& mea
       invstd.data(), weight.data(), bias.data(), groups, k, c, scratch.data(), num_threads);
 }
 
+/// y (m, out) = x (m, in) W^T (+ b), or y += that when `accumulate`: the engine's product
+/// (kernels::dense_parallel: libxsmm where the library was built with it, its fixed row blocks).
+/// weight (out, in) and weight_t (in, out) hold the same values (the libxsmm operand is W^T).
+void linear(const In& x, const In& weight, const In& weight_t, std::optional<In> bias, Out y,
+            bool accumulate, int num_threads) {
+  if (x.ndim() != 2 || x.shape(0) < 1 || x.shape(1) < 1 || x.shape(0) >= (std::size_t{1} << 31))
+    value_error("linear: x must be a non-empty (m, in) float32 array");
+  if (weight.ndim() != 2 || weight.shape(1) != x.shape(1))
+    value_error("linear: weight must be (out, " + std::to_string(x.shape(1)) + ")");
+  const int m = static_cast<int>(x.shape(0)), in = static_cast<int>(x.shape(1));
+  const int out = static_cast<int>(weight.shape(0));
+  if (static_cast<long long>(out) * in > kernels::kMaxProductFloats)
+    value_error("linear: a " + std::to_string(out) + " x " + std::to_string(in) +
+                " weight exceeds the kernel's " + std::to_string(kernels::kMaxProductFloats) +
+                " floats");
+  if (weight_t.ndim() != 2 || weight_t.shape(0) != x.shape(1) || weight_t.shape(1) != weight.shape(0))
+    value_error("linear: weight_t must be (" + std::to_string(in) + ", " + std::to_string(out) + ")");
+  if (bias && (bias->ndim() != 1 || bias->shape(0) != weight.shape(0)))
+    value_error("linear: bias must be (" + std::to_string(out) + ",)");
+  if (y.ndim() != 2 || y.shape(0) != x.shape(0) || y.shape(1) != weight.shape(0))
+    value_error("linear: y must be (" + std::to_string(m) + ", " + std::to_string(out) + ")");
+  const kernels::Dense w{weight.data(), bias ? bias->data() : nullptr, out, in, 0, weight_t.data()};
+  nb::gil_scoped_release release;
+  kernels::dense_parallel(y.data(), out, x.data(), in, m, w, kernels::Activation::kNone,
+                          accumulate, num_threads);
+}
+
 }  // namespace
 
 void bind_training(nb::module_& m) {
+  m.def("linear", &linear, "x"_a, "weight"_a, "weight_t"_a, "bias"_a.none(), "y"_a, nb::kw_only(),
+        "accumulate"_a = false, "num_threads"_a = 0,
+        "y (m, out) = x (m, in) weight^T (+ bias), or y += that with accumulate: the engine's "
+        "dense product; weight_t (in, out) is weight transposed (contiguous)");
   m.def("batchnorm_relu_forward", &forward, "x"_a, "weight"_a, "bias"_a, "eps"_a, "y"_a, "mean"_a,
         "var"_a, "invstd"_a, nb::kw_only(), "num_threads"_a = 0,
         "BatchNorm with batch statistics, then ReLU, over the rows of x (m, c): writes y (m, c) "
