@@ -679,3 +679,40 @@ def test_a_run_with_ema_scores_saves_and_resumes_the_average(tmp_path):
     recs = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     emas = [r for r in recs if r["event"] == "ema"]
     assert [(r["resumed"], r["steps_averaged"]) for r in emas] == [(False, 0), (True, 2)]
+
+
+def test_the_cache_builder_keeps_a_complete_cache_of_the_same_source(tmp_path, monkeypatch):
+    """python -m dslo_train.cache run again (a command cut off halfway, rerun) keeps the
+    sequences already cached from the same scans and frames, and rebuilds on another frame range,
+    on --force, and where the cache is incomplete."""
+    from dslo_sim.kitti_io import write_velodyne_bin
+    from dslo_train import cache as cache_mod
+    root = tmp_path / "kitti"
+    rng = np.random.default_rng(0)
+    for name in ("00", "01"):
+        seq_dir = root / "sequences" / name
+        (seq_dir / "velodyne").mkdir(parents=True)
+        (seq_dir / "calib.txt").write_text("Tr: " + " ".join(map(str, np.eye(4)[:3].reshape(-1))) + "\n")
+        for k in range(3):
+            scan = np.concatenate([rng.uniform(-20, 20, (3000, 3)), np.zeros((3000, 1))], 1)
+            write_velodyne_bin(seq_dir / "velodyne" / f"{k:06d}.bin", scan.astype(np.float32))
+        (root / "poses").mkdir(exist_ok=True)
+        (root / "poses" / f"{name}.txt").write_text(
+            "\n".join(" ".join(map(str, np.eye(4)[:3].reshape(-1))) for _ in range(3)) + "\n")
+    built = []
+    real_build = cache_mod.build_cache
+
+    def counting(frames, n, Tr, poses, cfg, stem, log=None, meta=None):
+        built.append(Path(stem).name)
+        return real_build(frames, n, Tr, poses, cfg, stem, log, meta)
+    monkeypatch.setattr(cache_mod, "build_cache", counting)
+    out = tmp_path / "cache"
+    args = [str(out), "--seqs", "00,01", "--kitti", str(root), "--num-points", "256"]
+    assert cache_mod.main(args) == 0 and built == ["00", "01"]
+    assert cache_mod.main(args) == 0 and built == ["00", "01"]          # both kept
+    (out / "01.npy").rename(out / "01.partial.npy")                     # as if cut off in 01
+    assert cache_mod.main(args) == 0 and built == ["00", "01", "01"]
+    assert cache_mod.main(args + ["--frames", "0:2"]) == 0 and built[-2:] == ["00", "01"]
+    assert len(CachedSequence(out / "00")) == 2
+    assert cache_mod.main(args + ["--frames", "0:2", "--force"]) == 0 and len(built) == 7
+    assert cache_mod.main(args + ["--frames", "0:2", "--num-points", "128"]) == 0 and len(built) == 9
