@@ -1,7 +1,7 @@
 // The trainer's kernels (kernels/batchnorm.hpp: BatchNorm + ReLU, and its fused max over k; the
-// dense layers' product, kernels/dense.hpp) on CPU float32 arrays of any DLPack framework (torch tensors pass without a copy), for
-// python/dslo_train/fast.py. The caller allocates every output; nothing is returned. The GIL is
-// released while they run.
+// dense layers' product, kernels/dense.hpp) on CPU float32 arrays of any DLPack framework (torch
+// tensors pass without a copy), for python/dslo_train/fast.py. The caller allocates every output;
+// nothing is returned. The GIL is released while they run.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/optional.h>
@@ -161,8 +161,10 @@ void linear(const In& x, const In& weight, const In& weight_t, std::optional<In>
     value_error("linear: a " + std::to_string(out) + " x " + std::to_string(in) +
                 " weight exceeds the kernel's " + std::to_string(kernels::kMaxProductFloats) +
                 " floats");
-  if (weight_t.ndim() != 2 || weight_t.shape(0) != x.shape(1) || weight_t.shape(1) != weight.shape(0))
-    value_error("linear: weight_t must be (" + std::to_string(in) + ", " + std::to_string(out) + ")");
+  if (weight_t.ndim() != 2 || weight_t.shape(0) != x.shape(1) ||
+      weight_t.shape(1) != weight.shape(0))
+    value_error("linear: weight_t must be (" + std::to_string(in) + ", " + std::to_string(out) +
+                ")");
   if (bias && (bias->ndim() != 1 || bias->shape(0) != weight.shape(0)))
     value_error("linear: bias must be (" + std::to_string(out) + ",)");
   if (y.ndim() != 2 || y.shape(0) != x.shape(0) || y.shape(1) != weight.shape(0))
