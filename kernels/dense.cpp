@@ -215,6 +215,77 @@ void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const 
                   [&](Team& team) { mlp_parallel(y, ld_y, x, ld_x, rows, m, act, scratch, team); });
 }
 
+namespace {
+
+// Rows per libxsmm call within a chunk (K of the JIT kernel): 64-512 ran alike on a Zen 5 core.
+constexpr int kGradientBlockRows = 256;
+
+// out x in of a chunk of n rows: p [=] dy^T x (accumulate: +=).
+void weight_gradient_chunk(float* p, const float* dy, const float* x, int n, int out, int in) {
+#if defined(DSLO_HAVE_LIBXSMM)
+  // Row-major dw (out, in) is, column-major, C (in x out, ldc in) = A (in x n, lda in: x's rows
+  // as columns) B^T, where B (out x n, ldb out) column-major is dy's rows as columns: the JIT
+  // kernel reads B transposed (TRANS_B), so neither operand is copied.
+  bool done = true;
+  for (int r0 = 0; r0 < n; r0 += kGradientBlockRows) {
+    const int k = std::min(kGradientBlockRows, n - r0);
+    const libxsmm_blasint lda = in, ldb = out, ldc = in;
+    const float alpha = 1.f, beta = r0 == 0 ? 0.f : 1.f;
+    const int flags = LIBXSMM_GEMM_FLAG_TRANS_B;
+    const libxsmm_smmfunction kernel =
+        libxsmm_smmdispatch(in, out, k, &lda, &ldb, &ldc, &alpha, &beta, &flags, nullptr);
+    if (kernel == nullptr) {
+      done = false;  // libxsmm declined a block's shape: Eigen's product for the whole chunk
+      break;
+    }
+    kernel(x + sz(r0) * sz(in), dy + sz(r0) * sz(out), p);
+  }
+  if (done) return;
+#endif
+  using Map = Eigen::Map<const RowMajor>;
+  Eigen::Map<RowMajor> P(p, out, in);
+  P.noalias() = Map(dy, n, out).transpose() * Map(x, n, in);
+}
+
+int gradient_chunks(int rows) { return (rows + kGradientChunkRows - 1) / kGradientChunkRows; }
+
+}  // namespace
+
+std::size_t linear_weight_gradient_scratch_floats(int rows, int out, int in) {
+  return sz(std::max(0, gradient_chunks(std::max(rows, 1)) - 1)) * sz(std::max(out, 0)) *
+         sz(std::max(in, 0));
+}
+
+void linear_weight_gradient(float* dw, const float* dy, const float* x, int rows, int out, int in,
+                            float* scratch, int num_threads) {
+  if (rows < 1 || out < 1 || in < 1)
+    throw std::invalid_argument("dslo::kernels::linear_weight_gradient: need rows, out, in >= 1");
+  const int chunks = gradient_chunks(rows);
+  const std::size_t size = sz(out) * sz(in);
+  parallel_for(chunks, num_threads, [&](int c, int) {
+    const int r0 = c * kGradientChunkRows, n = std::min(kGradientChunkRows, rows - r0);
+    float* p = c == 0 ? dw : scratch + sz(c - 1) * size;
+    weight_gradient_chunk(p, dy + sz(r0) * sz(out), x + sz(r0) * sz(in), n, out, in);
+  });
+  for (int c = 1; c < chunks; ++c) {
+    const float* __restrict p = scratch + sz(c - 1) * size;
+    float* __restrict d = dw;
+    for (std::size_t e = 0; e < size; ++e) d[e] += p[e];
+  }
+}
+
+void linear_weight_gradient_reference(float* dw, const float* dy, const float* x, int rows,
+                                      int out, int in) {
+  for (int o = 0; o < out; ++o)
+    for (int i = 0; i < in; ++i) {
+      double acc = 0.0;
+      for (int r = 0; r < rows; ++r)
+        acc += static_cast<double>(dy[sz(r) * sz(out) + sz(o)]) *
+               static_cast<double>(x[sz(r) * sz(in) + sz(i)]);
+      dw[sz(o) * sz(in) + sz(i)] = static_cast<float>(acc);
+    }
+}
+
 void dense_reference(float* y, const float* x, int ld_x, int rows, const Dense& w, Activation act) {
   for (int r = 0; r < rows; ++r)
     for (int o = 0; o < w.out; ++o) {

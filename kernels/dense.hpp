@@ -119,6 +119,31 @@ void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const 
 void mlp_parallel(float* y, int ld_y, const float* x, int ld_x, int rows, const Mlp& m,
                   Activation act, float* scratch, Team& team);
 
+// ---- Training (python/dslo_train/fast.py, through the bindings): the weight gradient ----------
+
+/// Rows per chunk of linear_weight_gradient(): each chunk's partial sum is computed on its own
+/// and the chunks are added in chunk order, so the result does not depend on the thread count.
+constexpr int kGradientChunkRows = 4096;
+
+/// Floats of scratch linear_weight_gradient() needs: one (out, in) partial a chunk after the first.
+std::size_t linear_weight_gradient_scratch_floats(int rows, int out, int in);
+
+/// Parallel over fixed chunks of kGradientChunkRows rows: the weight gradient of linear(),
+///   dw (out, in) = dy (rows, out)^T x (rows, in),   all three contiguous row-major,
+/// chunk 0 into dw, chunk c > 0 into scratch, then dw += chunk 1, chunk 2, ... in order
+/// (bit-identical for any num_threads). In a libxsmm build each chunk runs JIT kernels that read
+/// dy transposed in place (LIBXSMM_GEMM_FLAG_TRANS_B) over sub-blocks of rows, accumulating in
+/// the chunk's sum: 135-195 GFLOP/s on a Zen 5 core at the trainer's shapes, where torch's MKL
+/// and Eigen's products of the same reduction ran at 60-100 (python/README.md, "Trainer
+/// throughput"); else, or where libxsmm declines the shape, Eigen's product (which may allocate
+/// its blocks: training only, never in a frame). rows >= 1, out, in >= 1.
+void linear_weight_gradient(float* dw, const float* dy, const float* x, int rows, int out, int in,
+                            float* scratch, int num_threads);
+
+/// Plain serial reference of linear_weight_gradient(): double accumulation. dw (out, in).
+void linear_weight_gradient_reference(float* dw, const float* dy, const float* x, int rows,
+                                      int out, int in);
+
 /// Plain serial reference of dense(): triple loop in double accumulation. y (rows, w.out)
 /// contiguous, x (rows, ld_x). Allocates nothing.
 void dense_reference(float* y, const float* x, int ld_x, int rows, const Dense& w, Activation act);

@@ -94,6 +94,8 @@ def group_of(name: str) -> str:
         name = name[len(prefix):]
     if "batch_norm" in name or "BatchNorm" in name:
         return "BatchNorm fwd+bwd"
+    if "_LibraryLinear" in name:   # dslo_train.fast's products through the library's kernels
+        return "matrix products"
     if name in _BACKWARD_NODE:
         return _BACKWARD_NODE[name]
     op = name[len("aten::"):] if name.startswith("aten::") else None

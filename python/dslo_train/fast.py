@@ -23,12 +23,13 @@ and every parameter's gradient against the reference's autograd):
   never written, only its maximum and the first row reaching it (torch's max picks the first
   too); the backward sends the gradient to that row without building the dense (B, n, k, C)
   gradient of the max. The same values; the gradient sums change order only.
-- Optionally (use_library_products; `train.py --products library`), the MLPs' products x W^T and
-  the backward's dy W through the library's dense product (kernels/dense.hpp: libxsmm JIT kernels,
-  `dslo.linear`), the weight gradient as (x^T dy)^T through torch. Which is faster depends on the
-  machine: on a Zen 5 core torch's MKL products ran at 45-80 GFLOP/s at these shapes and the
-  library's at 94-170; on the earlier Zen 3 machines torch's reached ~95-150 and libxsmm's 75-84
-  (python/README.md, "Trainer throughput"). Off by default. The same sums, in another order.
+- Optionally (use_library_products; `train.py --products library`), the MLPs' products x W^T,
+  the backward's dy W and the weight gradient dy^T x through the library's kernels
+  (kernels/dense.hpp: libxsmm JIT kernels, `dslo.linear`, `dslo.linear_weight_gradient`).
+  Which is faster depends on the machine: on a Zen 5 core torch's MKL products ran at 45-80
+  GFLOP/s at these shapes and the library's at 94-195; on the earlier Zen 3 machines torch's
+  reached ~95-150 and libxsmm's 75-84 (python/README.md, "Trainer throughput"). Off by default.
+  The same sums, in another order.
 
 Only MLP (the 1x1-convolution stacks) changes class; parameters, buffers and names stay, so a
 checkpoint of an accelerated model is a checkpoint of the reference model.
@@ -80,10 +81,10 @@ _MAX_PRODUCT_FLOATS = 32768
 
 class _LibraryLinear(torch.autograd.Function):
     """acc + x W^T + b on x (m, in) float32, W (out, in), b (out) or None, acc (m, out) or None:
-    the forward and the input gradient dy W through the library's product, the weight gradient
-    (x^T dy)^T and the bias gradient through torch. (x^T dy)^T rather than autograd's dy^T x: for
-    the narrow inputs (3-10 channels over 10^4-10^5 rows) torch's MKL ran that layout 4-5x faster
-    on the Zen 5 machine (python/README.md, "Trainer throughput")."""
+    the forward, the input gradient dy W and the weight gradient dy^T x through the library's
+    kernels (kernels/dense.hpp: linear, linear_weight_gradient), the bias gradient through torch.
+    The weight gradient's reduction over 10^3-10^5 rows ran at 135-195 GFLOP/s through libxsmm on
+    a Zen 5 core against 60-77 through torch's MKL (python/README.md, "Trainer throughput")."""
 
     @staticmethod
     def forward(ctx, x, weight, bias, acc):
@@ -112,7 +113,8 @@ class _LibraryLinear(torch.autograd.Function):
             dx = dy.new_empty(dy.shape[0], w.shape[1])
             _products.linear(dy, wt, w, None, dx, num_threads=torch.get_num_threads())
         if ctx.needs_input_grad[1]:
-            dw = x.t().mm(dy).t()
+            dw = torch.empty_like(w)
+            _products.linear_weight_gradient(dy, x, dw, num_threads=torch.get_num_threads())
         if ctx.has_bias and ctx.needs_input_grad[2]:
             db = dy.sum(dim=0)
         if ctx.has_acc and ctx.needs_input_grad[3]:

@@ -649,3 +649,44 @@ TEST_CASE("dense kernels leave the caller's OpenMP thread count alone") {
     CHECK(omp_get_max_threads() == before);
   }
 }
+
+TEST_CASE("linear_weight_gradient matches its reference, is thread-count independent") {
+  // Rows below, at and past one libxsmm block (256) and one chunk (kGradientChunkRows), narrow
+  // and wide inputs (the trainer's first layers take 3-10 channels).
+  const auto [rows, out, in] = GENERATE(table<int, int, int>({{1, 8, 3},
+                                                              {255, 64, 64},
+                                                              {257, 24, 10},
+                                                              {k::kGradientChunkRows, 128, 3},
+                                                              {k::kGradientChunkRows + 1, 64, 131},
+                                                              {9001, 64, 128}}));
+  INFO("rows " << rows << ", " << out << " x " << in);
+  const auto dy = k::test::random_values(u(rows) * u(out), 31u);
+  const auto x = k::test::random_values(u(rows) * u(in), 32u);
+  std::vector<float> want(u(out) * u(in));
+  k::linear_weight_gradient_reference(want.data(), dy.data(), x.data(), rows, out, in);
+  // A sum of `rows` O(1) products: float errs by ~sqrt(rows) * 6e-8 of its terms' scale.
+  const double tol = 1e-5 * std::sqrt(static_cast<double>(rows));
+  std::vector<float> scratch(k::linear_weight_gradient_scratch_floats(rows, out, in), kUntouched);
+  std::vector<float> first;
+  for (const int threads : {1, 2, 3}) {
+    std::vector<float> dw(want.size(), kUntouched);
+    k::linear_weight_gradient(dw.data(), dy.data(), x.data(), rows, out, in, scratch.data(),
+                              threads);
+    if (threads == 1) {
+      check_close(dw, want, tol);
+      first = dw;
+    } else {
+      CHECK(dw == first);
+    }
+  }
+  CHECK(k::linear_weight_gradient_scratch_floats(rows, out, in) ==
+        u((rows - 1) / k::kGradientChunkRows) * u(out) * u(in));
+}
+
+TEST_CASE("linear_weight_gradient refuses empty shapes") {
+  std::vector<float> dw(4), dy(4), x(4);
+  CHECK_THROWS_AS(k::linear_weight_gradient(dw.data(), dy.data(), x.data(), 0, 2, 2, nullptr, 1),
+                  std::invalid_argument);
+  CHECK_THROWS_AS(k::linear_weight_gradient(dw.data(), dy.data(), x.data(), 2, 0, 2, nullptr, 1),
+                  std::invalid_argument);
+}

@@ -37,6 +37,8 @@ def test_group_of_names():
     assert bench.group_of("aten::max") == "max/reductions"
     assert bench.group_of("aten::cat") == "cat/copy"
     assert bench.group_of("Optimizer.step#Adam.step") == "optimizer"
+    assert bench.group_of("_LibraryLinearBackward") == "matrix products"
+    assert bench.group_of("autograd::engine::evaluate_function: _LibraryLinear") == "matrix products"
     assert bench.group_of("aten::mul") == "other"
 
 

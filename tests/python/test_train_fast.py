@@ -225,6 +225,27 @@ def test_library_linear_names_a_bad_shape():
 
 
 @needs_bindings
+def test_library_weight_gradient_matches_float64_and_names_a_bad_shape():
+    """dslo.linear_weight_gradient over more rows than one of its chunks (4096), against float64,
+    the same for 1 and 2 threads; a wrong shape is named."""
+    import dslo
+    g = torch.Generator().manual_seed(3)
+    dy, x = torch.randn(5000, 24, generator=g), torch.randn(5000, 10, generator=g)
+    want = dy.double().t() @ x.double()
+    dws = []
+    for threads in (1, 2):
+        dw = torch.empty(24, 10)
+        dslo.linear_weight_gradient(dy, x, dw, num_threads=threads)
+        dws.append(dw)
+    torch.testing.assert_close(dws[0].double(), want, rtol=1e-5, atol=1e-3)
+    assert torch.equal(dws[0], dws[1])
+    with pytest.raises(ValueError, match="dy must be"):
+        dslo.linear_weight_gradient(torch.randn(4, 24), x, torch.empty(24, 10))
+    with pytest.raises(ValueError, match="dw must be"):
+        dslo.linear_weight_gradient(dy, x, torch.empty(10, 24))
+
+
+@needs_bindings
 def test_fused_batchnorm_relu_matches_float64_and_updates_running_stats():
     import copy
     import torch.nn.functional as F

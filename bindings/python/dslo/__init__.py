@@ -40,6 +40,7 @@ from ._dslo import (  # noqa: F401
     fps,
     knn,
     linear,
+    linear_weight_gradient,
 )
 
 

@@ -175,6 +175,26 @@ void linear(const In& x, const In& weight, const In& weight_t, std::optional<In>
                           accumulate, num_threads);
 }
 
+/// dw (out, in) = dy (m, out)^T x (m, in): the weight gradient of linear()
+/// (kernels::linear_weight_gradient: libxsmm where the library was built with it, fixed chunks).
+void linear_weight_gradient(const In& dy, const In& x, Out dw, int num_threads) {
+  if (x.ndim() != 2 || x.shape(0) < 1 || x.shape(1) < 1 || x.shape(0) >= (std::size_t{1} << 31) ||
+      x.shape(1) >= (std::size_t{1} << 20))
+    value_error("linear_weight_gradient: x must be a non-empty (m, in) float32 array");
+  const int m = static_cast<int>(x.shape(0)), in = static_cast<int>(x.shape(1));
+  if (dy.ndim() != 2 || dy.shape(0) != x.shape(0) || dy.shape(1) < 1 ||
+      dy.shape(1) >= (std::size_t{1} << 20))
+    value_error("linear_weight_gradient: dy must be (" + std::to_string(m) + ", out), out >= 1");
+  const int out = static_cast<int>(dy.shape(1));
+  if (dw.ndim() != 2 || dw.shape(0) != dy.shape(1) || dw.shape(1) != x.shape(1))
+    value_error("linear_weight_gradient: dw must be (" + std::to_string(out) + ", " +
+                std::to_string(in) + ")");
+  std::vector<float> scratch(kernels::linear_weight_gradient_scratch_floats(m, out, in));
+  nb::gil_scoped_release release;
+  kernels::linear_weight_gradient(dw.data(), dy.data(), x.data(), m, out, in, scratch.data(),
+                                  num_threads);
+}
+
 }  // namespace
 
 void bind_training(nb::module_& m) {
@@ -182,6 +202,10 @@ void bind_training(nb::module_& m) {
         "accumulate"_a = false, "num_threads"_a = 0,
         "y (m, out) = x (m, in) weight^T (+ bias), or y += that with accumulate: the engine's "
         "dense product; weight_t (in, out) is weight transposed (contiguous)");
+  m.def("linear_weight_gradient", &linear_weight_gradient, "dy"_a, "x"_a, "dw"_a, nb::kw_only(),
+        "num_threads"_a = 0,
+        "dw (out, in) = dy (m, out)^T x (m, in): the weight gradient of linear (fixed chunks of "
+        "rows added in order: the same result for any num_threads)");
   m.def("batchnorm_relu_forward", &forward, "x"_a, "weight"_a, "bias"_a, "eps"_a, "y"_a, "mean"_a,
         "var"_a, "invstd"_a, nb::kw_only(), "num_threads"_a = 0,
         "BatchNorm with batch statistics, then ReLU, over the rows of x (m, c): writes y (m, c) "
