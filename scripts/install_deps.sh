@@ -8,9 +8,11 @@ root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 # linked into libdslo.so) is its matrix product where found (DSLO_WITH_LIBXSMM; Eigen's without);
 # Catch2 the tests; PCL only the optional PCL adapter (dslo_pcl), dslo_run's .pcd/.ply input and
 # their tests; clang and its runtimes (libFuzzer, the sanitizers) the fuzz targets (scripts/fuzz.sh,
-# the fuzz.smoke test).
+# the fuzz.smoke test); tcmalloc the trainer's heap allocator (scripts/train_default_model.sh
+# preloads it: glibc's returns the large activations' pages to the kernel every step).
 apt_packages=(build-essential cmake ninja-build pkg-config libeigen3-dev libomp-dev nlohmann-json3-dev
-              libxsmm-dev catch2 libpcl-dev python3-venv clang libclang-rt-14-dev)
+              libxsmm-dev catch2 libpcl-dev python3-venv clang libclang-rt-14-dev
+              libtcmalloc-minimal4)
 missing=()
 for p in "${apt_packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -40,6 +40,9 @@
 #   PRODUCTS=library                               the MLPs' products through the library's dense
 #                                                  kernel (--products; default torch: faster on
 #                                                  some machines, python/README.md)
+#   MALLOC=glibc                                   the heap allocator (default tcmalloc, preloaded
+#                                                  where libtcmalloc_minimal.so.4 is installed:
+#                                                  x1.08-1.15 a step, python/README.md)
 #   EMA=0.998                                      keep a moving average of the weights (decay a
 #                                                  step; dslo_train.ema), scored and saved as
 #                                                  $RUN/ema.pt (default 0: none, the shipped recipe)
@@ -120,6 +123,17 @@ if (( nproc > 1 )); then
   launch=(.venv/bin/torchrun --standalone --nproc_per_node="$nproc" -m dslo_train)
 else
   launch=($py -m dslo_train)
+fi
+# The trainer's allocator (inherited by torchrun's workers; the run's log records it as "malloc").
+if [[ ${MALLOC:-tcmalloc} == tcmalloc ]]; then
+  tcmalloc=$(/sbin/ldconfig -p 2>/dev/null | awk '/libtcmalloc_minimal\.so\.4 /{print $NF; exit}')
+  if [[ -n $tcmalloc ]]; then
+    launch=(env LD_PRELOAD="$tcmalloc${LD_PRELOAD:+:$LD_PRELOAD}" "${launch[@]}")
+  else
+    echo "[train] libtcmalloc_minimal.so.4 not found (scripts/install_deps.sh installs it): glibc's malloc" >&2
+  fi
+elif [[ $MALLOC != glibc ]]; then
+  echo "[train] MALLOC must be tcmalloc or glibc, got '$MALLOC'" >&2; exit 2
 fi
 init=()
 [[ -n ${INIT-models/dslo_default.safetensors} ]] && init=(--init-weights "${INIT-models/dslo_default.safetensors}")

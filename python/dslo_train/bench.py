@@ -306,14 +306,21 @@ def run_variants(names: list, cfg: dict, chain: int, batches: list, warmup: int,
     Wall and process CPU time are both recorded."""
     bsz = len(batches[0]["points"])
     order = list(names)
-    results = {n: {"variant": n, "times": [], "cpu": [], "losses": []} for n in names}
+    results = {n: {"variant": n, "times": [], "cpu": [], "sys": [], "faults": [], "losses": []}
+               for n in names}
     built = {}
 
     def timed(n, b):
+        u0 = resource.getrusage(resource.RUSAGE_SELF)
         t0, c0 = time.perf_counter(), time.process_time()
         loss = built[n](b)
         results[n]["times"].append(time.perf_counter() - t0)
         results[n]["cpu"].append(time.process_time() - c0)
+        u1 = resource.getrusage(resource.RUSAGE_SELF)
+        # The kernel's share of the step: mostly page faults of fresh allocations (first touch of
+        # pages the allocator got from the kernel), which depend on the heap allocator (malloc).
+        results[n]["sys"].append(u1.ru_stime - u0.ru_stime)
+        results[n]["faults"].append(u1.ru_minflt - u0.ru_minflt)
         results[n]["losses"].append(loss)
 
     def warm(n):
@@ -340,6 +347,8 @@ def run_variants(names: list, cfg: dict, chain: int, batches: list, warmup: int,
         first = results[names[0]]
         row = {"variant": n, "step_s_median": med, "step_s": [round(t, 4) for t in res["times"]],
                "cpu_s_median": statistics.median(res["cpu"]) if res["cpu"] else float("nan"),
+               "sys_s_median": statistics.median(res["sys"]) if res["sys"] else float("nan"),
+               "minor_faults_median": statistics.median(res["faults"]) if res["faults"] else float("nan"),
                "samples_per_s": bsz / med, "loss_last": res["losses"][-1] if res["losses"] else None,
                "interleaved": interleave}
         if first["times"] and len(first["times"]) == len(res["times"]):
@@ -399,7 +408,8 @@ def run(argv=None) -> dict:
               "config": args.config, "chain": args.chain, "batch": args.batch, "threads": args.threads,
               "warmup": args.warmup, "steps": args.steps, "device": str(device), "data": source,
               "data_load_s_per_sample": load_s, "peak_rss_mb_after_data": peak_rss_mb(), "cpu_count": os.cpu_count(), "loadavg_start": loadavg,
-              "torch": torch.__version__, "python": platform.python_version(), "variants": []}
+              "torch": torch.__version__, "python": platform.python_version(),
+              "malloc": train_mod.malloc_in_use(), "variants": []}
     result["variants"] = run_variants(names, cfg, args.chain, batches, args.warmup, args.steps,
                                       args.profile_steps, device, args.seed, not args.sequential)
     try:
@@ -415,14 +425,16 @@ def format_result(r: dict) -> str:
              f"{r['threads']} thread(s), {r['device']}; {r['warmup']} warm-up + {r['steps']} timed steps",
              f"data: {r['data']} ({r['data_load_s_per_sample']:.3f} s a sample to load, not in the step)",
              f"date {r['date']}, load average {r['loadavg_start']} -> {r['loadavg_end']}, "
-             f"{r['cpu_count']} CPUs, torch {r['torch']}"]
+             f"{r['cpu_count']} CPUs, torch {r['torch']}, malloc {r.get('malloc', 'unknown')}"]
     base = r["variants"][0]["samples_per_s"] if r["variants"] else None
     for v in r["variants"]:
         lines.append("")
         paired = (f", paired x{v['speedup_vs_first_paired']:.2f} wall / x{v['cpu_speedup_vs_first_paired']:.2f} CPU"
                   if "speedup_vs_first_paired" in v else "")
         lines.append(f"[{v['variant']}] {v['samples_per_s']:.3f} samples/s (median step {v['step_s_median']:.3f} s, "
-                     f"CPU {v['cpu_s_median']:.3f} s; steps {v['step_s']}), x{v['samples_per_s'] / base:.2f} of "
+                     f"CPU {v['cpu_s_median']:.3f} s, of it in the kernel {v['sys_s_median']:.3f} s, "
+                     f"{v['minor_faults_median']:.0f} page faults; steps {v['step_s']}), "
+                     f"x{v['samples_per_s'] / base:.2f} of "
                      f"{r['variants'][0]['variant']}{paired}, peak RSS {v['peak_rss_mb']:.0f} MB"
                      f"{' (process so far)' if v.get('interleaved') else ''}")
         p = v.get("profile")

@@ -194,6 +194,23 @@ def rss_mb() -> float:
         return 0.0
 
 
+def malloc_in_use() -> str:
+    """The process's heap allocator: "tcmalloc" or "jemalloc" when one is loaded (LD_PRELOAD, as
+    scripts/train_default_model.sh does), else "glibc". It matters for the trainer's speed: glibc
+    returns every freed block above 32 MiB (its mmap threshold's limit) to the kernel, so each
+    step's large activations are fresh pages again, faulted and zeroed on first touch
+    (python/README.md, "Trainer throughput")."""
+    try:
+        with open("/proc/self/maps") as f:
+            maps = f.read()
+    except OSError:
+        return "unknown"
+    for name in ("tcmalloc", "jemalloc"):
+        if f"lib{name}" in maps:
+            return name
+    return "glibc"
+
+
 def lr_at_epoch(epoch: int, base: float, decay: float, every: int, floor: float) -> float:
     """docs/network.md: lr 1e-3 decayed x0.7 every 26 epochs, to 1e-5 (a floor, not a stop)."""
     return max(base * decay ** (epoch // every), floor)
@@ -538,7 +555,8 @@ def main(argv=None) -> int:
     log({"event": "start", "config": cfg, "train_samples": len(train_set), "chain": args.chain,
          "train_seqs": [s.name for s in train_set.sequences],
          "val_samples": len(val_set) if val_set else 0, "world_size": world, "device": str(device),
-         "params": sum(p.numel() for p in model.parameters()), "args": vars(args), **paths})
+         "params": sum(p.numel() for p in model.parameters()), "malloc": malloc_in_use(),
+         "args": vars(args), **paths})
 
     last_ckpt = time.perf_counter()
     description = (f"dslo_train: config {args.config}, chain {args.chain}"

@@ -1,7 +1,16 @@
 """dslo_train.bench on its smallest setting: the fields exist (no timing asserts)."""
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
 
 from dslo_train import bench
+from dslo_train.train import malloc_in_use
+
+_TCMALLOC = Path("/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4")
 
 
 def test_bench_smallest_setting_reports_every_field(capsys):
@@ -10,13 +19,15 @@ def test_bench_smallest_setting_reports_every_field(capsys):
     assert bench.main(argv) == 0
     r = json.loads(capsys.readouterr().out)
     for key in ("date", "command", "config", "chain", "batch", "threads", "data", "data_load_s_per_sample",
-                "loadavg_start", "loadavg_end", "peak_rss_mb", "peak_rss_mb_after_data", "variants"):
+                "loadavg_start", "loadavg_end", "peak_rss_mb", "peak_rss_mb_after_data", "malloc",
+                "variants"):
         assert key in r, key
     assert r["chain"] == 2 and r["batch"] == 1 and r["threads"] == 1
     assert r["data"].startswith("synthetic")
     (v,) = r["variants"]
     assert v["variant"] == "baseline"
     assert v["samples_per_s"] > 0 and v["step_s_median"] > 0 and len(v["step_s"]) == 1
+    assert v["sys_s_median"] >= 0 and v["minor_faults_median"] >= 0
     assert v["peak_rss_mb"] > 0 and v["loss_last"] == v["loss_last"]   # finite, not NaN
     p = v["profile"]
     assert set(p["shares"]) == set(bench.GROUPS)
@@ -69,3 +80,18 @@ def test_variants_are_timed_interleaved_with_paired_ratios(capsys, monkeypatch):
     calls.clear()
     assert bench.main(argv + ["--sequential"]) == 0
     assert calls == ["baseline", "baseline", "fast", "fast"]
+
+
+def test_malloc_in_use_names_the_allocator():
+    """glibc in this process (pytest preloads nothing); tcmalloc in a child that preloads it, as
+    scripts/train_default_model.sh does (scripts/install_deps.sh installs the library)."""
+    assert malloc_in_use() in ("glibc", "tcmalloc", "jemalloc")
+    if "LD_PRELOAD" not in os.environ:
+        assert malloc_in_use() == "glibc"
+    if not _TCMALLOC.exists():
+        pytest.skip(f"{_TCMALLOC} not installed")
+    env = dict(os.environ, LD_PRELOAD=str(_TCMALLOC))
+    out = subprocess.run([sys.executable, "-c", "from dslo_train.train import malloc_in_use; "
+                          "print(malloc_in_use())"], env=env, capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "tcmalloc"
