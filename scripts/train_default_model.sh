@@ -37,9 +37,10 @@
 #   LOSS_WEIGHTS=initial                           a run from INIT starts the loss's s_t, s_q at
 #                                                  (0, -2.5), as phases 2 and 3 did (--loss-weights;
 #                                                  default equilibrium: where the loss is lowest)
-#   PRODUCTS=library                               the MLPs' products through the library's dense
-#                                                  kernel (--products; default torch: faster on
-#                                                  some machines, python/README.md)
+#   PRODUCTS=library                               the MLPs' products through the library's
+#                                                  kernels, or torch's (--products; default auto:
+#                                                  whichever a short probe at the start times
+#                                                  faster on this machine, python/README.md)
 #   MALLOC=glibc                                   the heap allocator (default tcmalloc, preloaded
 #                                                  where libtcmalloc_minimal.so.4 is installed:
 #                                                  x1.08-1.15 a step, python/README.md)
@@ -144,7 +145,7 @@ if [[ -z ${AVERAGE:-} ]]; then
     --skip-missing --resume --keep-checkpoints --lr "${LR:-1e-4}" --mirror "${MIRROR:-0.5}" --time-budget "${BUDGET:-5400}" \
     --chain "${CHAIN:-6}" --epoch-samples "${EPOCH_SAMPLES:-4000}" --lr-decay-epochs "${LR_DECAY_EPOCHS:-8}" --warmup-steps "${WARMUP:-0}" \
     --chain-rotation-weight "${CHAIN_ROT:-0}" --loss-weights "${LOSS_WEIGHTS:-equilibrium}" \
-    --products "${PRODUCTS:-torch}" \
+    --products "${PRODUCTS:-auto}" \
     --max-rss-mb "${MAX_RSS_MB:-8000}" --max-vm-gb "${MAX_VM_GB:-16}" --ema "${EMA:-0}" "${init[@]}" \
     $([[ ${TEMPORAL:-1} == 0 ]] && echo --no-temporal)
 fi

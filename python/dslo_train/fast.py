@@ -23,13 +23,13 @@ and every parameter's gradient against the reference's autograd):
   never written, only its maximum and the first row reaching it (torch's max picks the first
   too); the backward sends the gradient to that row without building the dense (B, n, k, C)
   gradient of the max. The same values; the gradient sums change order only.
-- Optionally (use_library_products; `train.py --products library`), the MLPs' products x W^T,
-  the backward's dy W and the weight gradient dy^T x through the library's kernels
+- Where faster (use_library_products; `train.py --products auto|library`), the MLPs' products
+  x W^T, the backward's dy W and the weight gradient dy^T x through the library's kernels
   (kernels/dense.hpp: libxsmm JIT kernels, `dslo.linear`, `dslo.linear_weight_gradient`).
   Which is faster depends on the machine: on a Zen 5 core torch's MKL products ran at 45-80
   GFLOP/s at these shapes and the library's at 94-195; on the earlier Zen 3 machines torch's
-  reached ~95-150 and libxsmm's 75-84 (python/README.md, "Trainer throughput"). Off by default.
-  The same sums, in another order.
+  reached ~95-150 and libxsmm's 75-84 (python/README.md, "Trainer throughput"), so the trainer
+  times both at the start (library_products_faster). The same sums, in another order.
 
 Only MLP (the 1x1-convolution stacks) changes class; parameters, buffers and names stay, so a
 checkpoint of an accelerated model is a checkpoint of the reference model.
@@ -72,6 +72,55 @@ def use_library_products(enabled: bool = True) -> bool:
     else:
         _products = None
     return previous
+
+
+# (rows, in, out) of the trainer's layers that `library_products_faster` times: a sim2048 step's
+# largest products (python/README.md, "Trainer throughput").
+_PROBE_SHAPES = ((16384, 64, 128), (12288, 128, 64), (16384, 3, 128))
+
+
+def library_products_faster(repeats: int = 5) -> tuple:
+    """Whether the library's products (use_library_products) beat torch's on this machine: one
+    layer's forward, input gradient and weight gradient at each of _PROBE_SHAPES, both ways,
+    alternated, the median of `repeats` rounds, at torch's thread count (~0.1-0.3 s in all). What
+    `python -m dslo_train --products auto` decides by: on a Zen 5 core torch's MKL products ran at
+    45-82 GFLOP/s and the library's at 94-195, on the Zen 3 machines of earlier sessions torch's
+    reached ~95-150 and libxsmm's 75-84. -> (library faster, {"torch": s, "library": s} a round).
+    Needs the bindings (ImportError otherwise)."""
+    import statistics
+    import time
+    import dslo
+    threads = torch.get_num_threads()
+    g = torch.Generator().manual_seed(0)
+    cases = []
+    for rows, n_in, n_out in _PROBE_SHAPES:
+        x, dy = torch.randn(rows, n_in, generator=g), torch.randn(rows, n_out, generator=g)
+        w = torch.randn(n_out, n_in, generator=g)
+        cases.append((x, dy, w, w.t().contiguous(), torch.empty(rows, n_out),
+                      torch.empty(rows, n_in), torch.empty(n_out, n_in)))
+
+    def with_torch():
+        for x, dy, w, _, _, _, _ in cases:
+            torch.mm(x, w.t())
+            torch.mm(dy, w)
+            torch.mm(dy.t(), x)
+
+    def with_library():
+        for x, dy, w, wt, y, dx, dw in cases:
+            dslo.linear(x, w, wt, None, y, num_threads=threads)
+            dslo.linear(dy, wt, w, None, dx, num_threads=threads)
+            dslo.linear_weight_gradient(dy, x, dw, num_threads=threads)
+
+    times = {"torch": [], "library": []}
+    with torch.no_grad():
+        with_torch(), with_library()             # first calls: JIT, page faults
+        for _ in range(repeats):
+            for name, fn in (("torch", with_torch), ("library", with_library)):
+                t0 = time.perf_counter()
+                fn()
+                times[name].append(time.perf_counter() - t0)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return med["library"] < med["torch"], med
 
 
 # The library's product takes weights of at most this many floats (kernels::kMaxProductFloats);

@@ -49,15 +49,18 @@ def speed_up(model: DSLO, device, selection: str = "auto", layers: str = "fast",
     the library's kernels when the bindings import), "reference": dslo_ref's; products
     "library": the fast layers' MLP products through the library's dense kernel
     (dslo_train.fast.use_library_products; needs the bindings, the fast layers and the CPU),
-    "torch": torch's. -> what was chosen, for the log."""
+    "torch": torch's, "auto": the library's where the bindings import, the layers are fast, the
+    device is the CPU and dslo_train.fast.library_products_faster times them faster than torch's
+    on this machine (the same function either way, summed in another order). -> what was chosen,
+    for the log (with products "auto", also the probe's seconds a round)."""
     from dslo_ref import selection as sel
-    from .fast import accelerate, use_fused_batchnorm, use_library_products
+    from .fast import accelerate, library_products_faster, use_fused_batchnorm, use_library_products
     if selection not in ("auto", "native", "torch"):
         raise ValueError(f"--selection must be auto, native or torch, got {selection!r}")
     if layers not in ("fast", "reference"):
         raise ValueError(f"--layers must be fast or reference, got {layers!r}")
-    if products not in ("torch", "library"):
-        raise ValueError(f"--products must be torch or library, got {products!r}")
+    if products not in ("torch", "library", "auto"):
+        raise ValueError(f"--products must be torch, library or auto, got {products!r}")
     if products == "library" and (layers != "fast" or torch.device(device).type != "cpu"):
         raise ValueError("--products library needs --layers fast on the CPU")
     native = selection == "native" or (selection == "auto" and torch.device(device).type == "cpu")
@@ -80,6 +83,19 @@ def speed_up(model: DSLO, device, selection: str = "auto", layers: str = "fast",
             pass
     if not fused:
         use_fused_batchnorm(False)
+    probe = None
+    if products == "auto":
+        products = "torch"
+        if layers == "fast" and torch.device(device).type == "cpu":
+            try:
+                faster, probe = library_products_faster()
+                if is_distributed():   # every process the same products: rank 0's probe decides
+                    flag = torch.tensor([int(faster)])
+                    dist.broadcast(flag, 0)
+                    faster = bool(flag.item())
+                products = "library" if faster else "torch"
+            except ImportError:
+                pass
     if products == "library":
         try:
             use_library_products(True)
@@ -87,8 +103,11 @@ def speed_up(model: DSLO, device, selection: str = "auto", layers: str = "fast",
             raise ImportError("--products library needs the bindings: bash scripts/install_bindings.sh")
     else:
         use_library_products(False)
-    return {"selection": "native" if native else "torch", "layers": layers,
-            "batchnorm": "fused" if fused else "torch", "products": products}
+    chosen = {"selection": "native" if native else "torch", "layers": layers,
+              "batchnorm": "fused" if fused else "torch", "products": products}
+    if probe is not None:
+        chosen["products_probe_s"] = {k: round(v, 4) for k, v in probe.items()}
+    return chosen
 
 
 def named_config(name: str) -> dict:
@@ -430,10 +449,12 @@ def parse_args(argv=None):
                          "and the device is the CPU) or dslo_ref's torch code; the same indices")
     ap.add_argument("--layers", default="fast", choices=("fast", "reference"),
                     help="dslo_train.fast's forward (split first layers) or dslo_ref's; the same function")
-    ap.add_argument("--products", default="torch", choices=("torch", "library"),
-                    help="the fast layers' MLP products (forward and input gradient) through torch or the "
-                         "library's dense kernel (dslo_train.fast.use_library_products): which is faster "
-                         "depends on the machine (python/README.md, Trainer throughput); the same function")
+    ap.add_argument("--products", default="auto", choices=("auto", "torch", "library"),
+                    help="the fast layers' MLP products (forward, input and weight gradients) through torch "
+                         "or the library's kernels (dslo_train.fast.use_library_products); auto (default): "
+                         "whichever a short probe times faster on this machine "
+                         "(dslo_train.fast.library_products_faster; python/README.md, Trainer throughput); "
+                         "the same function")
     return ap.parse_args(argv)
 
 

@@ -170,6 +170,36 @@ def test_trainer_speed_up_can_take_the_library_products():
 
 
 @needs_bindings
+def test_trainer_products_auto_follows_the_probe(monkeypatch):
+    """--products auto takes what library_products_faster says (the probe patched to each answer)
+    and logs the probe's times; the reference layers never probe; the real probe times both."""
+    from dslo_train import fast
+    from dslo_train.train import speed_up
+    faster, med = fast.library_products_faster(repeats=1)
+    assert set(med) == {"torch", "library"} and all(v > 0 for v in med.values())
+    assert isinstance(faster, bool)
+    model = DSLO(TINY_CONFIG)
+    try:
+        for answer, want in ((True, "library"), (False, "torch")):
+            monkeypatch.setattr(fast, "library_products_faster",
+                                lambda answer=answer: (answer, {"torch": 1.0, "library": 2.0}))
+            chosen = speed_up(model, "cpu", "torch", "fast", "auto")
+            assert chosen["products"] == want
+            assert chosen["products_probe_s"] == {"torch": 1.0, "library": 2.0}
+            assert (fast._products is not None) == (want == "library")
+
+        def no_probe():
+            raise AssertionError("the reference layers must not probe the products")
+        monkeypatch.setattr(fast, "library_products_faster", no_probe)
+        chosen = speed_up(model, "cpu", "torch", "reference", "auto")
+        assert chosen["products"] == "torch" and "products_probe_s" not in chosen
+    finally:
+        fast.use_library_products(False)
+        fast.use_fused_batchnorm(False)
+        fast.accelerate(model, False)
+
+
+@needs_bindings
 @pytest.mark.parametrize("bias", [False, True])
 def test_library_products_match_float64(bias):
     """_linear and _add_linear through the library's product against float64 torch: the output,
