@@ -43,7 +43,7 @@
 #                                                  faster on this machine, python/README.md)
 #   MALLOC=glibc                                   the heap allocator (default tcmalloc, preloaded
 #                                                  where libtcmalloc_minimal.so.4 is installed:
-#                                                  x1.08-1.15 a step, python/README.md)
+#                                                  ~0.1 s a step less in the kernel, python/README.md)
 #   EMA=0.998                                      keep a moving average of the weights (decay a
 #                                                  step; dslo_train.ema), scored and saved as
 #                                                  $RUN/ema.pt (default 0: none, the shipped recipe)
