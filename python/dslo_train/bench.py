@@ -238,7 +238,8 @@ def _variant(**options):
 
 
 # baseline is today's trainer as it was before issue 14 (the reference's selection and layers);
-# "fast" is what `python -m dslo_train` runs by default.
+# `python -m dslo_train` runs "fast_library" or "fast", whichever products its start-up probe
+# times faster on the machine (--products auto, dslo_train.fast.library_products_faster).
 VARIANTS = {"baseline": _variant(),
             "native_selection": _variant(native_selection=True),
             "split": _variant(native_selection=True, fast_layers=True, fused_batchnorm=False),
