@@ -133,10 +133,11 @@ std::size_t linear_weight_gradient_scratch_floats(int rows, int out, int in);
 /// chunk 0 into dw, chunk c > 0 into scratch, then dw += chunk 1, chunk 2, ... in order
 /// (bit-identical for any num_threads). In a libxsmm build each chunk runs JIT kernels that read
 /// dy transposed in place (LIBXSMM_GEMM_FLAG_TRANS_B) over sub-blocks of rows, accumulating in
-/// the chunk's sum: 135-195 GFLOP/s on a Zen 5 core at the trainer's shapes, where torch's MKL
-/// and Eigen's products of the same reduction ran at 60-100 (python/README.md, "Trainer
-/// throughput"); else, or where libxsmm declines the shape, Eigen's product (which may allocate
-/// its blocks: training only, never in a frame). rows >= 1, out, in >= 1.
+/// the chunk's sum: on a Zen 5 core 129-178 GFLOP/s at the trainer's 64-144-channel shapes and
+/// 63-112 at its 3-8-channel ones, where torch's MKL ran at 60-82 and 4-30 and Eigen's product of
+/// the same reduction at 58-98 (python/README.md, "Trainer throughput"); else, or where libxsmm
+/// declines the shape, Eigen's product (which may allocate its blocks: training only, never in a
+/// frame). rows >= 1, out, in >= 1.
 void linear_weight_gradient(float* dw, const float* dy, const float* x, int rows, int out, int in,
                             float* scratch, int num_threads);
 

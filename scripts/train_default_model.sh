@@ -75,23 +75,19 @@ export PYTHONPATH="$root/python"
 cache=${CACHE:-data/cache_random}
 run=${RUN:-data/run_x1}
 
-# A cache is rebuilt when missing or of an earlier world version (dslo_sim.simulate.WORLD_VERSION;
-# heights-v3 changed 00, 02, 05, 08 and 09; the shipped model was trained on the earlier world).
-world=$($py -c 'from dslo_sim.simulate import WORLD_VERSION; print(WORLD_VERSION)')
-cached() { [[ -f $1.npy ]] && grep -q "\"world\": \"$world\"" "$1.json" 2>/dev/null; }
-cached "$cache/02" ||
-  $py -m dslo_train.cache "$cache" --seqs 04,03,01,06,05,00,02 --seed 0 --realism random --kitti "$kitti"
-cached "$cache/10" ||
-  $py -m dslo_train.cache "$cache" --seqs 07,08,09,10 --seed 1 --realism random --frames 0:400 --kitti "$kitti"
+# dslo_train.cache keeps a sequence whose cache is complete and was built from the same source
+# (trajectory, world version, seed, realism, frames) and rebuilds the others: missing, cut off, or
+# of an earlier world (dslo_sim.simulate.WORLD_VERSION; heights-v3 changed 00, 02, 05, 08 and 09;
+# the shipped model was trained on the earlier world).
+$py -m dslo_train.cache "$cache" --seqs 04,03,01,06,05,00,02 --seed 0 --realism random --kitti "$kitti"
+$py -m dslo_train.cache "$cache" --seqs 07,08,09,10 --seed 1 --realism random --frames 0:400 --kitti "$kitti"
 train_seqs=00,01,02,03,04,05,06
 train_cache=$cache
 if [[ ${CLEAN:-1} == 1 ]]; then
   clean=${CLEAN_CACHE:-data/cache_clean}
   mix=${MIX:-data/cache_mix}
-  cached "$clean/02" ||
-    $py -m dslo_train.cache "$clean" --seqs 00,02 --frames 0:2000 --seed 0 --realism none --kitti "$kitti"
-  cached "$clean/05" ||
-    $py -m dslo_train.cache "$clean" --seqs 05 --frames 0:1000 --seed 0 --realism none --kitti "$kitti"
+  $py -m dslo_train.cache "$clean" --seqs 00,02 --frames 0:2000 --seed 0 --realism none --kitti "$kitti"
+  $py -m dslo_train.cache "$clean" --seqs 05 --frames 0:1000 --seed 0 --realism none --kitti "$kitti"
   mkdir -p "$mix"
   # Links, not copies (the caches are ~4 GB); the instantaneous 00 becomes sequence 20, etc.
   cache_abs=$(realpath "$cache") clean_abs=$(realpath "$clean")
@@ -108,6 +104,7 @@ fi
 val_random=${VAL_RANDOM:-data/sim_val/sequences}
 val_clean=${VAL_CLEAN:-data/sim_val_clean/sequences}
 # (Re-simulated when incomplete or of an earlier world version, which realism.txt records.)
+world=$($py -c 'from dslo_sim.simulate import WORLD_VERSION; print(WORLD_VERSION)')
 current() { [[ $(ls "$1/velodyne" 2>/dev/null | wc -l) -eq 400 ]] && grep -qw "$world" "$1/realism.txt" 2>/dev/null; }
 for s in 07 08 09 10; do
   current "$val_random/$s" ||

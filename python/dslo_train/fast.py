@@ -27,9 +27,10 @@ and every parameter's gradient against the reference's autograd):
   x W^T, the backward's dy W and the weight gradient dy^T x through the library's kernels
   (kernels/dense.hpp: libxsmm JIT kernels, `dslo.linear`, `dslo.linear_weight_gradient`).
   Which is faster depends on the machine: on a Zen 5 core torch's MKL products ran at 45-80
-  GFLOP/s at these shapes and the library's at 94-195; on the earlier Zen 3 machines torch's
-  reached ~95-150 and libxsmm's 75-84 (python/README.md, "Trainer throughput"), so the trainer
-  times both at the start (library_products_faster). The same sums, in another order.
+  GFLOP/s at these shapes and the library's at 94-170 (the weight gradients: 4-82 against
+  63-178); on the earlier Zen 3 machines torch's reached ~95-150 and libxsmm's 75-84
+  (python/README.md, "Trainer throughput"), so the trainer times both at the start
+  (library_products_faster). The same sums, in another order.
 
 Only MLP (the 1x1-convolution stacks) changes class; parameters, buffers and names stay, so a
 checkpoint of an accelerated model is a checkpoint of the reference model.
@@ -82,11 +83,10 @@ _PROBE_SHAPES = ((16384, 64, 128), (12288, 128, 64), (16384, 3, 128))
 def library_products_faster(repeats: int = 5) -> tuple:
     """Whether the library's products (use_library_products) beat torch's on this machine: one
     layer's forward, input gradient and weight gradient at each of _PROBE_SHAPES, both ways,
-    alternated, the median of `repeats` rounds, at torch's thread count (~0.1-0.3 s in all). What
-    `python -m dslo_train --products auto` decides by: on a Zen 5 core torch's MKL products ran at
-    45-82 GFLOP/s and the library's at 94-195, on the Zen 3 machines of earlier sessions torch's
-    reached ~95-150 and libxsmm's 75-84. -> (library faster, {"torch": s, "library": s} a round).
-    Needs the bindings (ImportError otherwise)."""
+    alternated, the median of `repeats` rounds, at torch's thread count (~0.1-0.3 s in all): what
+    `python -m dslo_train --products auto` decides by (which is faster differs by machine: this
+    module's docstring). -> (library faster, {"torch": s, "library": s} a round). Needs the
+    bindings (ImportError otherwise)."""
     import statistics
     import time
     import dslo
@@ -132,8 +132,8 @@ class _LibraryLinear(torch.autograd.Function):
     """acc + x W^T + b on x (m, in) float32, W (out, in), b (out) or None, acc (m, out) or None:
     the forward, the input gradient dy W and the weight gradient dy^T x through the library's
     kernels (kernels/dense.hpp: linear, linear_weight_gradient), the bias gradient through torch.
-    The weight gradient's reduction over 10^3-10^5 rows ran at 135-195 GFLOP/s through libxsmm on
-    a Zen 5 core against 60-77 through torch's MKL (python/README.md, "Trainer throughput")."""
+    The weight gradient's reduction over 10^3-10^5 rows ran at 63-178 GFLOP/s through the library
+    on a Zen 5 core against 4-82 through torch's MKL (python/README.md, "Trainer throughput")."""
 
     @staticmethod
     def forward(ctx, x, weight, bias, acc):

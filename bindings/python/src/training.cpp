@@ -27,20 +27,21 @@ using Out = nb::ndarray<float, nb::c_contig, nb::device::cpu>;
 using IndexIn = nb::ndarray<const kernels::Index, nb::c_contig, nb::device::cpu>;
 using IndexOut = nb::ndarray<kernels::Index, nb::c_contig, nb::device::cpu>;
 
-/// `a` must be (m, c).
+/// `a` must be (m, c); the error names the kernel and the array.
 template <typename Array>
-void check_rows(const char* name, const Array& a, int m, int c) {
+void check_rows(const char* name, const Array& a, int m, int c,
+                const char* kernel = "batchnorm_relu") {
   if (a.ndim() != 2 || a.shape(0) != static_cast<std::size_t>(m) ||
       a.shape(1) != static_cast<std::size_t>(c))
-    value_error(std::string("batchnorm_relu: ") + name + " must be (" + std::to_string(m) + ", " +
+    value_error(std::string(kernel) + ": " + name + " must be (" + std::to_string(m) + ", " +
                 std::to_string(c) + ")");
 }
 
 /// `a` must be (c,).
 template <typename Array>
-void check_vec(const char* name, const Array& a, int c) {
+void check_vec(const char* name, const Array& a, int c, const char* kernel = "batchnorm_relu") {
   if (a.ndim() != 1 || a.shape(0) != static_cast<std::size_t>(c))
-    value_error(std::string("batchnorm_relu: ") + name + " must be (" + std::to_string(c) + ",)");
+    value_error(std::string(kernel) + ": " + name + " must be (" + std::to_string(c) + ",)");
 }
 
 /// The per-channel arrays both backwards take, each (c,).
@@ -99,21 +100,14 @@ std::array<int, 3> groups_of(const In& x) {
   return {static_cast<int>(x.shape(0)), static_cast<int>(x.shape(1)), static_cast<int>(x.shape(2))};
 }
 
-template <typename Array>
-void check_groups(const char* name, const Array& a, int groups, int c) {
-  if (a.ndim() != 2 || a.shape(0) != static_cast<std::size_t>(groups) ||
-      a.shape(1) != static_cast<std::size_t>(c))
-    value_error(std::string("batchnorm_relu_max: ") + name + " must be (" + std::to_string(groups) +
-                ", " + std::to_string(c) + ")");
-}
 
 void max_forward(const In& x, const In& weight, const In& bias, float eps, Out out, IndexOut arg,
                  Out mean, Out var, Out invstd, int num_threads) {
   const auto [groups, k, c] = groups_of(x);
   check_vec("weight", weight, c);
   check_vec("bias", bias, c);
-  check_groups("out", out, groups, c);
-  check_groups("arg", arg, groups, c);
+  check_rows("out", out, groups, c, "batchnorm_relu_max");
+  check_rows("arg", arg, groups, c, "batchnorm_relu_max");
   check_vec("mean", mean, c);
   check_vec("var", var, c);
   check_vec("invstd", invstd, c);
@@ -129,8 +123,8 @@ void max_backward(const In& dout, const IndexIn& arg, const In& x, const In& mea
                   const In& weight, const In& bias, Out dx, Out dweight, Out dbias,
                   int num_threads) {
   const auto [groups, k, c] = groups_of(x);
-  check_groups("dout", dout, groups, c);
-  check_groups("arg", arg, groups, c);
+  check_rows("dout", dout, groups, c, "batchnorm_relu_max");
+  check_rows("arg", arg, groups, c, "batchnorm_relu_max");
   check_backward_vectors(mean, invstd, weight, bias, dweight, dbias, c);
   if (dx.ndim() != 3 || dx.shape(0) != x.shape(0) || dx.shape(1) != x.shape(1) ||
       dx.shape(2) != x.shape(2))
@@ -161,14 +155,9 @@ void linear(const In& x, const In& weight, const In& weight_t, std::optional<In>
     value_error("linear: a " + std::to_string(out) + " x " + std::to_string(in) +
                 " weight exceeds the kernel's " + std::to_string(kernels::kMaxProductFloats) +
                 " floats");
-  if (weight_t.ndim() != 2 || weight_t.shape(0) != x.shape(1) ||
-      weight_t.shape(1) != weight.shape(0))
-    value_error("linear: weight_t must be (" + std::to_string(in) + ", " + std::to_string(out) +
-                ")");
-  if (bias && (bias->ndim() != 1 || bias->shape(0) != weight.shape(0)))
-    value_error("linear: bias must be (" + std::to_string(out) + ",)");
-  if (y.ndim() != 2 || y.shape(0) != x.shape(0) || y.shape(1) != weight.shape(0))
-    value_error("linear: y must be (" + std::to_string(m) + ", " + std::to_string(out) + ")");
+  check_rows("weight_t", weight_t, in, out, "linear");
+  if (bias) check_vec("bias", *bias, out, "linear");
+  check_rows("y", y, m, out, "linear");
   const kernels::Dense w{weight.data(), bias ? bias->data() : nullptr, out, in, 0, weight_t.data()};
   nb::gil_scoped_release release;
   kernels::dense_parallel(y.data(), out, x.data(), in, m, w, kernels::Activation::kNone,
@@ -186,9 +175,7 @@ void linear_weight_gradient(const In& dy, const In& x, Out dw, int num_threads) 
       dy.shape(1) >= (std::size_t{1} << 20))
     value_error("linear_weight_gradient: dy must be (" + std::to_string(m) + ", out), out >= 1");
   const int out = static_cast<int>(dy.shape(1));
-  if (dw.ndim() != 2 || dw.shape(0) != dy.shape(1) || dw.shape(1) != x.shape(1))
-    value_error("linear_weight_gradient: dw must be (" + std::to_string(out) + ", " +
-                std::to_string(in) + ")");
+  check_rows("dw", dw, out, in, "linear_weight_gradient");
   std::vector<float> scratch(kernels::linear_weight_gradient_scratch_floats(m, out, in));
   nb::gil_scoped_release release;
   kernels::linear_weight_gradient(dw.data(), dy.data(), x.data(), m, out, in, scratch.data(),
